@@ -1,0 +1,237 @@
+"""The user-facing facade: `rulebook.load(path)` -> `Rulebook`, which scores, controls and compares.
+
+load = parse (syntax.py) -> type-check and lower (typecheck.py) -> parameter overrides and their
+constraints -> the z3 proof that every rule is >= 0 (nonneg.py) -> compiled backends on demand.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rulebook import ir
+from rulebook.backends.reference import Interpreter, State, states_from_world
+from rulebook.errors import EvaluationError, ParamError, RulebookError, did_you_mean
+from rulebook.priority import Comparison, compare_scores
+from rulebook.syntax import parse_file, parse_text
+from rulebook.typecheck import check_program
+from rulebook.world import validate_world
+
+BACKENDS = ("numpy", "torch", "reference")
+
+
+def resolve_params(program: ir.Program, overrides: Mapping[str, Any] | None) -> dict[str, float]:
+    """Defaults (SI) updated by overrides (SI); unknown names and broken constraints are errors."""
+    values = {p.name: p.default for p in program.params}
+    for name, value in (overrides or {}).items():
+        if name not in values:
+            raise ParamError(f"unknown parameter `{name}`{did_you_mean(name, values)}")
+        if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+            raise ParamError(f"parameter `{name}` must be a number, got {value!r}")
+        if math.isnan(float(value)):
+            raise ParamError(f"parameter `{name}` cannot be NaN")
+        values[name] = float(value)
+    interp = Interpreter(program, values)
+    for p in program.params:
+        if p.constraint is not None and not interp.eval(p.constraint, State({}, [])):
+            shown = ", ".join(f"{n} = {values[n]:g}" for n in sorted(_params_in(p.constraint)))
+            raise ParamError(f"parameter values break the constraint of `{p.name}` ({shown})", p.span)
+    return values
+
+
+def _params_in(node: ir.Node) -> set[str]:
+    return {n.name for n in ir.walk(node) if isinstance(n, ir.Param)}
+
+
+class Rulebook:
+    """A loaded, checked rule file with resolved parameters."""
+
+    def __init__(self, program: ir.Program, params: Mapping[str, Any] | None = None):
+        self.program = program
+        self.params: dict[str, float] = resolve_params(program, params)
+
+    # ------------------------------------------------------------ description
+    @property
+    def rule_names(self) -> tuple[str, ...]:
+        return tuple(r.name for r in self.program.rules)
+
+    @property
+    def controller_names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.program.controllers)
+
+    @property
+    def rules(self) -> tuple[ir.RuleIR, ...]:
+        return self.program.rules
+
+    def with_params(self, params: Mapping[str, Any]) -> Rulebook:
+        """A copy with more overrides (on top of this book's values)."""
+        return Rulebook(self.program, {**self.params, **params})
+
+    # ------------------------------------------------------------ compiled backends
+    @cached_property
+    def _numpy(self):
+        from rulebook.backends import numpy_backend
+
+        return numpy_backend.compile_program(self.program, self.params)
+
+    @cached_property
+    def _torch(self):
+        from rulebook.backends import torch_backend
+
+        return torch_backend.compile_program(self.program, self.params)
+
+    @cached_property
+    def _reference(self) -> Interpreter:
+        return Interpreter(self.program, self.params)
+
+    def _controller(self, name: str | None) -> ir.ControllerIR:
+        if not self.program.controllers:
+            raise RulebookError(f"{self.program.source} declares no controller")
+        if name is None:
+            if len(self.program.controllers) > 1:
+                raise RulebookError(
+                    f"{self.program.source} declares several controllers ({', '.join(self.controller_names)});"
+                    " name one"
+                )
+            return self.program.controllers[0]
+        for c in self.program.controllers:
+            if c.name == name:
+                return c
+        raise RulebookError(f"no controller `{name}`{did_you_mean(name, self.controller_names)}")
+
+    def _run(self, roots_of, world: Mapping[str, Any], backend: str, needed: set[str] | None,
+             chunk_size: int, device: Any = None):
+        if backend not in BACKENDS:
+            raise RulebookError(f"unknown backend `{backend}`{did_you_mean(backend, BACKENDS)}")
+        checked = validate_world(self.program, world, needed)
+        if backend == "numpy":
+            from rulebook.backends import numpy_backend
+
+            ev = self._numpy
+            arrays = {k: np.asarray(v.cpu() if hasattr(v, "cpu") else v) for k, v in checked.items()}
+            return numpy_backend.evaluate(ev, roots_of(ev), arrays, chunk_size)
+        if backend == "torch":
+            from rulebook.backends import torch_backend
+
+            ev = self._torch
+            return torch_backend.evaluate(ev, roots_of(ev), torch_backend.to_tensors(checked, device), chunk_size)
+        arrays = {k: np.asarray(v.cpu() if hasattr(v, "cpu") else v) for k, v in checked.items()}
+        return None, arrays
+
+    def score(self, world: Mapping[str, Any], backend: str = "numpy", chunk_size: int = 1 << 14,
+              device: Any = None):
+        """Per-state violation of every rule: (N, K) float64 (numpy array, or tensor for torch)."""
+        if backend == "reference":
+            _, arrays = self._run(None, world, "reference", None, chunk_size)
+            states = states_from_world(arrays, self.program)
+            out = np.array([self._reference.rule_scores(s) for s in states], dtype=np.float64)
+            out = out.reshape(len(states), len(self.rule_names))
+        else:
+            out = self._run(lambda ev: ev.rules, world, backend, None, chunk_size, device)
+        self._check_nan(out)
+        return out
+
+    def _check_nan(self, out) -> None:
+        nan = np.isnan(out.detach().cpu().numpy() if hasattr(out, "detach") else out)
+        if nan.any():
+            i, k = (int(x) for x in np.argwhere(nan)[0])
+            raise EvaluationError(
+                f"rule `{self.rule_names[k]}` is NaN at state {i} (a 0/0 or inf - inf in a taken branch)",
+                self.program.rules[k].span,
+            )
+
+    def total(self, world: Mapping[str, Any], backend: str = "numpy") -> np.ndarray:
+        """Each rule aggregated over the realization (sum, or max where the rule says `over max`): (K,)."""
+        scores = self.score(world, backend=backend)
+        s = scores.detach().cpu().numpy() if hasattr(scores, "detach") else np.asarray(scores)
+        return aggregate_realization(s, [r.over for r in self.program.rules])
+
+    def control(self, world: Mapping[str, Any], controller: str | None = None, backend: str = "numpy",
+                chunk_size: int = 1 << 14, device: Any = None):
+        """The controller's command for every state: (N,) float64."""
+        ctrl = self._controller(controller)
+        needed = _fields_read(ctrl.body, self.program)
+        if backend == "reference":
+            _, arrays = self._run(None, world, "reference", needed, chunk_size)
+            full = _fill_unread(arrays, self.program)
+            return np.array([self._reference.control(s, ctrl.name) for s in states_from_world(full, self.program)])
+        out = self._run(lambda ev: [ev.controllers[ctrl.name]], world, backend, needed, chunk_size, device)
+        return out[:, 0]
+
+    def compare(self, x1: Any, x2: Any, tol: float = 1e-9) -> Comparison:
+        """better / worse / equal / incomparable: realizations (worlds) or per-rule totals (K,)."""
+        s1 = self.total(x1) if isinstance(x1, Mapping) else np.asarray(x1, dtype=np.float64)
+        s2 = self.total(x2) if isinstance(x2, Mapping) else np.asarray(x2, dtype=np.float64)
+        for s in (s1, s2):
+            if s.shape != (len(self.rule_names),):
+                raise RulebookError(f"expected {len(self.rule_names)} rule totals, got shape {s.shape}")
+        return compare_scores(s1, s2, self.rule_names, self.program.priority, tol)
+
+    def __repr__(self) -> str:
+        return f"Rulebook({self.program.source!r}, rules={self.rule_names})"
+
+
+def aggregate_realization(scores: np.ndarray, overs: Sequence[str]) -> np.ndarray:
+    """(N, K) per-state scores -> (K,) realization scores; an empty realization scores 0."""
+    if scores.shape[0] == 0:
+        return np.zeros(len(overs))
+    return np.array([scores[:, k].max() if over == "max" else scores[:, k].sum() for k, over in enumerate(overs)])
+
+
+def _fields_read(node: ir.Node, program: ir.Program, seen: set[str] | None = None) -> set[str]:
+    seen = set() if seen is None else seen
+    out: set[str] = set()
+    for n in ir.walk(node):
+        if isinstance(n, ir.EgoField):
+            out.add(f"ego.{n.name}")
+        elif isinstance(n, ir.ObjField):
+            out.add(f"obj.{n.name}")
+        elif isinstance(n, ir.DefRef) and n.name not in seen:
+            seen.add(n.name)
+            out |= _fields_read(program.def_body(n.name), program, seen)
+    return out
+
+
+def _fill_unread(arrays: dict, program: ir.Program) -> dict:
+    """Zeros for fields a controller does not read, so the oracle's State has every field."""
+    n, m = arrays["obj.valid"].shape
+    full = dict(arrays)
+    for f in program.ego:
+        full.setdefault(f"ego.{f.name}", np.zeros(n, dtype=bool if isinstance(f.ty, ir.BoolT) else float))
+    for f in program.objects:
+        full.setdefault(f"obj.{f.name}", np.zeros((n, m), dtype=bool if isinstance(f.ty, ir.BoolT) else float))
+    return full
+
+
+def compile_file(path: str | Path) -> ir.Program:
+    """Parse and type-check a rule file (with its includes) into IR."""
+    return check_program(parse_file(path), str(path))
+
+
+def load(path: str | Path, params: Mapping[str, Any] | None = None, verify: bool = True) -> Rulebook:
+    """Load a rule file. `params` override defaults (SI units). `verify` runs the z3 proof that every
+    rule's score is >= 0 (cached per program); a rule that can go negative raises NonNegativityError."""
+    program = compile_file(path)
+    book = Rulebook(program, params)
+    if verify:
+        from rulebook.nonneg import require_nonnegative
+
+        require_nonnegative(program)
+    return book
+
+
+def loads(text: str, params: Mapping[str, Any] | None = None, verify: bool = True,
+          name: str = "<string>") -> Rulebook:
+    """Like `load`, from a string (includes are not allowed: there is no file to be relative to)."""
+    program = check_program(parse_text(text, name), name)
+    book = Rulebook(program, params)
+    if verify:
+        from rulebook.nonneg import require_nonnegative
+
+        require_nonnegative(program)
+    return book

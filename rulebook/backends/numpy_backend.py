@@ -1,0 +1,86 @@
+"""numpy backend: the vectorized evaluator with numpy as its array library.
+
+IEEE semantics as the reference interpreter (x/0 = +-inf, 0/0 = nan; sqrt of a negative is 0);
+floating-point warnings are silenced inside `score` because untaken branches of an `if` are computed
+for every state and may divide by zero there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from rulebook import ir
+from rulebook.backends.vectorized import ArrayOps, VectorizedEvaluator
+
+_IDENTITY = {"sum": 0.0, "min": np.inf, "max": -np.inf, "all": True, "any": False, "count": 0.0}
+
+
+def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    if op == "count":
+        return np.logical_and(mask, values).sum(axis=-1, dtype=np.float64)
+    values, mask = np.broadcast_arrays(values, mask)
+    masked = np.where(mask, values, _IDENTITY[op])
+    if op == "sum":
+        return masked.sum(axis=-1)
+    if op == "min":
+        return masked.min(axis=-1, initial=np.inf)
+    if op == "max":
+        return masked.max(axis=-1, initial=-np.inf)
+    if op == "all":
+        return masked.all(axis=-1)
+    return masked.any(axis=-1)
+
+
+def _sqrt(x):
+    return np.sqrt(np.maximum(x, 0.0))
+
+
+def _clip(x, lo, hi):
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+NUMPY_OPS = ArrayOps(
+    unary={"neg": np.negative, "not": np.logical_not},
+    binary={
+        "add": np.add, "sub": np.subtract, "mul": np.multiply, "div": np.true_divide,
+        "pow": lambda a, b: np.power(np.asarray(a, dtype=np.float64), b),
+        "lt": np.less, "le": np.less_equal, "gt": np.greater, "ge": np.greater_equal,
+        "eq": np.equal, "ne": np.not_equal, "and": np.logical_and, "or": np.logical_or,
+    },
+    call={"sqrt": _sqrt, "abs": np.abs, "min": lambda *xs: _fold(np.minimum, xs),
+          "max": lambda *xs: _fold(np.maximum, xs), "clip": _clip},
+    where=np.where,
+    reduce=_reduce,
+    reshape=lambda x, shape: np.reshape(x, shape),
+    broadcast_to=lambda x, shape: np.broadcast_to(x, shape),
+    constant=lambda value, like: np.float64(value) if isinstance(value, float | int) and not isinstance(
+        value, bool) else np.bool_(value),
+    logical_and=np.logical_and,
+)
+
+
+def _fold(f, xs):
+    out = xs[0]
+    for x in xs[1:]:
+        out = f(out, x)
+    return out
+
+
+def compile_program(program: ir.Program, params: Mapping[str, float]) -> VectorizedEvaluator:
+    return VectorizedEvaluator(program, params, NUMPY_OPS)
+
+
+def evaluate(ev: VectorizedEvaluator, roots: list[ir.Node], world: Mapping[str, np.ndarray],
+             chunk_size: int = 1 << 14) -> np.ndarray:
+    """Evaluate `roots` (nodes of `ev`) on every state of a validated world: float64 (N, len(roots))."""
+    n = len(world["obj.valid"])
+    out = np.empty((n, len(roots)), dtype=np.float64)
+    with np.errstate(all="ignore"):
+        for start in range(0, n, chunk_size):
+            stop = min(n, start + chunk_size)
+            chunk = {k: v[start:stop] for k, v in world.items()}
+            for j, value in enumerate(ev.evaluate(roots, chunk, stop - start)):
+                out[start:stop, j] = value
+    return out

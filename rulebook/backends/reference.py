@@ -1,0 +1,172 @@
+"""The reference interpreter: pure Python, one state at a time, written for obviousness not speed.
+
+It is the oracle that every other backend is compared against (tests/rulebook/test_backends_agree.py).
+Arithmetic follows IEEE 754 like numpy (x/0 = +-inf, 0/0 = nan) so that backends can agree exactly;
+`sqrt` of a negative number is 0 (the paper's v_max_i takes sqrt(2 a d) with d < 0 after a collision).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+from rulebook import ir
+
+Value = float | bool | int
+
+
+@dataclass(frozen=True)
+class State:
+    """One world state: ego fields, and one dict of fields per object (with its `valid` flag)."""
+
+    ego: Mapping[str, Value]
+    objects: Sequence[Mapping[str, Value]]
+
+
+def _div(a: float, b: float) -> float:
+    if b != 0 or math.isnan(b):
+        return a / b
+    if a == 0 or math.isnan(a):
+        return math.nan
+    return math.copysign(math.inf, a) * math.copysign(1.0, b)
+
+
+def _pow(a: float, b: float) -> float:
+    try:
+        return math.pow(a, b)
+    except ValueError:  # negative base, fractional exponent
+        return math.nan
+    except ZeroDivisionError:  # 0 ** negative
+        return math.inf
+    except OverflowError:
+        return math.inf if a > 0 or float(b).is_integer() and b % 2 == 0 else -math.inf
+
+
+def _sqrt(x: float) -> float:
+    if math.isnan(x):
+        return math.nan
+    return math.sqrt(x) if x > 0 else 0.0
+
+
+def _min(*xs: float) -> float:
+    return math.nan if any(math.isnan(x) for x in xs) else min(xs)
+
+
+def _max(*xs: float) -> float:
+    return math.nan if any(math.isnan(x) for x in xs) else max(xs)
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return _min(_max(x, lo), hi)
+
+
+UNARY: dict[str, Callable[[Value], Value]] = {"neg": lambda x: -x, "not": lambda x: not x}
+BINARY: dict[str, Callable[[Value, Value], Value]] = {
+    "add": lambda a, b: a + b,
+    "sub": lambda a, b: a - b,
+    "mul": lambda a, b: a * b,
+    "div": _div,
+    "pow": _pow,
+    "lt": lambda a, b: a < b,
+    "le": lambda a, b: a <= b,
+    "gt": lambda a, b: a > b,
+    "ge": lambda a, b: a >= b,
+    "eq": lambda a, b: a == b,
+    "ne": lambda a, b: a != b,
+}
+CALL: dict[str, Callable[..., float]] = {"sqrt": _sqrt, "abs": abs, "min": _min, "max": _max, "clip": _clip}
+AGGREGATE: dict[str, tuple[Value, Callable[[list], Value]]] = {
+    "sum": (0.0, math.fsum),
+    "min": (math.inf, lambda xs: _min(*xs)),
+    "max": (-math.inf, lambda xs: _max(*xs)),
+    "all": (True, all),
+    "any": (False, any),
+    "count": (0.0, lambda xs: float(sum(1 for x in xs if x))),
+}
+
+
+class Interpreter:
+    """Evaluates IR nodes of one program on one state."""
+
+    def __init__(self, program: ir.Program, params: Mapping[str, float]):
+        self.program = program
+        self.params = dict(params)
+        self.defs = dict(program.defs)
+
+    def eval(self, node: ir.Node, state: State, env: Mapping[str, Mapping[str, Value]] | None = None,
+             cache: dict[str, Value] | None = None) -> Value:
+        env = env or {}
+        cache = {} if cache is None else cache
+        ev = self.eval
+        if isinstance(node, ir.Const):
+            return node.value
+        if isinstance(node, ir.Param):
+            return self.params[node.name]
+        if isinstance(node, ir.EgoField):
+            return state.ego[node.name]
+        if isinstance(node, ir.ObjField):
+            return env[node.var][node.name]
+        if isinstance(node, ir.DefRef):
+            if node.name not in cache:
+                cache[node.name] = ev(self.defs[node.name], state, {}, cache)
+            return cache[node.name]
+        if isinstance(node, ir.Unary):
+            return UNARY[node.op](ev(node.operand, state, env, cache))
+        if isinstance(node, ir.Binary):
+            if node.op == "and":  # short-circuit, as a reader expects
+                return bool(ev(node.left, state, env, cache)) and bool(ev(node.right, state, env, cache))
+            if node.op == "or":
+                return bool(ev(node.left, state, env, cache)) or bool(ev(node.right, state, env, cache))
+            return BINARY[node.op](ev(node.left, state, env, cache), ev(node.right, state, env, cache))
+        if isinstance(node, ir.Call):
+            return CALL[node.fn](*(ev(a, state, env, cache) for a in node.args))
+        if isinstance(node, ir.Piecewise):
+            for cond, value in node.cases:
+                if ev(cond, state, env, cache):
+                    return ev(value, state, env, cache)
+            return ev(node.otherwise, state, env, cache)
+        if isinstance(node, ir.Aggregate):
+            identity, combine = AGGREGATE[node.op]
+            values = []
+            for obj in state.objects:
+                if not obj["valid"]:
+                    continue
+                inner = {**env, node.var: obj}
+                if all(ev(c, state, inner, cache) for c in node.conds):
+                    values.append(ev(node.body, state, inner, cache))
+            return combine(values) if values else identity
+        raise NotImplementedError(f"reference interpreter: unknown node {type(node).__name__}")
+
+    def rule_scores(self, state: State) -> list[float]:
+        cache: dict[str, Value] = {}
+        return [float(self.eval(r.body, state, {}, cache)) for r in self.program.rules]
+
+    def control(self, state: State, name: str | None = None) -> float:
+        ctrl = next(c for c in self.program.controllers if name in (None, c.name))
+        return float(self.eval(ctrl.body, state))
+
+
+def states_from_world(world: Mapping[str, object], program: ir.Program) -> list[State]:
+    """Split a validated world dict into per-state `State`s (slow; for the oracle and for tests)."""
+    import numpy as np
+
+    n = len(np.asarray(world[f"ego.{program.ego[0].name}"])) if program.ego else len(world["obj.valid"])
+    valid = np.asarray(world["obj.valid"])
+    states = []
+    for i in range(n):
+        ego = {f.name: _py(world[f"ego.{f.name}"][i]) for f in program.ego}
+        objects = []
+        for j in range(valid.shape[1]):
+            obj = {f.name: _py(world[f"obj.{f.name}"][i][j]) for f in program.objects}
+            obj["valid"] = bool(valid[i][j])
+            objects.append(obj)
+        states.append(State(ego, objects))
+    return states
+
+
+def _py(x: object) -> Value:
+    if isinstance(x, bool | int | float):
+        return x
+    item = x.item()  # a numpy scalar
+    return item

@@ -1,0 +1,106 @@
+"""Errors of the rulebook language: one root class, positions and a caret for everything in a file.
+
+Every error that a user can cause derives from `RulebookError`. Errors about a place in a rule file
+carry a `Span`; `str(error)` is then `file:line:col: message`, the source line and a caret, which is
+what the CLI prints (it never prints a traceback).
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class Span:
+    """A place in a source file (1-based line and column, as lark reports them)."""
+
+    file: str
+    line: int
+    column: int
+    end_line: int | None = None
+    end_column: int | None = None
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}:{self.column}"
+
+
+class RulebookError(Exception):
+    """Root of every error a user can cause; `span` (may be None) says where."""
+
+    def __init__(self, message: str, span: Span | None = None, source: str | None = None):
+        super().__init__(message)
+        self.message = message
+        self.span = span
+        self.source = source
+
+    def __str__(self) -> str:
+        if self.span is None:
+            return self.message
+        lines = [f"{self.span}: {self.message}"]
+        text = self.source
+        if text is None:
+            try:
+                text = Path(self.span.file).read_text()
+            except OSError:
+                text = None
+        if text is not None:
+            source_lines = text.splitlines()
+            if 1 <= self.span.line <= len(source_lines):
+                line = source_lines[self.span.line - 1]
+                lines.append("    " + line.expandtabs(1))
+                width = 1
+                if self.span.end_line == self.span.line and self.span.end_column:
+                    width = max(1, self.span.end_column - self.span.column)
+                lines.append("    " + " " * (self.span.column - 1) + "^" * width)
+        return "\n".join(lines)
+
+
+class RuleSyntaxError(RulebookError, SyntaxError):
+    """The text does not follow the grammar."""
+
+    def __str__(self) -> str:  # SyntaxError has its own __str__; keep ours
+        return RulebookError.__str__(self)
+
+
+class RuleNameError(RulebookError, NameError):
+    """An unknown or duplicate name."""
+
+
+class RuleTypeError(RulebookError, TypeError):
+    """A bool where a number is needed, a set where a value is needed, a wrong argument count..."""
+
+
+class UnitError(RulebookError, ValueError):
+    """Dimensional analysis failed (a length minus a speed)."""
+
+
+class PriorityError(RulebookError, ValueError):
+    """The rulebook's priority relation has a cycle or names an unknown rule."""
+
+
+class ParamError(RulebookError, ValueError):
+    """An unknown parameter, a bad override, or a value that breaks a constraint."""
+
+
+class NonNegativityError(RulebookError, ValueError):
+    """A rule's score can be negative: the message holds the counterexample."""
+
+
+class WorldError(RulebookError, ValueError):
+    """A world (dict of arrays) is missing a field, has a wrong shape or holds NaN/inf."""
+
+
+class EvaluationError(RulebookError, ArithmeticError):
+    """A rule evaluated to NaN on some state (e.g. 0/0 in a branch that was taken)."""
+
+
+class BackendError(RulebookError, NotImplementedError):
+    """A backend refuses an operation by name instead of compiling it wrongly."""
+
+
+def did_you_mean(name: str, candidates: object) -> str:
+    """' (did you mean `x`?)' for the closest candidate, or ''."""
+    close = difflib.get_close_matches(name, sorted(str(c) for c in candidates), n=1, cutoff=0.6)
+    return f" (did you mean `{close[0]}`?)" if close else ""

@@ -1,0 +1,217 @@
+"""The typed intermediate representation: the one thing every backend consumes.
+
+A handful of immutable node types, produced and type-checked once by `typecheck.py`. Names are
+resolved (a `Param` is a parameter, an `ObjField` a field of a bound object), per-object functions
+are inlined, sets are flattened into the filter conditions of each `Aggregate`, and every node carries
+its type. Backends are tables from `Node.op` to an implementation (see backends/).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+from rulebook.errors import Span
+from rulebook.units import Dim
+
+# ---------------------------------------------------------------- types
+
+
+@dataclass(frozen=True)
+class FloatT:
+    """A real number; `dim` None means any dimension (the literals 0 and inf)."""
+
+    dim: Dim | None
+
+    def __str__(self) -> str:
+        return "float" if self.dim is None else f"float [{self.dim}]"
+
+
+@dataclass(frozen=True)
+class BoolT:
+    def __str__(self) -> str:
+        return "bool"
+
+
+@dataclass(frozen=True)
+class EnumT:
+    members: tuple[str, ...]
+
+    def __str__(self) -> str:
+        return f"enum({', '.join(self.members)})"
+
+
+Type = FloatT | BoolT | EnumT
+
+# ---------------------------------------------------------------- expression nodes
+
+# The op names a backend must implement (or refuse by name). tests/rulebook/test_backends_cover.py
+# checks every backend against this list.
+UNARY_OPS = ("neg", "not")
+BINARY_OPS = ("add", "sub", "mul", "div", "pow", "lt", "le", "gt", "ge", "eq", "ne", "and", "or")
+CALL_OPS = ("sqrt", "abs", "min", "max", "clip")
+AGGREGATE_OPS = ("sum", "min", "max", "all", "any", "count")
+
+
+@dataclass(frozen=True)
+class Node:
+    ty: Type
+
+    def children(self) -> tuple[Node, ...]:
+        return ()
+
+
+@dataclass(frozen=True)
+class Const(Node):
+    value: float | bool | int  # an enum constant is its member's index
+
+
+@dataclass(frozen=True)
+class Param(Node):
+    name: str
+
+
+@dataclass(frozen=True)
+class EgoField(Node):
+    name: str
+
+
+@dataclass(frozen=True)
+class ObjField(Node):
+    var: str  # a variable bound by an enclosing Aggregate
+    name: str
+
+
+@dataclass(frozen=True)
+class DefRef(Node):
+    """A state-level definition (`def v_max = ...`), evaluated once per state and shared."""
+
+    name: str
+
+
+@dataclass(frozen=True)
+class Unary(Node):
+    op: str
+    operand: Node
+
+    def children(self) -> tuple[Node, ...]:
+        return (self.operand,)
+
+
+@dataclass(frozen=True)
+class Binary(Node):
+    op: str
+    left: Node
+    right: Node
+
+    def children(self) -> tuple[Node, ...]:
+        return (self.left, self.right)
+
+
+@dataclass(frozen=True)
+class Call(Node):
+    fn: str
+    args: tuple[Node, ...]
+
+    def children(self) -> tuple[Node, ...]:
+        return self.args
+
+
+@dataclass(frozen=True)
+class Piecewise(Node):
+    """`if c1 then v1 elif c2 then v2 else v3`: the first true condition wins."""
+
+    cases: tuple[tuple[Node, Node], ...]
+    otherwise: Node
+
+    def children(self) -> tuple[Node, ...]:
+        return tuple(x for case in self.cases for x in case) + (self.otherwise,)
+
+
+@dataclass(frozen=True)
+class Aggregate(Node):
+    """`op(body for var in set if cond)`: members are the valid objects satisfying every cond.
+
+    Empty-set identities: sum 0, min +inf, max -inf, all true, any false, count 0.
+    """
+
+    op: str
+    var: str
+    set_name: str  # for display only; the membership test is `conds`
+    conds: tuple[Node, ...]
+    body: Node
+
+    def children(self) -> tuple[Node, ...]:
+        return (*self.conds, self.body)
+
+
+def walk(node: Node) -> Iterator[Node]:
+    """Every node of a tree, parents first."""
+    yield node
+    for child in node.children():
+        yield from walk(child)
+
+
+# ---------------------------------------------------------------- declarations
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    name: str
+    default: float  # SI
+    dim: Dim
+    doc: str | None
+    unit_text: str  # the unit as the file wrote it, for documentation
+    constraint: Node | None
+    span: Span
+
+
+@dataclass(frozen=True)
+class FieldInfo:
+    name: str
+    ty: Type
+    span: Span
+
+
+@dataclass(frozen=True)
+class RuleIR:
+    name: str
+    doc: str | None
+    over: str  # "sum" | "max" over the states of a realization
+    body: Node
+    span: Span
+
+
+@dataclass(frozen=True)
+class ControllerIR:
+    name: str
+    doc: str | None
+    body: Node
+    span: Span
+
+
+@dataclass(frozen=True)
+class Priority:
+    """A strict partial order on rules: `above[r]` is every rule of strictly higher priority."""
+
+    name: str | None
+    above: dict[str, frozenset[str]] = field(default_factory=dict)
+    levels: tuple[tuple[str, ...], ...] = ()  # groups as declared, for display
+
+
+@dataclass(frozen=True)
+class Program:
+    params: tuple[ParamInfo, ...]
+    ego: tuple[FieldInfo, ...]
+    objects: tuple[FieldInfo, ...]
+    defs: tuple[tuple[str, Node], ...]  # dependency order: a def only refers to earlier ones
+    rules: tuple[RuleIR, ...]
+    controllers: tuple[ControllerIR, ...]
+    priority: Priority
+    source: str  # the root file
+
+    def param(self, name: str) -> ParamInfo:
+        return next(p for p in self.params if p.name == name)
+
+    def def_body(self, name: str) -> Node:
+        return dict(self.defs)[name]

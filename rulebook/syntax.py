@@ -1,0 +1,483 @@
+"""Parse tree -> syntax tree: frozen dataclasses that keep where each node came from.
+
+`parse_file` reads a `.rb` file, resolves `include` relative to the including file, and returns the
+declarations of all files in order. Nothing here knows types or units; `typecheck.py` does that.
+A rule file can never run Python: the grammar has no escape hatch and nothing here evaluates text.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import lark
+from lark import Lark, Token, Transformer, v_args
+
+from rulebook.errors import RuleSyntaxError, Span
+
+# ---------------------------------------------------------------- units (syntax only)
+
+
+@dataclass(frozen=True)
+class UnitExpr:
+    """A unit as written: factors (name, exponent); the name '1' is the dimensionless unit."""
+
+    factors: tuple[tuple[str, int], ...]
+    span: Span
+
+
+# ---------------------------------------------------------------- expressions
+
+
+@dataclass(frozen=True)
+class Expr:
+    span: Span
+
+
+@dataclass(frozen=True)
+class Number(Expr):
+    value: float
+    unit: UnitExpr | None = None
+
+
+@dataclass(frozen=True)
+class BoolLit(Expr):
+    value: bool
+
+
+@dataclass(frozen=True)
+class StringLit(Expr):
+    value: str
+
+
+@dataclass(frozen=True)
+class Name(Expr):
+    id: str
+
+
+@dataclass(frozen=True)
+class Field(Expr):
+    base: str
+    name: str
+
+
+@dataclass(frozen=True)
+class Call(Expr):
+    fn: str
+    args: tuple[Expr, ...]
+
+
+@dataclass(frozen=True)
+class Aggregate(Expr):
+    op: str
+    body: Expr
+    var: str
+    set_name: str
+    cond: Expr | None
+
+
+@dataclass(frozen=True)
+class Unary(Expr):
+    op: str  # "neg" | "not"
+    operand: Expr
+
+
+@dataclass(frozen=True)
+class Binary(Expr):
+    op: str  # add sub mul div pow and or lt le gt ge eq ne
+    left: Expr
+    right: Expr
+
+
+@dataclass(frozen=True)
+class IfExpr(Expr):
+    branches: tuple[tuple[Expr, Expr], ...]
+    otherwise: Expr
+
+
+# ---------------------------------------------------------------- declarations
+
+
+@dataclass(frozen=True)
+class Decl:
+    span: Span
+
+
+@dataclass(frozen=True)
+class Include(Decl):
+    path: str
+
+
+@dataclass(frozen=True)
+class ParamDecl(Decl):
+    name: str
+    doc: str | None
+    default: float
+    unit: UnitExpr | None
+    constraint: Expr | None
+
+
+@dataclass(frozen=True)
+class FieldDecl(Decl):
+    name: str
+    kind: str  # "float" | "bool" | "enum"
+    unit: UnitExpr | None = None
+    members: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class WorldDecl(Decl):
+    ego: tuple[FieldDecl, ...]
+    objects: tuple[FieldDecl, ...]
+
+
+@dataclass(frozen=True)
+class DefDecl(Decl):
+    name: str
+    doc: str | None
+    param: str | None  # the object parameter of a per-object function, None for a state definition
+    body: Expr
+
+
+@dataclass(frozen=True)
+class SetDecl(Decl):
+    name: str
+    doc: str | None
+    var: str
+    source: str
+    filter: Expr | None
+
+
+@dataclass(frozen=True)
+class RuleDecl(Decl):
+    name: str
+    doc: str | None
+    over: str  # aggregation over a realization: "sum" | "max"
+    body: Expr
+
+
+@dataclass(frozen=True)
+class ControllerDecl(Decl):
+    name: str
+    doc: str | None
+    body: Expr
+
+
+@dataclass(frozen=True)
+class RulebookDecl(Decl):
+    name: str | None
+    chains: tuple[tuple[tuple[tuple[str, Span], ...], ...], ...]  # chain -> groups -> (rule, span)
+
+
+# ---------------------------------------------------------------- parse tree -> syntax tree
+
+_COMPARE = {"<": "lt", "<=": "le", ">": "gt", ">=": "ge", "==": "eq", "!=": "ne"}
+
+
+def _string(token: Token) -> str:
+    # ESCAPED_STRING: strip the quotes and the two escapes that matter; no Python evaluation.
+    return str(token)[1:-1].replace('\\"', '"').replace("\\\\", "\\")
+
+
+@v_args(meta=True)
+class _ToSyntax(Transformer):
+    def __init__(self, file: str):
+        super().__init__()
+        self.file = file
+
+    def _span(self, meta) -> Span:
+        if getattr(meta, "empty", True):
+            return Span(self.file, 1, 1)
+        return Span(self.file, meta.line, meta.column, meta.end_line, meta.end_column)
+
+    def _tok_span(self, tok: Token) -> Span:
+        return Span(self.file, tok.line, tok.column, tok.end_line, tok.end_column)
+
+    # -- units
+    def unit(self, meta, children):
+        return children[0]
+
+    def unit_name(self, meta, children):
+        return UnitExpr(((str(children[0]), 1),), self._span(meta))
+
+    def unit_power(self, meta, children):
+        return UnitExpr(((str(children[0]), int(children[1])),), self._span(meta))
+
+    def unit_one(self, meta, children):
+        if float(children[0]) != 1.0:
+            raise RuleSyntaxError("a number in a unit can only be 1 (as in `1/s`)", self._tok_span(children[0]))
+        return UnitExpr((), self._span(meta))
+
+    def unit_mul(self, meta, children):
+        return UnitExpr(children[0].factors + children[1].factors, self._span(meta))
+
+    def unit_div(self, meta, children):
+        inverted = tuple((n, -e) for n, e in children[1].factors)
+        return UnitExpr(children[0].factors + inverted, self._span(meta))
+
+    # -- expressions
+    def number(self, meta, children):
+        return Number(self._span(meta), float(children[0]))
+
+    def quantity(self, meta, children):
+        return Number(self._span(meta), float(children[0]), children[1])
+
+    def infinity(self, meta, children):
+        return Number(self._span(meta), float("inf"))
+
+    def true(self, meta, children):
+        return BoolLit(self._span(meta), True)
+
+    def false(self, meta, children):
+        return BoolLit(self._span(meta), False)
+
+    def string(self, meta, children):
+        return StringLit(self._span(meta), _string(children[0]))
+
+    def name(self, meta, children):
+        return Name(self._span(meta), str(children[0]))
+
+    def field(self, meta, children):
+        return Field(self._span(meta), str(children[0]), str(children[1]))
+
+    def call(self, meta, children):
+        args = tuple(c for c in children[1:] if c is not None)
+        return Call(self._span(meta), str(children[0]), args)
+
+    def aggregate(self, meta, children):
+        op, body, var, set_name, cond = (list(children) + [None])[:5]
+        return Aggregate(self._span(meta), str(op), body, str(var), str(set_name), cond)
+
+    def _binary(self, op, meta, children):
+        return Binary(self._span(meta), op, children[0], children[1])
+
+    def add(self, meta, children):
+        return self._binary("add", meta, children)
+
+    def sub(self, meta, children):
+        return self._binary("sub", meta, children)
+
+    def mul(self, meta, children):
+        return self._binary("mul", meta, children)
+
+    def div(self, meta, children):
+        return self._binary("div", meta, children)
+
+    def pow(self, meta, children):
+        return self._binary("pow", meta, children)
+
+    def and_(self, meta, children):
+        return self._binary("and", meta, children)
+
+    def or_(self, meta, children):
+        return self._binary("or", meta, children)
+
+    def compare(self, meta, children):
+        return Binary(self._span(meta), _COMPARE[str(children[1])], children[0], children[2])
+
+    def neg(self, meta, children):
+        return Unary(self._span(meta), "neg", children[0])
+
+    def not_(self, meta, children):
+        return Unary(self._span(meta), "not", children[0])
+
+    def elif_part(self, meta, children):
+        return (children[0], children[1])
+
+    def if_expr(self, meta, children):
+        branches = [(children[0], children[1]), *children[2:-1]]
+        return IfExpr(self._span(meta), tuple(branches), children[-1])
+
+    # -- declarations
+    def start(self, meta, children):
+        return list(children)
+
+    def doc(self, meta, children):
+        return _string(children[0])
+
+    def constraint(self, meta, children):
+        return children[0]
+
+    def pos_number(self, meta, children):
+        return float(children[0])
+
+    def neg_number(self, meta, children):
+        return -float(children[0])
+
+    def pos_inf(self, meta, children):
+        return float("inf")
+
+    def include_decl(self, meta, children):
+        return Include(self._span(meta), _string(children[0]))
+
+    def param_decl(self, meta, children):
+        name, rest = str(children[0]), list(children[1:])
+        doc = rest.pop(0) if rest and isinstance(rest[0], str) else None
+        default = rest.pop(0)
+        unit = rest.pop(0) if rest and isinstance(rest[0], UnitExpr) else None
+        constraint = rest.pop(0) if rest else None
+        return ParamDecl(self._span(meta), name, doc, default, unit, constraint)
+
+    def float_type(self, meta, children):
+        return ("float", children[0], ())
+
+    def bool_type(self, meta, children):
+        return ("bool", None, ())
+
+    def enum_type(self, meta, children):
+        return ("enum", None, tuple(str(c) for c in children))
+
+    def field_decl(self, meta, children):
+        kind, unit, members = children[1]
+        return FieldDecl(self._span(meta), str(children[0]), kind, unit, members)
+
+    def ego_part(self, meta, children):
+        return ("ego", tuple(children))
+
+    def object_part(self, meta, children):
+        return ("object", tuple(children))
+
+    def world_decl(self, meta, children):
+        ego = tuple(f for part, fields in children if part == "ego" for f in fields)
+        objects = tuple(f for part, fields in children if part == "object" for f in fields)
+        return WorldDecl(self._span(meta), ego, objects)
+
+    def state_def(self, meta, children):
+        name, *rest = children
+        doc = rest[0] if len(rest) == 2 else None
+        return DefDecl(self._span(meta), str(name), doc, None, rest[-1])
+
+    def object_def(self, meta, children):
+        name, param, *rest = children
+        doc = rest[0] if len(rest) == 2 else None
+        return DefDecl(self._span(meta), str(name), doc, str(param), rest[-1])
+
+    def set_bound(self, meta, children):
+        name, *rest = children
+        doc = rest.pop(0) if isinstance(rest[0], str) and not isinstance(rest[0], Token) else None
+        var, source = str(rest[0]), str(rest[1])
+        filt = rest[2] if len(rest) > 2 else None
+        return SetDecl(self._span(meta), str(name), doc, var, source, filt)
+
+    def set_default(self, meta, children):
+        name, *rest = children
+        doc = rest.pop(0) if isinstance(rest[0], str) and not isinstance(rest[0], Token) else None
+        source = str(rest[0])
+        filt = rest[1] if len(rest) > 1 else None
+        return SetDecl(self._span(meta), str(name), doc, "o", source, filt)
+
+    def rule_decl(self, meta, children):
+        name, *rest = children
+        doc = rest.pop(0) if isinstance(rest[0], str) and not isinstance(rest[0], Token) else None
+        over = "sum"
+        if isinstance(rest[0], Token):
+            over = str(rest.pop(0))
+            if over not in ("sum", "max"):
+                raise RuleSyntaxError(
+                    f"a rule aggregates over a realization with `sum` or `max`, not `{over}`",
+                    self._tok_span(children[1 if doc is None else 2]),
+                )
+        return RuleDecl(self._span(meta), str(name), doc, over, rest[0])
+
+    def controller_decl(self, meta, children):
+        name, *rest = children
+        doc = rest[0] if len(rest) == 2 else None
+        return ControllerDecl(self._span(meta), str(name), doc, rest[-1])
+
+    def group(self, meta, children):
+        return tuple((str(t), self._tok_span(t)) for t in children)
+
+    def chain(self, meta, children):
+        return tuple(children)
+
+    def rulebook_decl(self, meta, children):
+        name = None
+        if children and isinstance(children[0], Token):
+            name = str(children[0])
+            children = children[1:]
+        return RulebookDecl(self._span(meta), name, tuple(children))
+
+
+@lru_cache(maxsize=1)
+def _parser() -> Lark:
+    grammar = (Path(__file__).parent / "grammar.lark").read_text()
+    return Lark(grammar, parser="lalr", propagate_positions=True, maybe_placeholders=True)
+
+
+# What a user should read instead of lark's terminal names.
+_TERMINAL_WORDS = {
+    "NAME": "a name", "NUMBER": "a number", "STRING": "a string", "SIGNED_INT": "an integer",
+    "COMPARE": "a comparison", "LPAR": "`(`", "RPAR": "`)`", "LBRACE": "`{`", "RBRACE": "`}`",
+    "LSQB": "`[`", "RSQB": "`]`", "COMMA": "`,`", "COLON": "`:`", "EQUAL": "`=`", "PLUS": "`+`",
+    "MINUS": "`-`", "STAR": "`*`", "SLASH": "`/`", "CIRCUMFLEX": "`^`", "DOT": "`.`", "MORETHAN": "`>`",
+    "SEMICOLON": "`;`", "$END": "end of file",
+}
+
+
+def _describe_expected(expected: set[str]) -> str:
+    words = sorted({_TERMINAL_WORDS.get(t, f"`{t.lower()}`" if t.isupper() else t) for t in expected})
+    if len(words) > 8:
+        words = words[:8] + ["..."]
+    return ", ".join(words)
+
+
+def parse_text(text: str, file: str = "<string>") -> list[Decl]:
+    """Parse one file's text (includes are NOT resolved). Raises RuleSyntaxError with a position."""
+    try:
+        tree = _parser().parse(text)
+    except lark.exceptions.UnexpectedCharacters as e:
+        span = Span(file, e.line, e.column)
+        found = text[e.pos_in_stream] if 0 <= e.pos_in_stream < len(text) else "?"
+        allowed = _describe_expected(set(e.allowed or ()))
+        msg = f"unexpected character {found!r}" + (f"; expected {allowed}" if allowed else "")
+        raise RuleSyntaxError(msg, span, text) from None
+    except lark.exceptions.UnexpectedEOF as e:
+        lines = text.splitlines() or [""]
+        span = Span(file, len(lines), len(lines[-1]) + 1)
+        raise RuleSyntaxError(
+            f"unexpected end of file; expected {_describe_expected(set(e.expected))}", span, text
+        ) from None
+    except lark.exceptions.UnexpectedToken as e:
+        tok = e.token
+        if tok.type == "$END":
+            lines = text.splitlines() or [""]
+            span = Span(file, len(lines), len(lines[-1]) + 1)
+            found = "end of file"
+        else:
+            span = Span(file, tok.line, tok.column, tok.end_line, tok.end_column)
+            found = f"`{tok}`"
+        raise RuleSyntaxError(
+            f"unexpected {found}; expected {_describe_expected(set(e.expected))}", span, text
+        ) from None
+    try:
+        return _ToSyntax(file).transform(tree)
+    except lark.exceptions.VisitError as e:  # unwrap errors raised inside Transformer callbacks
+        if isinstance(e.orig_exc, RuleSyntaxError):
+            e.orig_exc.source = text
+            raise e.orig_exc from None
+        raise
+
+
+def parse_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> list[Decl]:
+    """Parse a file and, recursively, the files it includes (relative to the including file)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        from rulebook.errors import RulebookError
+
+        raise RulebookError(f"cannot read rule file {path}: {e.strerror or e}") from None
+    decls: list[Decl] = []
+    resolved = path.resolve()
+    for decl in parse_text(text, str(path)):
+        if isinstance(decl, Include):
+            target = (path.parent / decl.path)
+            if target.resolve() in (*_seen, resolved):
+                raise RuleSyntaxError(f"include cycle: `{decl.path}` includes itself", decl.span, text)
+            if not target.is_file():
+                raise RuleSyntaxError(f"included file `{decl.path}` not found next to {path}", decl.span, text)
+            decls.extend(parse_file(target, (*_seen, resolved)))
+        else:
+            decls.append(decl)
+    return decls

@@ -1,0 +1,516 @@
+"""Syntax tree -> typed IR, with every static check that needs no solver.
+
+Resolves names (with did-you-mean), rejects duplicates, checks bool/float/enum use, runs dimensional
+analysis, inlines per-object functions, flattens sets into aggregate conditions, orders definitions
+and builds the rulebook's priority order (rejecting cycles). The z3 non-negativity proof runs later
+(nonneg.py), on the IR this module returns.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+
+from rulebook import ir, syntax
+from rulebook.errors import (
+    PriorityError,
+    RuleNameError,
+    RuleTypeError,
+    Span,
+    UnitError,
+    did_you_mean,
+)
+from rulebook.units import DIMENSIONLESS, LENGTH, TIME, Dim, resolve_unit
+
+BUILTIN_FUNCTIONS = {"sqrt": 1, "abs": 1, "clip": 3, "min": None, "max": None, "count": 1, "empty": 1}
+AGGREGATES = set(ir.AGGREGATE_OPS)
+RESERVED = {"ego", "objects", "true", "false", "inf"} | set(BUILTIN_FUNCTIONS) | AGGREGATES
+ACCELERATION = LENGTH / TIME**2
+
+F = ir.FloatT
+BOOL = ir.BoolT()
+
+
+def _unit_text(unit: syntax.UnitExpr | None) -> str:
+    if unit is None:
+        return "1"
+    num = [n if e == 1 else f"{n}^{e}" for n, e in unit.factors if e > 0]
+    den = [n if e == -1 else f"{n}^{-e}" for n, e in unit.factors if e < 0]
+    top = "*".join(num) or "1"
+    return top + ("/" + "*".join(den) if den else "")
+
+
+@dataclass
+class _Scope:
+    """Object variables in scope: the name written in the file -> the unique IR variable."""
+
+    vars: dict[str, str]
+    depth: int = 0  # how many aggregates enclose this point
+
+    def bind(self, name: str, unique: str) -> _Scope:
+        return _Scope({**self.vars, name: unique}, self.depth + 1)
+
+
+class _Checker:
+    def __init__(self, decls: list[syntax.Decl], source: str):
+        self.source = source
+        self.params: dict[str, syntax.ParamDecl] = {}
+        self.ego: dict[str, syntax.FieldDecl] = {}
+        self.objects: dict[str, syntax.FieldDecl] = {}
+        self.state_defs: dict[str, syntax.DefDecl] = {}
+        self.object_defs: dict[str, syntax.DefDecl] = {}
+        self.sets: dict[str, syntax.SetDecl] = {}
+        self.rules: dict[str, syntax.RuleDecl] = {}
+        self.controllers: dict[str, syntax.ControllerDecl] = {}
+        self.rulebooks: list[syntax.RulebookDecl] = []
+        self.lowered_defs: dict[str, ir.Node] = {}
+        self.def_order: list[str] = []
+        self.in_progress: list[str] = []
+        self.param_dims: dict[str, Dim] = {}
+        self._collect(decls)
+
+    # ------------------------------------------------------------ collection and duplicates
+    def _collect(self, decls: list[syntax.Decl]) -> None:
+        values: dict[str, Span] = {}
+
+        def claim(name: str, span: Span, what: str) -> None:
+            if name in RESERVED:
+                raise RuleNameError(f"`{name}` is a reserved word and cannot name a {what}", span)
+            if name in values:
+                raise RuleNameError(f"`{name}` is already defined at {values[name]}", span)
+            values[name] = span
+
+        for d in decls:
+            if isinstance(d, syntax.ParamDecl):
+                claim(d.name, d.span, "parameter")
+                self.params[d.name] = d
+            elif isinstance(d, syntax.DefDecl):
+                claim(d.name, d.span, "definition")
+                (self.object_defs if d.param else self.state_defs)[d.name] = d
+            elif isinstance(d, syntax.SetDecl):
+                claim(d.name, d.span, "set")
+                self.sets[d.name] = d
+            elif isinstance(d, syntax.WorldDecl):
+                for table, fields in ((self.ego, d.ego), (self.objects, d.objects)):
+                    for f in fields:
+                        if f.name in table:
+                            raise RuleNameError(
+                                f"field `{f.name}` is already declared at {table[f.name].span}", f.span
+                            )
+                        if f.name == "valid" and table is self.objects:
+                            raise RuleNameError(
+                                "`valid` is implicit: every object has it (the presence mask)", f.span
+                            )
+                        table[f.name] = f
+            elif isinstance(d, syntax.RuleDecl):
+                if d.name in self.rules:
+                    raise RuleNameError(f"rule `{d.name}` is already defined at {self.rules[d.name].span}", d.span)
+                self.rules[d.name] = d
+            elif isinstance(d, syntax.ControllerDecl):
+                if d.name in self.controllers:
+                    raise RuleNameError(
+                        f"controller `{d.name}` is already defined at {self.controllers[d.name].span}", d.span
+                    )
+                self.controllers[d.name] = d
+            elif isinstance(d, syntax.RulebookDecl):
+                if self.rulebooks:
+                    raise RuleNameError(
+                        f"only one rulebook per program; the first is at {self.rulebooks[0].span}", d.span
+                    )
+                self.rulebooks.append(d)
+        for f in self.objects.values():
+            if f.kind == "enum" and len(set(f.members)) != len(f.members):
+                raise RuleNameError(f"enum `{f.name}` repeats a member", f.span)
+
+    # ------------------------------------------------------------ types
+    def field_type(self, f: syntax.FieldDecl) -> ir.Type:
+        if f.kind == "float":
+            return F(resolve_unit(f.unit)[1])
+        if f.kind == "bool":
+            return BOOL
+        return ir.EnumT(f.members)
+
+    def param_dim(self, name: str) -> Dim:
+        if name not in self.param_dims:
+            unit = self.params[name].unit
+            self.param_dims[name] = resolve_unit(unit)[1] if unit else DIMENSIONLESS
+        return self.param_dims[name]
+
+    @staticmethod
+    def unify_dims(a: Dim | None, b: Dim | None, span: Span, what: str) -> Dim | None:
+        if a is None:
+            return b
+        if b is None or a == b:
+            return a
+        raise UnitError(f"{what} [{a}] and [{b}]: the dimensions differ", span)
+
+    def expect_float(self, node: ir.Node, span: Span, what: str) -> ir.FloatT:
+        if not isinstance(node.ty, ir.FloatT):
+            raise RuleTypeError(f"{what} needs a number, got {node.ty}", span)
+        return node.ty
+
+    def expect_bool(self, node: ir.Node, span: Span, what: str) -> None:
+        if not isinstance(node.ty, ir.BoolT):
+            raise RuleTypeError(f"{what} needs a condition (bool), got {node.ty}", span)
+
+    # ------------------------------------------------------------ names
+    def all_names(self, scope: _Scope) -> set[str]:
+        return set(self.params) | set(self.state_defs) | set(self.object_defs) | set(self.sets) | set(
+            scope.vars
+        ) | {"ego", "objects", "inf"}
+
+    def lower_name(self, e: syntax.Name, scope: _Scope) -> ir.Node:
+        n = e.id
+        if n in scope.vars:
+            raise RuleTypeError(f"`{n}` is an object; use one of its fields, e.g. `{n}.d`", e.span)
+        if n in self.params:
+            return ir.Param(F(self.param_dim(n)), n)
+        if n in self.state_defs:
+            body = self.lower_def(n, e.span)
+            return ir.DefRef(body.ty, n)
+        if n in self.object_defs:
+            p = self.object_defs[n].param
+            raise RuleTypeError(f"`{n}` is a per-object function: call it as `{n}({p})`", e.span)
+        if n in self.sets or n == "objects":
+            raise RuleTypeError(
+                f"`{n}` is a set, not a value: use `count({n})` or an aggregate like `sum(... for o in {n})`",
+                e.span,
+            )
+        if n in ("ego",):
+            raise RuleTypeError("`ego` is the ego vehicle; use one of its fields, e.g. `ego.v`", e.span)
+        raise RuleNameError(f"unknown name `{n}`{did_you_mean(n, self.all_names(scope))}", e.span)
+
+    def lower_def(self, name: str, span: Span) -> ir.Node:
+        if name in self.lowered_defs:
+            return self.lowered_defs[name]
+        if name in self.in_progress:
+            cycle = " -> ".join([*self.in_progress[self.in_progress.index(name):], name])
+            raise RuleNameError(f"definitions refer to each other in a cycle: {cycle}", span)
+        self.in_progress.append(name)
+        d = self.state_defs[name]
+        body = self.lower(d.body, _Scope({}))
+        self.in_progress.pop()
+        self.lowered_defs[name] = body
+        self.def_order.append(name)
+        return body
+
+    def lower_field(self, e: syntax.Field, scope: _Scope) -> ir.Node:
+        if e.base == "ego":
+            if e.name not in self.ego:
+                raise RuleNameError(
+                    f"the ego has no field `{e.name}`{did_you_mean(e.name, self.ego)}", e.span
+                )
+            return ir.EgoField(self.field_type(self.ego[e.name]), e.name)
+        if e.base in scope.vars:
+            if e.name == "valid":
+                return ir.ObjField(BOOL, scope.vars[e.base], "valid")
+            if e.name not in self.objects:
+                raise RuleNameError(
+                    f"objects have no field `{e.name}`{did_you_mean(e.name, [*self.objects, 'valid'])}", e.span
+                )
+            return ir.ObjField(self.field_type(self.objects[e.name]), scope.vars[e.base], e.name)
+        if e.base in self.params or e.base in self.state_defs:
+            raise RuleTypeError(f"`{e.base}` is a number and has no fields", e.span)
+        raise RuleNameError(
+            f"unknown name `{e.base}`{did_you_mean(e.base, [*scope.vars, 'ego'])} (fields belong to `ego` or to "
+            "an object bound by `for o in SET`)",
+            e.span,
+        )
+
+    # ------------------------------------------------------------ sets
+    def set_conditions(
+        self, set_name: str, unique: str, span: Span, depth: int, seen: tuple[str, ...] = ()
+    ) -> tuple:
+        if set_name == "objects":
+            return ()
+        if set_name not in self.sets:
+            raise RuleNameError(
+                f"unknown set `{set_name}`{did_you_mean(set_name, [*self.sets, 'objects'])}", span
+            )
+        if set_name in seen:
+            raise RuleNameError(f"set `{set_name}` is defined in terms of itself", span)
+        s = self.sets[set_name]
+        conds = self.set_conditions(s.source, unique, s.span, depth, (*seen, set_name))
+        if s.filter is None:
+            return conds
+        if s.var in self.params or s.var in self.state_defs:
+            raise RuleNameError(f"`{s.var}` already names a value; pick another object variable", s.span)
+        c = self.lower(s.filter, _Scope({s.var: unique}, depth))
+        self.expect_bool(c, s.filter.span, f"the filter of set `{set_name}`")
+        return (*conds, c)
+
+    # ------------------------------------------------------------ expressions
+    def lower(self, e: syntax.Expr, scope: _Scope) -> ir.Node:
+        method = getattr(self, "lower_" + type(e).__name__.lower())
+        return method(e, scope)
+
+    def lower_number(self, e: syntax.Number, scope: _Scope) -> ir.Node:
+        if e.unit is not None:
+            scale, dim = resolve_unit(e.unit)
+            return ir.Const(F(dim), e.value * scale)
+        if e.value == 0 or e.value == float("inf"):
+            return ir.Const(F(None), e.value)
+        return ir.Const(F(DIMENSIONLESS), e.value)
+
+    def lower_boollit(self, e: syntax.BoolLit, scope: _Scope) -> ir.Node:
+        return ir.Const(BOOL, e.value)
+
+    def lower_stringlit(self, e: syntax.StringLit, scope: _Scope) -> ir.Node:
+        raise RuleTypeError(
+            "a string can only be compared with an enum field, as in `o.kind == \"truck\"`", e.span
+        )
+
+    def lower_unary(self, e: syntax.Unary, scope: _Scope) -> ir.Node:
+        x = self.lower(e.operand, scope)
+        if e.op == "not":
+            self.expect_bool(x, e.operand.span, "`not`")
+            return ir.Unary(BOOL, "not", x)
+        t = self.expect_float(x, e.operand.span, "`-`")
+        return ir.Unary(t, "neg", x)
+
+    def enum_const(self, other: ir.Node, s: syntax.StringLit) -> ir.Node:
+        assert isinstance(other.ty, ir.EnumT)
+        if s.value not in other.ty.members:
+            raise RuleTypeError(
+                f"`{s.value}` is not one of {', '.join(other.ty.members)}{did_you_mean(s.value, other.ty.members)}",
+                s.span,
+            )
+        return ir.Const(other.ty, other.ty.members.index(s.value))
+
+    def lower_binary(self, e: syntax.Binary, scope: _Scope) -> ir.Node:
+        op = e.op
+        if op in ("eq", "ne") and isinstance(e.right, syntax.StringLit):
+            left = self.lower(e.left, scope)
+            if not isinstance(left.ty, ir.EnumT):
+                raise RuleTypeError(f"a string compares only with an enum field, not with {left.ty}", e.span)
+            return ir.Binary(BOOL, op, left, self.enum_const(left, e.right))
+        if op in ("eq", "ne") and isinstance(e.left, syntax.StringLit):
+            right = self.lower(e.right, scope)
+            if not isinstance(right.ty, ir.EnumT):
+                raise RuleTypeError(f"a string compares only with an enum field, not with {right.ty}", e.span)
+            return ir.Binary(BOOL, op, self.enum_const(right, e.left), right)
+        left, right = self.lower(e.left, scope), self.lower(e.right, scope)
+        if op in ("and", "or"):
+            self.expect_bool(left, e.left.span, f"`{op}`")
+            self.expect_bool(right, e.right.span, f"`{op}`")
+            return ir.Binary(BOOL, op, left, right)
+        if op in ("eq", "ne") and not isinstance(left.ty, ir.FloatT):
+            if left.ty != right.ty:
+                raise RuleTypeError(f"cannot compare {left.ty} with {right.ty}", e.span)
+            return ir.Binary(BOOL, op, left, right)
+        lt = self.expect_float(left, e.left.span, f"`{_SYMBOL[op]}`")
+        rt = self.expect_float(right, e.right.span, f"`{_SYMBOL[op]}`")
+        if op in ("lt", "le", "gt", "ge", "eq", "ne"):
+            self.unify_dims(lt.dim, rt.dim, e.span, "cannot compare")
+            return ir.Binary(BOOL, op, left, right)
+        if op in ("add", "sub"):
+            verb = "cannot add" if op == "add" else "cannot subtract"
+            return ir.Binary(F(self.unify_dims(lt.dim, rt.dim, e.span, verb)), op, left, right)
+        if op in ("mul", "div"):
+            if lt.dim is None or rt.dim is None:
+                dim = None
+            else:
+                dim = lt.dim * rt.dim if op == "mul" else lt.dim / rt.dim
+            return ir.Binary(F(dim), op, left, right)
+        # pow
+        exponent = _constant_value(e.right)
+        if rt.dim is not None and not rt.dim.dimensionless:
+            raise UnitError(f"an exponent must be dimensionless, got [{rt.dim}]", e.right.span)
+        if lt.dim is None or lt.dim.dimensionless:
+            return ir.Binary(F(lt.dim), op, left, right)
+        if exponent is None:
+            raise UnitError(
+                f"a quantity with dimension [{lt.dim}] can only be raised to a constant power", e.right.span
+            )
+        return ir.Binary(F(lt.dim ** Fraction(exponent).limit_denominator(1000)), op, left, right)
+
+    def lower_ifexpr(self, e: syntax.IfExpr, scope: _Scope) -> ir.Node:
+        cases = []
+        values = []
+        for cond, value in e.branches:
+            c = self.lower(cond, scope)
+            self.expect_bool(c, cond.span, "`if`")
+            v = self.lower(value, scope)
+            cases.append((c, v))
+            values.append((v, value.span))
+        other = self.lower(e.otherwise, scope)
+        values.append((other, e.otherwise.span))
+        ty = values[0][0].ty
+        for v, span in values[1:]:
+            ty = self.join_types(ty, v.ty, span)
+        return ir.Piecewise(ty, tuple(cases), other)
+
+    def join_types(self, a: ir.Type, b: ir.Type, span: Span) -> ir.Type:
+        if isinstance(a, ir.FloatT) and isinstance(b, ir.FloatT):
+            return F(self.unify_dims(a.dim, b.dim, span, "the branches have"))
+        if a == b:
+            return a
+        raise RuleTypeError(f"the branches of this `if` have different types: {a} and {b}", span)
+
+    def lower_call(self, e: syntax.Call, scope: _Scope) -> ir.Node:
+        fn, args = e.fn, e.args
+        if fn in self.object_defs:
+            d = self.object_defs[fn]
+            if len(args) != 1 or not isinstance(args[0], syntax.Name) or args[0].id not in scope.vars:
+                raise RuleTypeError(
+                    f"`{fn}` takes one object, bound by an aggregate: e.g. `sum({fn}(o) for o in O)`", e.span
+                )
+            if fn in self.in_progress:
+                cycle = " -> ".join([*self.in_progress[self.in_progress.index(fn):], fn])
+                raise RuleNameError(f"definitions refer to each other in a cycle: {cycle}", e.span)
+            self.in_progress.append(fn)
+            body = self.lower(d.body, _Scope({d.param: scope.vars[args[0].id]}, scope.depth))
+            self.in_progress.pop()
+            return body
+        if fn in self.state_defs or fn in self.params:
+            raise RuleTypeError(f"`{fn}` is a value, not a function; write `{fn}` without arguments", e.span)
+        if fn in ("count", "empty"):
+            if len(args) != 1 or not isinstance(args[0], syntax.Name):
+                raise RuleTypeError(f"`{fn}` takes a set, as in `{fn}(O)`", e.span)
+            unique = f"o{scope.depth + 1}"
+            conds = self.set_conditions(args[0].id, unique, args[0].span, scope.depth + 1)
+            if fn == "count":
+                return ir.Aggregate(F(DIMENSIONLESS), "count", unique, args[0].id, conds, ir.Const(BOOL, True))
+            anyone = ir.Aggregate(BOOL, "any", unique, args[0].id, conds, ir.Const(BOOL, True))
+            return ir.Unary(BOOL, "not", anyone)
+        if fn not in BUILTIN_FUNCTIONS and fn not in AGGREGATES:
+            candidates = [*BUILTIN_FUNCTIONS, *self.object_defs, "sum", "all", "any"]
+            raise RuleNameError(f"unknown function `{fn}`{did_you_mean(fn, candidates)}", e.span)
+        if fn in ("sum", "all", "any"):
+            raise RuleTypeError(f"`{fn}` aggregates over a set: `{fn}(EXPR for o in SET)`", e.span)
+        expected = BUILTIN_FUNCTIONS[fn]
+        if expected is None and len(args) < 2:
+            raise RuleTypeError(
+                f"`{fn}` takes two or more numbers, or aggregates: `{fn}(EXPR for o in SET)`", e.span
+            )
+        if expected is not None and len(args) != expected:
+            raise RuleTypeError(f"`{fn}` takes {expected} argument(s), got {len(args)}", e.span)
+        nodes = [self.lower(a, scope) for a in args]
+        dims = [self.expect_float(n, a.span, f"`{fn}`").dim for n, a in zip(nodes, args)]
+        if fn == "sqrt":
+            return ir.Call(F(None if dims[0] is None else dims[0] ** Fraction(1, 2)), fn, tuple(nodes))
+        dim = dims[0]
+        for d, a in zip(dims[1:], args[1:]):
+            dim = self.unify_dims(dim, d, a.span, f"the arguments of `{fn}` have")
+        return ir.Call(F(dim), fn, tuple(nodes))
+
+    def lower_aggregate(self, e: syntax.Aggregate, scope: _Scope) -> ir.Node:
+        if e.op not in AGGREGATES or e.op == "empty":
+            raise RuleNameError(
+                f"`{e.op}` is not an aggregate{did_you_mean(e.op, AGGREGATES)}; use one of "
+                "sum, min, max, all, any, count",
+                e.span,
+            )
+        if e.var in self.params or e.var in self.state_defs or e.var in self.sets or e.var == "ego":
+            raise RuleNameError(f"`{e.var}` already names something else; pick another object variable", e.span)
+        unique = f"o{scope.depth + 1}"
+        inner = scope.bind(e.var, unique)
+        conds = self.set_conditions(e.set_name, unique, e.span, inner.depth)
+        if e.cond is not None:
+            c = self.lower(e.cond, inner)
+            self.expect_bool(c, e.cond.span, "the `if` filter")
+            conds = (*conds, c)
+        body = self.lower(e.body, inner)
+        if e.op in ("all", "any", "count"):
+            self.expect_bool(body, e.body.span, f"`{e.op}`")
+            ty = BOOL if e.op != "count" else F(DIMENSIONLESS)
+        else:
+            ty = self.expect_float(body, e.body.span, f"`{e.op}`")
+        return ir.Aggregate(ty, e.op, unique, e.set_name, conds, body)
+
+    # ------------------------------------------------------------ declarations
+    def program(self) -> ir.Program:
+        params = []
+        for p in self.params.values():
+            scale = resolve_unit(p.unit)[0] if p.unit else 1.0
+            constraint = None
+            if p.constraint is not None:
+                constraint = self.lower(p.constraint, _Scope({}))
+                self.expect_bool(constraint, p.constraint.span, "a parameter constraint")
+                for node in ir.walk(constraint):
+                    if not isinstance(node, ir.Const | ir.Param | ir.Unary | ir.Binary | ir.Call):
+                        raise RuleTypeError(
+                            "a parameter constraint can refer only to parameters and numbers", p.constraint.span
+                        )
+            params.append(
+                ir.ParamInfo(p.name, p.default * scale, self.param_dim(p.name), p.doc, _unit_text(p.unit),
+                             constraint, p.span)
+            )
+        ego = tuple(ir.FieldInfo(f.name, self.field_type(f), f.span) for f in self.ego.values())
+        objects = tuple(ir.FieldInfo(f.name, self.field_type(f), f.span) for f in self.objects.values())
+        for name, d in self.state_defs.items():
+            self.lower_def(name, d.span)
+        for name, d in self.object_defs.items():  # check bodies once even if never called
+            self.lower(d.body, _Scope({d.param: "o1"}, 1))
+        for name in self.sets:
+            self.set_conditions(name, "o1", self.sets[name].span, 1)
+        rules = []
+        for r in self.rules.values():
+            body = self.lower(r.body, _Scope({}))
+            self.expect_float(body, r.body.span, f"rule `{r.name}`")
+            rules.append(ir.RuleIR(r.name, r.doc, r.over, body, r.span))
+        controllers = []
+        for c in self.controllers.values():
+            body = self.lower(c.body, _Scope({}))
+            t = self.expect_float(body, c.body.span, f"controller `{c.name}`")
+            self.unify_dims(t.dim, ACCELERATION, c.body.span, "a controller commands an acceleration; got")
+            controllers.append(ir.ControllerIR(c.name, c.doc, body, c.span))
+        return ir.Program(
+            tuple(params), ego, objects, tuple((n, self.lowered_defs[n]) for n in self.def_order),
+            tuple(rules), tuple(controllers), self.priority(), self.source,
+        )
+
+    def priority(self) -> ir.Priority:
+        if not self.rulebooks:
+            return ir.Priority(None, {r: frozenset() for r in self.rules}, ())
+        rb = self.rulebooks[0]
+        edges: dict[str, set[str]] = {r: set() for r in self.rules}  # rule -> rules directly above it
+        spans: dict[str, Span] = {}
+        levels = []
+        for chain in rb.chains:
+            for group in chain:
+                for name, span in group:
+                    if name not in self.rules:
+                        raise PriorityError(
+                            f"the rulebook names `{name}`, which is not a rule{did_you_mean(name, self.rules)}",
+                            span,
+                        )
+                    spans.setdefault(name, span)
+                levels.append(tuple(n for n, _ in group))
+            for higher, lower in zip(chain, chain[1:]):
+                for lo, _ in lower:
+                    edges[lo].update(h for h, _ in higher)
+        above: dict[str, frozenset[str]] = {}
+        for r in self.rules:
+            seen: set[str] = set()
+            stack = list(edges[r])
+            while stack:
+                x = stack.pop()
+                if x not in seen:
+                    seen.add(x)
+                    stack.extend(edges[x])
+            if r in seen:
+                raise PriorityError(f"priority cycle: `{r}` ends up above itself", spans.get(r, rb.span))
+            above[r] = frozenset(seen)
+        return ir.Priority(rb.name, above, tuple(levels))
+
+
+_SYMBOL = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^", "lt": "<", "le": "<=", "gt": ">",
+           "ge": ">=", "eq": "==", "ne": "!="}
+
+
+def _constant_value(e: syntax.Expr) -> float | None:
+    if isinstance(e, syntax.Number) and e.unit is None:
+        return e.value
+    if isinstance(e, syntax.Unary) and e.op == "neg":
+        v = _constant_value(e.operand)
+        return None if v is None else -v
+    if isinstance(e, syntax.Binary) and e.op == "div":
+        a, b = _constant_value(e.left), _constant_value(e.right)
+        return None if a is None or b in (None, 0) else a / b
+    return None
+
+
+def check_program(decls: list[syntax.Decl], source: str) -> ir.Program:
+    """Type-check declarations and lower them to IR; raises a positioned RulebookError on any problem."""
+    return _Checker(decls, source).program()

@@ -1,0 +1,82 @@
+"""Physical dimensions for static unit checking, and the unit names the language knows.
+
+A `Dim` is a vector of rational exponents over the base dimensions (length, time, mass). Values are
+stored in SI: a unit like `km/h` is a scale (1000/3600) applied once, when a literal is read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+
+from rulebook.errors import UnitError, did_you_mean
+from rulebook.syntax import UnitExpr
+
+BASE = ("m", "s", "kg")
+
+
+@dataclass(frozen=True)
+class Dim:
+    """Exponents of (m, s, kg); Dim() is dimensionless."""
+
+    exps: tuple[Fraction, Fraction, Fraction] = (Fraction(0), Fraction(0), Fraction(0))
+
+    def __mul__(self, other: Dim) -> Dim:
+        return Dim(tuple(a + b for a, b in zip(self.exps, other.exps)))
+
+    def __truediv__(self, other: Dim) -> Dim:
+        return Dim(tuple(a - b for a, b in zip(self.exps, other.exps)))
+
+    def __pow__(self, k: Fraction | int) -> Dim:
+        return Dim(tuple(a * Fraction(k) for a in self.exps))
+
+    @property
+    def dimensionless(self) -> bool:
+        return all(e == 0 for e in self.exps)
+
+    def __str__(self) -> str:
+        num = [(b, e) for b, e in zip(BASE, self.exps) if e > 0]
+        den = [(b, -e) for b, e in zip(BASE, self.exps) if e < 0]
+
+        def fmt(parts):
+            return "*".join(b if e == 1 else f"{b}^{e}" for b, e in parts)
+
+        if not num and not den:
+            return "1"
+        top = fmt(num) or "1"
+        return top if not den else f"{top}/{fmt(den)}"
+
+
+DIMENSIONLESS = Dim()
+LENGTH = Dim((Fraction(1), Fraction(0), Fraction(0)))
+TIME = Dim((Fraction(0), Fraction(1), Fraction(0)))
+MASS = Dim((Fraction(0), Fraction(0), Fraction(1)))
+
+# name -> (SI scale, dimension)
+UNITS: dict[str, tuple[float, Dim]] = {
+    "m": (1.0, LENGTH),
+    "cm": (0.01, LENGTH),
+    "mm": (0.001, LENGTH),
+    "km": (1000.0, LENGTH),
+    "s": (1.0, TIME),
+    "ms": (0.001, TIME),
+    "min": (60.0, TIME),
+    "h": (3600.0, TIME),
+    "kg": (1.0, MASS),
+    "g": (0.001, MASS),
+    "t": (1000.0, MASS),
+    "rad": (1.0, DIMENSIONLESS),
+    "deg": (3.141592653589793 / 180.0, DIMENSIONLESS),
+}
+
+
+def resolve_unit(unit: UnitExpr) -> tuple[float, Dim]:
+    """SI scale and dimension of a written unit; unknown names are errors with a suggestion."""
+    scale, dim = 1.0, DIMENSIONLESS
+    for name, exp in unit.factors:
+        if name not in UNITS:
+            raise UnitError(f"unknown unit `{name}`{did_you_mean(name, UNITS)}", unit.span)
+        s, d = UNITS[name]
+        scale *= s**exp
+        dim = dim * d**exp
+    return scale, dim

@@ -1,0 +1,129 @@
+"""Validation of worlds: the dict of arrays that every array backend consumes.
+
+A world holds one array per schema field: `ego.<field>` of shape (N,), `obj.<field>` of shape (N, M),
+and `obj.valid` (N, M) bool, the presence mask (padded slots are False and may hold anything).
+Every problem is a `WorldError` that names the field.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from rulebook import ir
+from rulebook.errors import WorldError, did_you_mean
+
+
+def required_fields(program: ir.Program) -> dict[str, ir.Type]:
+    fields: dict[str, ir.Type] = {f"ego.{f.name}": f.ty for f in program.ego}
+    fields.update({f"obj.{f.name}": f.ty for f in program.objects})
+    fields["obj.valid"] = ir.BoolT()
+    return fields
+
+
+def _is_torch(x: Any) -> bool:
+    return type(x).__module__.startswith("torch")
+
+
+def validate_world(program: ir.Program, world: Mapping[str, Any], needed: set[str] | None = None) -> dict:
+    """Check and normalise a world; returns a new dict (numpy arrays, or tensors if given tensors).
+
+    `needed` restricts the check to the fields some computation reads (a controller does not read
+    `ego.a`); None means every field of the schema.
+    """
+    if not isinstance(world, Mapping):
+        raise WorldError(f"a world is a dict of arrays, got {type(world).__name__}")
+    schema = required_fields(program)
+    for key in world:
+        if (key.startswith("ego.") or key.startswith("obj.")) and key not in schema:
+            raise WorldError(f"world field `{key}` is not in the schema{did_you_mean(key, schema)}")
+    wanted = {k: t for k, t in schema.items() if needed is None or k in needed or k == "obj.valid"}
+    missing = [k for k in wanted if k not in world]
+    if missing:
+        raise WorldError(f"world is missing field(s): {', '.join(f'`{k}`' for k in missing)}")
+    out: dict[str, Any] = {}
+    valid = world["obj.valid"]
+    use_torch = _is_torch(valid)
+    if use_torch:
+        import torch
+
+        valid = torch.as_tensor(valid)
+        if valid.dtype != torch.bool:
+            raise WorldError(f"`obj.valid` must be bool, got {valid.dtype}")
+    else:
+        valid = np.asarray(valid)
+        if valid.dtype != np.bool_:
+            raise WorldError(f"`obj.valid` must be bool, got {valid.dtype}")
+    if valid.ndim != 2:
+        raise WorldError(f"`obj.valid` must have shape (N, M), got {tuple(valid.shape)}")
+    n, m = valid.shape
+    out["obj.valid"] = valid
+    for key, ty in wanted.items():
+        if key == "obj.valid":
+            continue
+        out[key] = _check_field(key, ty, world[key], (n,) if key.startswith("ego.") else (n, m), valid,
+                                use_torch)
+    return out
+
+
+def _check_field(key: str, ty: ir.Type, value: Any, shape: tuple[int, ...], valid: Any, use_torch: bool) -> Any:
+    if use_torch:
+        import torch
+
+        arr = torch.as_tensor(value, device=valid.device)
+    else:
+        arr = np.asarray(value)
+    if tuple(arr.shape) != shape:
+        raise WorldError(f"`{key}` must have shape {shape}, got {tuple(arr.shape)}")
+    kind = _kind(arr, use_torch)
+    if isinstance(ty, ir.BoolT):
+        if kind != "b":
+            raise WorldError(f"`{key}` must be bool, got {arr.dtype}")
+        return arr
+    if isinstance(ty, ir.EnumT):
+        if kind == "U":
+            codes = np.full(arr.shape, -1, dtype=np.int64)
+            for i, member in enumerate(ty.members):
+                codes[arr == member] = i
+            arr = codes
+            kind = "i"
+        if kind not in ("i", "u"):
+            raise WorldError(f"`{key}` must hold enum codes (ints) or member names, got {arr.dtype}")
+        bad = (arr < 0) | (arr >= len(ty.members))
+        if key.startswith("obj."):
+            bad = bad & valid
+        if bool(bad.any()):
+            raise WorldError(f"`{key}` holds values outside {ty.members}")
+        return arr
+    if kind not in ("f", "i", "u"):
+        raise WorldError(f"`{key}` must be numbers, got {arr.dtype}")
+    if use_torch:
+        import torch
+
+        arr = arr.to(torch.float64)
+        finite = torch.isfinite(arr)
+    else:
+        arr = arr.astype(np.float64, copy=False)
+        finite = np.isfinite(arr)
+    bad = ~finite
+    if key.startswith("obj."):
+        bad = bad & valid
+    if bool(bad.any()):
+        first = bad.nonzero()[0].tolist() if use_torch else np.argwhere(bad)[0].tolist()
+        where = tuple(int(i) for i in first)
+        raise WorldError(f"`{key}` holds NaN or inf (first at index {where})")
+    return arr
+
+
+def _kind(arr: Any, use_torch: bool) -> str:
+    if not use_torch:
+        return arr.dtype.kind
+    import torch
+
+    if arr.dtype == torch.bool:
+        return "b"
+    if arr.dtype.is_floating_point:
+        return "f"
+    return "i"

@@ -1,0 +1,13 @@
+"""Subcommands of the `rulebook` command that need the simulator or the detector.
+
+rulebook/cli.py imports this module lazily (the language never depends on safeperc at import time)
+and calls `register`, which hands the argparse sub-parsers to each safeperc sub-package in turn.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add every safeperc subcommand (sim, pretrain, detect, train, eval) to `subparsers`."""
