@@ -24,9 +24,9 @@ def at_least_as_good(s1: Sequence[float], s2: Sequence[float], names: Sequence[s
                      above: Mapping[str, frozenset[str]], tol: float) -> bool:
     index = {n: i for i, n in enumerate(names)}
     for i, r in enumerate(names):
-        if s1[i] > s2[i] + tol:  # x1 is worse on r: some higher rule must make up for it
-            if not any(s1[index[h]] < s2[index[h]] - tol for h in above[r]):
-                return False
+        worse = s1[i] > s2[i] + tol  # then some higher rule must make up for it
+        if worse and not any(s1[index[h]] < s2[index[h]] - tol for h in above[r]):
+            return False
     return True
 
 

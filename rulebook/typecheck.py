@@ -440,7 +440,7 @@ class _Checker:
         objects = tuple(ir.FieldInfo(f.name, self.field_type(f), f.span) for f in self.objects.values())
         for name, d in self.state_defs.items():
             self.lower_def(name, d.span)
-        for name, d in self.object_defs.items():  # check bodies once even if never called
+        for d in self.object_defs.values():  # check bodies once even if never called
             self.lower(d.body, _Scope({d.param: "o1"}, 1))
         for name in self.sets:
             self.set_conditions(name, "o1", self.sets[name].span, 1)

@@ -1,0 +1,263 @@
+"""z3 backend: IR -> real-arithmetic terms over a bounded number of symbolic objects.
+
+Encoding (what worked on this problem, see docs/language.md): `sqrt(e)` is a fresh y with
+y >= 0, e >= 0 -> y^2 = e, e < 0 -> y = 0 (our sqrt of a negative is 0); `min/max` are `If`;
+a division is a fresh q with b != 0 -> q*b = a (guarded: where b = 0 the quotient is unconstrained);
+an empty `min`/`max` aggregate is a fresh symbol standing for +-inf, constrained by nothing, so a
+proof cannot depend on its value. The side constraints accumulate in `Z3Encoder.side`.
+Integer powers expand to products; other powers are refused by name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from fractions import Fraction
+
+import z3
+
+from rulebook import ir
+from rulebook.errors import BackendError
+
+
+class Z3Encoder:
+    """Encodes IR nodes of `program` for `n_objects` symbolic objects.
+
+    `params` maps a parameter to a number or a z3 term (symbolic parameters for proofs). World fields
+    become z3 constants named like the world dict keys: `ego.v`, `obj.d[0]`, `obj.valid[0]`.
+    """
+
+    def __init__(self, program: ir.Program, params: Mapping[str, float | z3.ExprRef], n_objects: int,
+                 prefix: str = ""):
+        self.program = program
+        self.params = dict(params)
+        self.n = n_objects
+        self.prefix = prefix
+        self.side: list[z3.BoolRef] = []
+        self.infinities: list[z3.ArithRef] = []  # fresh symbols that stand for +-inf
+        self._fresh = 0
+        self._defs: dict[str, z3.ExprRef] = {}
+        self.ego = {f.name: self._const(f"ego.{f.name}", f.ty) for f in program.ego}
+        self.objects = [
+            {**{f.name: self._const(f"obj.{f.name}[{j}]", f.ty) for f in program.objects},
+             "valid": z3.Bool(f"{prefix}obj.valid[{j}]")}
+            for j in range(n_objects)
+        ]
+
+    def _const(self, name: str, ty: ir.Type) -> z3.ExprRef:
+        name = self.prefix + name
+        if isinstance(ty, ir.BoolT):
+            return z3.Bool(name)
+        if isinstance(ty, ir.EnumT):
+            return z3.Int(name)
+        return z3.Real(name)
+
+    def fresh(self, stem: str) -> z3.ArithRef:
+        self._fresh += 1
+        return z3.Real(f"{self.prefix}{stem}!{self._fresh}")
+
+    def world_constraints(self) -> list[z3.BoolRef]:
+        """Enum codes within range (the only constraint every world satisfies)."""
+        out = []
+        for f in self.program.ego:
+            if isinstance(f.ty, ir.EnumT):
+                out.append(z3.And(self.ego[f.name] >= 0, self.ego[f.name] < len(f.ty.members)))
+        for obj in self.objects:
+            for f in self.program.objects:
+                if isinstance(f.ty, ir.EnumT):
+                    out.append(z3.And(obj[f.name] >= 0, obj[f.name] < len(f.ty.members)))
+        return out
+
+    # ------------------------------------------------------------ the op tables
+    def encode(self, node: ir.Node, env: Mapping[str, int] | None = None) -> z3.ExprRef:
+        env = env or {}
+        if isinstance(node, ir.Const):
+            if isinstance(node.value, bool):
+                return z3.BoolVal(node.value)
+            if isinstance(node.ty, ir.EnumT):
+                return z3.IntVal(node.value)
+            if node.value in (float("inf"), float("-inf")):
+                raise BackendError("z3 backend: the literal `inf` has no real-arithmetic value")
+            return z3.RealVal(Fraction(node.value))
+        if isinstance(node, ir.Param):
+            v = self.params[node.name]
+            return v if isinstance(v, z3.ExprRef) else z3.RealVal(Fraction(v))
+        if isinstance(node, ir.EgoField):
+            return self.ego[node.name]
+        if isinstance(node, ir.ObjField):
+            return self.objects[env[node.var]][node.name]
+        if isinstance(node, ir.DefRef):
+            if node.name not in self._defs:
+                self._defs[node.name] = self.encode(self.program.def_body(node.name), {})
+            return self._defs[node.name]
+        if isinstance(node, ir.Unary):
+            x = self.encode(node.operand, env)
+            return z3.Not(x) if node.op == "not" else -x
+        if isinstance(node, ir.Binary):
+            return self._binary(node, env)
+        if isinstance(node, ir.Call):
+            args = [self.encode(a, env) for a in node.args]
+            return CALLS[node.fn](self, *args)
+        if isinstance(node, ir.Piecewise):
+            result = self.encode(node.otherwise, env)
+            for cond, value in reversed(node.cases):
+                result = z3.If(self.encode(cond, env), self.encode(value, env), result)
+            return result
+        if isinstance(node, ir.Aggregate):
+            return self._aggregate(node, env)
+        raise BackendError(f"z3 backend: unknown node {type(node).__name__}")
+
+    def _binary(self, node: ir.Binary, env) -> z3.ExprRef:
+        if node.op == "pow":
+            return self._pow(node, env)
+        a, b = self.encode(node.left, env), self.encode(node.right, env)
+        if node.op == "div":
+            return self.divide(a, b)
+        return BINARY[node.op](a, b)
+
+    def divide(self, a, b) -> z3.ArithRef:
+        q = self.fresh("quot")
+        self.side.append(z3.Implies(b != 0, q * b == a))
+        return q
+
+    def sqrt(self, e) -> z3.ArithRef:
+        y = self.fresh("sqrt")
+        self.side.extend([y >= 0, z3.Implies(e >= 0, y * y == e), z3.Implies(e < 0, y == 0)])
+        return y
+
+    def _pow(self, node: ir.Binary, env) -> z3.ExprRef:
+        exponent = node.right
+        if not isinstance(exponent, ir.Const | ir.Unary):
+            raise BackendError("z3 backend: `x ^ y` needs a constant exponent")
+        value = exponent.value if isinstance(exponent, ir.Const) else (
+            -exponent.operand.value if isinstance(exponent.operand, ir.Const) else None)
+        if value is None:
+            raise BackendError("z3 backend: `x ^ y` needs a constant exponent")
+        base = self.encode(node.left, env)
+        if value == 0.5:
+            return self.sqrt(base)
+        if float(value).is_integer():
+            k = int(value)
+            out = z3.RealVal(1)
+            for _ in range(abs(k)):
+                out = out * base
+            return out if k >= 0 else self.divide(z3.RealVal(1), out)
+        raise BackendError(f"z3 backend: `x ^ {value:g}` (a non-integer power other than 1/2) is not supported")
+
+    def _aggregate(self, node: ir.Aggregate, env) -> z3.ExprRef:
+        members, bodies = [], []
+        for j in range(self.n):
+            inner = {**env, node.var: j}
+            member = z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
+            members.append(member)
+            bodies.append(self.encode(node.body, inner))
+        if node.op == "sum":
+            return z3.Sum([z3.If(m, b, 0) for m, b in zip(members, bodies)]) if members else z3.RealVal(0)
+        if node.op == "count":
+            return z3.Sum([z3.If(z3.And(m, b), 1, 0) for m, b in zip(members, bodies)]) if members else \
+                z3.RealVal(0)
+        if node.op == "all":
+            return z3.And([z3.Implies(m, b) for m, b in zip(members, bodies)])
+        if node.op == "any":
+            return z3.Or([z3.And(m, b) for m, b in zip(members, bodies)])
+        # min / max: fold over members, starting from a fresh symbol that stands for +-inf
+        infinity = self.fresh("inf" if node.op == "min" else "neginf")
+        self.infinities.append(infinity)
+        acc, seen = infinity, z3.BoolVal(False)
+        better = (lambda x, y: x < y) if node.op == "min" else (lambda x, y: x > y)
+        for m, b in zip(members, bodies):
+            acc = z3.If(m, z3.If(z3.Or(z3.Not(seen), better(b, acc)), b, acc), acc)
+            seen = z3.Or(seen, m)
+        return acc
+
+
+def _min(enc, *xs):
+    out = xs[0]
+    for x in xs[1:]:
+        out = z3.If(x < out, x, out)
+    return out
+
+
+def _max(enc, *xs):
+    out = xs[0]
+    for x in xs[1:]:
+        out = z3.If(x > out, x, out)
+    return out
+
+
+BINARY = {
+    "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b,
+    "lt": lambda a, b: a < b, "le": lambda a, b: a <= b, "gt": lambda a, b: a > b, "ge": lambda a, b: a >= b,
+    "eq": lambda a, b: a == b, "ne": lambda a, b: a != b, "and": z3.And, "or": z3.Or,
+}
+CALLS = {
+    "sqrt": lambda enc, x: enc.sqrt(x),
+    "abs": lambda enc, x: z3.If(x >= 0, x, -x),
+    "min": _min,
+    "max": _max,
+    "clip": lambda enc, x, lo, hi: _min(enc, _max(enc, x, lo), hi),
+}
+
+
+def value_of(model: z3.ModelRef, term: z3.ExprRef) -> float | bool:
+    """A model's value of a term as a Python number (algebraic numbers to double precision)."""
+    v = model.eval(term, model_completion=True)
+    if z3.is_true(v) or z3.is_false(v):
+        return bool(z3.is_true(v))
+    if z3.is_int_value(v):
+        return v.as_long()
+    if z3.is_rational_value(v):
+        return v.numerator_as_long() / v.denominator_as_long()
+    if z3.is_algebraic_value(v):
+        return float(v.approx(20).as_fraction())
+    raise BackendError(f"z3 backend: cannot read a number from {v}")
+
+
+def exact_text(model: z3.ModelRef, term: z3.ExprRef) -> str:
+    """A model's value as exact text: a rational `p/q`, or a root approximated to 20 digits."""
+    v = model.eval(term, model_completion=True)
+    if z3.is_rational_value(v):
+        return str(v.as_fraction())
+    if z3.is_algebraic_value(v):
+        return v.approx(20).as_decimal(20)
+    return str(v)
+
+
+def evaluate_state(program: ir.Program, params: Mapping[str, float], roots: list[ir.Node],
+                   ego: Mapping[str, float | bool | int], objects: list[Mapping[str, float | bool | int]],
+                   timeout_ms: int = 10000) -> list[float | bool | None]:
+    """Values of `roots` on one concrete state, by solving the encoding with every input fixed.
+
+    Every fresh symbol (sqrt, quotient) is then determined, except the ones standing for +-inf and
+    quotients by zero: a root whose value depends on those reads as None.
+    """
+    enc = Z3Encoder(program, params, len(objects))
+    terms = [enc.encode(r) for r in roots]
+    s = z3.Solver()
+    s.set("timeout", timeout_ms)
+    s.add(*enc.side)
+    for f in program.ego:
+        s.add(enc.ego[f.name] == _z3_value(ego[f.name]))
+    for j, obj in enumerate(objects):
+        s.add(enc.objects[j]["valid"] == bool(obj["valid"]))
+        for f in program.objects:
+            s.add(enc.objects[j][f.name] == _z3_value(obj[f.name]))
+    if s.check() != z3.sat:
+        raise BackendError("z3 backend: the encoding of a concrete state is unsatisfiable")
+    model = s.model()
+    out = []
+    for t in terms:
+        value = value_of(model, t)
+        # determined? ask for a model where the term differs
+        s.push()
+        s.add(t != model.eval(t, model_completion=True))
+        out.append(value if s.check() == z3.unsat else None)
+        s.pop()
+    return out
+
+
+def _z3_value(v: float | bool | int):
+    if isinstance(v, bool):
+        return z3.BoolVal(v)
+    if isinstance(v, int):
+        return z3.IntVal(v)
+    return z3.RealVal(Fraction(v))
