@@ -33,7 +33,8 @@ class Z3Encoder:
         self.n = n_objects
         self.prefix = prefix
         self.side: list[z3.BoolRef] = []
-        self.infinities: list[z3.ArithRef] = []  # fresh symbols that stand for +-inf
+        # fresh symbols that stand for +-inf, each with "the aggregate had a member"
+        self.infinities: list[tuple[z3.ArithRef, z3.BoolRef]] = []
         self._fresh = 0
         self._defs: dict[str, z3.ExprRef] = {}
         self.ego = {f.name: self._const(f"ego.{f.name}", f.ty) for f in program.ego}
@@ -161,12 +162,12 @@ class Z3Encoder:
             return z3.Or([z3.And(m, b) for m, b in zip(members, bodies)])
         # min / max: fold over members, starting from a fresh symbol that stands for +-inf
         infinity = self.fresh("inf" if node.op == "min" else "neginf")
-        self.infinities.append(infinity)
         acc, seen = infinity, z3.BoolVal(False)
         better = (lambda x, y: x < y) if node.op == "min" else (lambda x, y: x > y)
         for m, b in zip(members, bodies):
             acc = z3.If(m, z3.If(z3.Or(z3.Not(seen), better(b, acc)), b, acc), acc)
             seen = z3.Or(seen, m)
+        self.infinities.append((infinity, seen))
         return acc
 
 
@@ -224,11 +225,12 @@ def exact_text(model: z3.ModelRef, term: z3.ExprRef) -> str:
 
 def evaluate_state(program: ir.Program, params: Mapping[str, float], roots: list[ir.Node],
                    ego: Mapping[str, float | bool | int], objects: list[Mapping[str, float | bool | int]],
-                   timeout_ms: int = 10000) -> list[float | bool | None]:
+                   timeout_ms: int = 10000) -> tuple[list[float | bool | None], bool]:
     """Values of `roots` on one concrete state, by solving the encoding with every input fixed.
 
     Every fresh symbol (sqrt, quotient) is then determined, except the ones standing for +-inf and
-    quotients by zero: a root whose value depends on those reads as None.
+    quotients by zero: a root whose value depends on those reads as None. The second result says
+    whether some empty min/max (a +-inf) occurred in this state.
     """
     enc = Z3Encoder(program, params, len(objects))
     terms = [enc.encode(r) for r in roots]
@@ -244,6 +246,7 @@ def evaluate_state(program: ir.Program, params: Mapping[str, float], roots: list
     if s.check() != z3.sat:
         raise BackendError("z3 backend: the encoding of a concrete state is unsatisfiable")
     model = s.model()
+    through_infinity = any(z3.is_false(model.eval(seen, model_completion=True)) for _, seen in enc.infinities)
     out = []
     for t in terms:
         value = value_of(model, t)
@@ -252,7 +255,7 @@ def evaluate_state(program: ir.Program, params: Mapping[str, float], roots: list
         s.add(t != model.eval(t, model_completion=True))
         out.append(value if s.check() == z3.unsat else None)
         s.pop()
-    return out
+    return out, through_infinity
 
 
 def _z3_value(v: float | bool | int):

@@ -127,7 +127,7 @@ def _test_z3_terms_equal_reference(path, data):
     state = states_from_world(world, program)[0]
     interp = book._reference
     expected = [interp.eval(r.body, state) for r in program.rules]
-    got = z3_backend.evaluate_state(program, book.params, [r.body for r in program.rules], state.ego,
+    got, through_infinity = z3_backend.evaluate_state(program, book.params, [r.body for r in program.rules], state.ego,
                                     list(state.objects))
     divides_by_zero = _divides_by_zero(program, book.params, world)
     for e, g in zip(expected, got):
@@ -135,7 +135,7 @@ def _test_z3_terms_equal_reference(path, data):
             assert math.isclose(g, e, rel_tol=1e-9, abs_tol=1e-9)
         else:
             # z3 has only real numbers: a value through +-inf or x/0 is left undetermined, nothing else
-            assert not math.isfinite(e) or divides_by_zero, "z3 left a finite rule value undetermined"
+            assert not math.isfinite(e) or divides_by_zero or through_infinity, "z3 left a finite rule value undetermined"
 
 
 def _divides_by_zero(program, values, world) -> bool:
