@@ -135,7 +135,8 @@ def _test_z3_terms_equal_reference(path, data):
             assert math.isclose(g, e, rel_tol=1e-9, abs_tol=1e-9)
         else:
             # z3 has only real numbers: a value through +-inf or x/0 is left undetermined, nothing else
-            assert not math.isfinite(e) or divides_by_zero or through_infinity, "z3 left a finite rule value undetermined"
+            explained = not math.isfinite(e) or divides_by_zero or through_infinity
+            assert explained, "z3 left a finite rule value undetermined"
 
 
 def _divides_by_zero(program, values, world) -> bool:
