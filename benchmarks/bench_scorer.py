@@ -54,7 +54,7 @@ def hand_written(w: dict[str, np.ndarray], p: dict[str, float], chunk: int = 1 <
     return out
 
 
-def timed(fn, repeat: int = 3):
+def timed(fn, repeat: int = 5):
     best = float("inf")
     for _ in range(repeat):
         t = time.perf_counter()
@@ -80,8 +80,13 @@ def main() -> None:
     torch.set_num_threads(1)
     book = rulebook.load("rules/paper.rb")
     w = random_world(args.states, args.objects)
-    t_hand, ref = timed(lambda: hand_written(w, book.params))
-    t_np, out = timed(lambda: book.score(w))
+    # interleaved best-of-7, so that a load spike on the machine hits both alike
+    t_hand = t_np = float("inf")
+    for _ in range(7):
+        t, ref = timed(lambda: hand_written(w, book.params), repeat=1)
+        t_hand = min(t_hand, t)
+        t, out = timed(lambda: book.score(w), repeat=1)
+        t_np = min(t_np, t)
     assert np.allclose(out, ref, rtol=1e-9, atol=1e-9), "compiled numpy disagrees with the hand-written rules"
     t_torch, out_t = timed(lambda: book.score(w, backend="torch"))
     assert np.allclose(out_t.numpy(), ref, rtol=1e-9, atol=1e-9)

@@ -106,6 +106,8 @@ def _check_field(key: str, ty: ir.Type, value: Any, shape: tuple[int, ...], vali
         finite = torch.isfinite(arr)
     else:
         arr = arr.astype(np.float64, copy=False)
+        if np.isfinite(arr.sum()):  # one pass, no temporary: a finite sum means every value is finite
+            return arr
         finite = np.isfinite(arr)
     bad = ~finite
     if key.startswith("obj."):

@@ -20,7 +20,9 @@ _IDENTITY = {"sum": 0.0, "min": np.inf, "max": -np.inf, "all": True, "any": Fals
 def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     if op == "count":
         return np.logical_and(mask, values).sum(axis=-1, dtype=np.float64)
-    values, mask = np.broadcast_arrays(values, mask)
+    if values is mask and op == "any":
+        return mask.any(axis=-1)
+    # (np.sum(..., where=mask) avoids this copy but measured slower than where + reduce)
     masked = np.where(mask, values, _IDENTITY[op])
     if op == "sum":
         return masked.sum(axis=-1)
@@ -31,6 +33,12 @@ def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     if op == "all":
         return masked.all(axis=-1)
     return masked.any(axis=-1)
+
+
+def _pow(a, b):
+    if np.ndim(b) == 0 and b == 2:  # the common case (v^2): a multiply, not the general power
+        return np.multiply(a, a, dtype=np.float64)
+    return np.power(np.asarray(a, dtype=np.float64), b)
 
 
 def _sqrt(x):
@@ -45,7 +53,7 @@ NUMPY_OPS = ArrayOps(
     unary={"neg": np.negative, "not": np.logical_not},
     binary={
         "add": np.add, "sub": np.subtract, "mul": np.multiply, "div": np.true_divide,
-        "pow": lambda a, b: np.power(np.asarray(a, dtype=np.float64), b),
+        "pow": lambda a, b: _pow(a, b),
         "lt": np.less, "le": np.less_equal, "gt": np.greater, "ge": np.greater_equal,
         "eq": np.equal, "ne": np.not_equal, "and": np.logical_and, "or": np.logical_or,
     },

@@ -64,6 +64,20 @@ class VectorizedEvaluator:
         self.defs = {name: intern(body, table) for name, body in program.defs}
         self.rules = [intern(r.body, table) for r in program.rules]
         self.controllers = {c.name: intern(c.body, table) for c in program.controllers}
+        # Only nodes with several parents are worth keeping for the rest of a chunk; the others are
+        # freed as soon as their parent is computed, which keeps the working set small.
+        parents: dict[int, int] = {}
+        seen: set[int] = set()
+        stack = [*self.defs.values(), *self.rules, *self.controllers.values()]
+        while stack:
+            node = stack.pop()
+            if id(node) in seen:
+                continue
+            seen.add(id(node))
+            for child in node.children():
+                parents[id(child)] = parents.get(id(child), 0) + 1
+                stack.append(child)
+        self.shared = {i for i, k in parents.items() if k > 1}
 
     def evaluate(self, roots: list[ir.Node], world: Mapping[str, Any], n: int) -> list[Any]:
         """Each root evaluated on the n states of `world` (arrays already on the right device)."""
@@ -76,11 +90,23 @@ class _Context:
         self.ev, self.ops, self.world, self.n = ev, ev.ops, world, n
         self.memo: dict[tuple[int, int], Any] = {}
         self.defs: dict[str, Any] = {}
+        self.masks: dict[tuple, Any] = {}
         self.like = world["obj.valid"]
 
     def leaf_shape(self, depth: int, axis: int | None) -> tuple[int, ...]:
         m = self.world["obj.valid"].shape[1]
         return (self.n, *(m if k == axis else 1 for k in range(1, depth + 1)))
+
+    def membership(self, conds: tuple[ir.Node, ...], inner: Mapping[str, int]) -> Any:
+        """valid & every condition, shared by the aggregates over the same set (e.g. O, five times)."""
+        depth = len(inner)
+        key = (tuple(id(c) for c in conds), depth)
+        if key not in self.masks:
+            mask = self.ops.reshape(self.world["obj.valid"], self.leaf_shape(depth, depth))
+            for cond in conds:
+                mask = self.ops.logical_and(mask, self.eval(cond, inner))
+            self.masks[key] = mask
+        return self.masks[key]
 
     def eval(self, node: ir.Node, env: Mapping[str, int]) -> Any:
         depth = len(env)
@@ -88,7 +114,8 @@ class _Context:
         if key in self.memo:
             return self.memo[key]
         value = self._eval(node, env, depth)
-        self.memo[key] = value
+        if id(node) in self.ev.shared:
+            self.memo[key] = value
         return value
 
     def _eval(self, node: ir.Node, env: Mapping[str, int], depth: int) -> Any:
@@ -118,8 +145,8 @@ class _Context:
             return result
         if isinstance(node, ir.Aggregate):
             inner = {**env, node.var: depth + 1}
-            mask = ops.reshape(self.world["obj.valid"], self.leaf_shape(depth + 1, depth + 1))
-            for cond in node.conds:
-                mask = ops.logical_and(mask, self.eval(cond, inner))
+            mask = self.membership(node.conds, inner)
+            if isinstance(node.body, ir.Const) and node.body.value is True and node.op in ("any", "count"):
+                return ops.reduce(node.op, mask, mask)  # `count(S)`, `empty(S)`: only the mask matters
             return ops.reduce(node.op, self.eval(node.body, inner), mask)
         raise NotImplementedError(f"vectorized evaluator: unknown node {type(node).__name__}")
