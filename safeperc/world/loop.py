@@ -1,0 +1,270 @@
+"""The closed loop of the paper's Algorithm 2: perception -> controller -> simulator -> rulebook.
+
+Data flow, per step t (`Episode.step`):
+  1. the camera frame s_t (`Episode.observe`, rendered at the current state),
+  2. the perceived environment e_t: 3D boxes from any perception (ground truth when None),
+  3. u_t = book.control(perceived state): the controller declared in the rule file, read through
+     schema.boxes_to_state exactly as the rules read the real objects,
+  4. x_t = (ego.v, ego.a = u_t, ground-truth objects) appended to the realization, and its per-rule
+     violation from book.score,
+  5. one simulator step of dt = book.params["dt"]: the ego moves with kinematics.advance (exact
+     constant acceleration, stops and stays stopped), traffic with its autopilot.
+So the realization pairs each state with the action taken in it, and all N = steps states, x_0
+included, are scored (docs/world.md).
+
+`Episode` is the stepping API (lockstep rollouts step several episodes and batch their perception);
+`run_episode` is the whole loop for one episode. No rule or controller logic lives here: the rule
+file decides both the command and the violations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from safeperc.world.camera import CameraSpec, Frame, VisibleTruth, make_frame
+from safeperc.world.kinematics import advance
+from safeperc.world.maps import get_map, lane_center
+from safeperc.world.scenarios import EGO_LENGTH, Scenario, make_scenario
+from safeperc.world.scene import Scene
+from safeperc.world.schema import Box3D, LaneFrame, in_path, stack_states, world_state
+from safeperc.world.traffic import Traffic
+
+DEFAULT_MAX_OBJECTS = 16
+Perception = Callable[[Frame], Sequence[Box3D]]
+
+
+class RuleBook(Protocol):
+    """What the loop needs of a `rulebook.Rulebook`."""
+
+    rule_names: tuple[str, ...]
+    params: dict[str, float]
+
+    def score(self, world: Mapping[str, Any]) -> np.ndarray: ...
+
+    def control(self, world: Mapping[str, Any]) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one step of the loop produced."""
+
+    state: dict[str, np.ndarray]  # x_t: ego.v, ego.a (0-d) and the ground-truth obj.* (M,)
+    perceived_state: dict[str, np.ndarray]  # the same schema built from the perceived boxes
+    perceived: tuple[Box3D, ...]  # e_t
+    command: float  # u_t (m/s^2)
+    violations: np.ndarray | None  # (K,) per-rule violation of x_t; None when stepped with score=False
+
+
+class Episode:
+    """One scenario in its own PyBullet scene, stepped by the caller.
+
+    `observe()` renders the current frame; `step(boxes)` applies the controller to the perceived
+    boxes (None = ground truth) and advances the world one dt.
+    """
+
+    def __init__(self, book: RuleBook, scenario: Scenario, camera: CameraSpec | None = None,
+                 fog: float = 0.0, max_objects: int = DEFAULT_MAX_OBJECTS) -> None:
+        self.book = book
+        self.camera = camera or CameraSpec()
+        self.fog = float(fog)
+        self.max_objects = max_objects
+        self.dt = float(book.params["dt"])
+        self.scenario = scenario
+        self.map = get_map(scenario.map_name)
+        self.scene = Scene(self.map)
+        self.lane = LaneFrame(self.map.lane_width, EGO_LENGTH)
+        self._traffic: Traffic | None = None
+        self._restart(scenario)
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, scenario: Scenario | None = None) -> Frame:
+        """Restart from `scenario` (default: the current one, same map or not); returns the first frame."""
+        self._restart(scenario or self.scenario)
+        return self.observe()
+
+    def _restart(self, scenario: Scenario) -> None:
+        if scenario.map_name != self.map.name:
+            self.scene.close()
+            self.map = get_map(scenario.map_name)
+            self.scene = Scene(self.map)
+            self.lane = LaneFrame(self.map.lane_width, EGO_LENGTH)
+            self._traffic = None
+        if self._traffic is not None:
+            for body in self._traffic.body_ids:
+                self.scene.remove(body)
+        self.scenario = scenario
+        self._traffic = Traffic(scenario.spawns, self.scene)
+        self.ego_front_x = 0.0
+        self.ego_y = lane_center(self.map, scenario.ego_lane)
+        self.ego_v = float(scenario.ego_speed)
+        self.t = 0
+        self.records: list[StepRecord] = []
+        self._frame: Frame | None = None
+
+    def close(self) -> None:
+        self.scene.close()
+
+    def __enter__(self) -> Episode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ sensing
+    def true_boxes(self) -> list[Box3D]:
+        """Ground-truth 3D boxes of every actor now, in the ego frame."""
+        assert self._traffic is not None
+        return self._traffic.boxes(self.ego_front_x, self.ego_y)
+
+    def observe(self) -> Frame:
+        """The camera frame at the current state (rendered once per step)."""
+        if self._frame is None:
+            assert self._traffic is not None
+            truths = [VisibleTruth(body, box, in_path(box, self.lane))
+                      for body, box in zip(self._traffic.body_ids, self.true_boxes())]
+            rgb, depth, seg = self.scene.render(self.camera, self.ego_front_x, self.ego_y)
+            self._frame = make_frame(rgb, depth, seg, truths, self.camera, self.fog, self.map.sky_color)
+        return self._frame
+
+    # ------------------------------------------------------------------ acting
+    def perceive(self, perceived: Sequence[Box3D] | None = None) -> tuple[tuple[Box3D, ...], dict]:
+        """(e_t, the controller's world state built from it); None means ground truth."""
+        seen = tuple(self.true_boxes() if perceived is None else perceived)
+        return seen, world_state(self.ego_v, 0.0, seen, self.lane, self.max_objects)
+
+    def step(self, perceived: Sequence[Box3D] | None = None, score: bool = True) -> StepRecord:
+        """Control on `perceived` (None: ground truth), record x_t (and score it unless score=False:
+        `violations()` scores the whole realization at once, which is cheaper), advance by dt."""
+        seen, perceived_state = self.perceive(perceived)
+        command = float(self.book.control(stack_states([perceived_state]))[0])
+        return self.apply(command, seen, perceived_state, score)
+
+    def apply(self, command: float, seen: tuple[Box3D, ...], perceived_state: dict,
+              score: bool = True) -> StepRecord:
+        """Second half of `step`, for callers that computed the command themselves (`step_lockstep`)."""
+        assert self._traffic is not None
+        state = world_state(self.ego_v, command, self.true_boxes(), self.lane, self.max_objects)
+        violations = None
+        if score:
+            violations = np.asarray(self.book.score(stack_states([state])), dtype=np.float64)[0]
+        record = StepRecord(state, perceived_state, seen, command, violations)
+        self.records.append(record)
+        distance, v_next = advance(self.ego_v, command, self.dt)
+        self.ego_front_x += float(distance)
+        self.ego_v = float(v_next)
+        self._traffic.step(self.dt, self.map.lane_width / 2)
+        self.t += 1
+        self._frame = None
+        return record
+
+    # ------------------------------------------------------------------ results
+    def realization(self) -> dict[str, np.ndarray]:
+        """x_0..x_{t-1} as the rulebook world dict: ego.* (N,), obj.* (N, M)."""
+        if not self.records:
+            raise ValueError("the episode has not been stepped yet")
+        return stack_states([r.state for r in self.records])
+
+    def violations(self) -> np.ndarray:
+        """(N, K) per-step violations of x_0..x_{t-1}, scored in one call on the realization."""
+        if not self.records:
+            return np.zeros((0, len(self.book.rule_names)))
+        return np.asarray(self.book.score(self.realization()), dtype=np.float64)
+
+
+def step_lockstep(episodes: Sequence[Episode], perceived: Sequence[Sequence[Box3D] | None],
+                  score: bool = False) -> list[StepRecord]:
+    """Step several episodes of one rule book together: one batched book.control call for all.
+
+    For lockstep rollouts (RL): perceive the episodes' frames in one batch, then call this.
+    """
+    if len(episodes) != len(perceived):
+        raise ValueError(f"{len(episodes)} episodes but {len(perceived)} perceived environments")
+    if not episodes:
+        return []
+    book = episodes[0].book
+    if any(ep.book is not book or ep.max_objects != episodes[0].max_objects for ep in episodes):
+        raise ValueError("lockstep episodes must share one rule book and one max_objects")
+    views = [ep.perceive(p) for ep, p in zip(episodes, perceived)]
+    commands = book.control(stack_states([state for _, state in views]))
+    return [ep.apply(float(u), seen, state, score) for ep, u, (seen, state) in zip(episodes, commands, views)]
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """Everything one closed-loop episode produced (N = steps)."""
+
+    scenario: Scenario
+    rule_names: tuple[str, ...]
+    images: np.ndarray  # (N, H, W, 3) uint8 camera frames s_t (fogged); (0, H, W, 3) when not rendered
+    frames: tuple[Frame, ...]  # the full sensor records (empty when not rendered or not kept)
+    perceived: tuple[tuple[Box3D, ...], ...]  # e_t per step
+    realization: dict[str, np.ndarray]  # x_t: ego.* (N,), obj.* (N, M), ground truth
+    perceived_realization: dict[str, np.ndarray]  # the controller's view of each state
+    commands: np.ndarray  # (N,) u_t
+    violations: np.ndarray  # (N, K) per-step, per-rule violations of x_t
+
+    @property
+    def totals(self) -> dict[str, float]:
+        """Violation of each rule summed over the realization."""
+        return {name: float(self.violations[:, k].sum()) for k, name in enumerate(self.rule_names)}
+
+
+def ground_truth(frame: Frame) -> None:
+    """The perfect perception: returning None tells `Episode.step` to use every actor's true box."""
+    return None
+
+
+def blind(frame: Frame) -> list[Box3D]:
+    """A perception that sees nothing."""
+    return []
+
+
+def run_episode(book: RuleBook, scenario: Scenario | str, perception: Perception | Literal["ground_truth"]
+                = "ground_truth", map_name: str = "train", seed: int = 0, fog: float = 0.0, steps: int = 100,
+                camera: CameraSpec | None = None, render: bool = True, keep_frames: bool = False,
+                max_objects: int = DEFAULT_MAX_OBJECTS) -> EpisodeResult:
+    """Run one closed-loop episode of `steps` steps.
+
+    `scenario` is a Scenario or a family name (then generated from map_name, seed and book.params).
+    `perception` maps a Frame to 3D boxes, or is "ground_truth". With render=False and ground-truth
+    perception nothing is rendered (fast checks over many seeds); a perception callable needs frames.
+    """
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    if isinstance(scenario, str):
+        scenario = make_scenario(scenario, map_name, seed, book.params)
+    gt = perception == "ground_truth" or perception is ground_truth
+    if not render and not gt:
+        raise ValueError("a perception callable needs rendered frames (render=True)")
+    images: list[np.ndarray] = []
+    frames: list[Frame] = []
+    with Episode(book, scenario, camera, fog, max_objects) as episode:
+        for _ in range(steps):
+            boxes = None
+            if render:
+                frame = episode.observe()
+                images.append(frame.rgb)
+                if keep_frames:
+                    frames.append(frame)
+                if not gt:
+                    boxes = perception(frame)  # type: ignore[operator]
+            episode.step(boxes, score=False)
+        records = episode.records
+        violations = episode.violations()
+        cam = episode.camera
+    n = cam.resolution
+    return EpisodeResult(
+        scenario=scenario,
+        rule_names=tuple(book.rule_names),
+        images=np.stack(images) if images else np.zeros((0, n, n, 3), dtype=np.uint8),
+        frames=tuple(frames),
+        perceived=tuple(r.perceived for r in records),
+        realization=stack_states([r.state for r in records]),
+        perceived_realization=stack_states([r.perceived_state for r in records]),
+        commands=np.array([r.command for r in records]),
+        violations=violations,
+    )
