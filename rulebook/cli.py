@@ -125,7 +125,46 @@ def cmd_score(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def cmd_check(args: argparse.Namespace) -> int:
+    from rulebook.check.models import MODELS
+    from rulebook.check.run import check_file, verdict_ok
+
+    models = MODELS if args.model == "all" else (args.model,)
+    if args.timeout <= 0:
+        raise RulebookError("--timeout must be positive")
+    rows = []
+    for m in models:
+        rows += check_file(args.file, m, args.timeout, _parse_params(args.param), args.falsify, args.save)
+    ok = all(verdict_ok(r) for r in rows)
+    if args.json:
+        for r in rows:
+            print(json.dumps(r, default=float))
+        return 0 if ok else 1
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"rulebook check {args.file}")
+    for col in ("lemma", "model", "status", "expected", "", "time (s)", "detail"):
+        table.add_column(col)
+    for r in rows:
+        detail = r["reason"] or ""
+        if r["status"] == "counterexample":
+            rep = r["replay"]
+            detail = f"{r['case']}; replay: {rep['note']}"
+        if r.get("falsify"):
+            f = r["falsify"]
+            detail += f" falsify: {f['trajectories']} x {f['steps']} steps, {f['steps_checked']} checked, " + (
+                "FAILED" if f["failure"] else "no failure")
+        mark = "ok" if verdict_ok(r) else "FAIL"
+        table.add_row(r["lemma"], r["model"], r["status"], r["expected"], mark, f"{r['time_s']:.2f}", detail)
+    Console().print(table)
+    return 0 if ok else 1
+
+
+LANGUAGE_COMMANDS = ("lint", "show", "score", "check")
+
+
+def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rulebook", description="AV safety rules: lint, score, prove, train.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -146,17 +185,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_score)
 
-    try:  # simulation and learning subcommands live in safeperc
-        from safeperc.cli import register
-    except ImportError:
-        register = None
-    if register is not None:
-        register(sub)
+    p = sub.add_parser("check", help="prove (z3) or refute a lemma file's lemmas about a controller")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--model", choices=("exact", "semi-implicit", "euler", "all"), default="all",
+                   help="the one-step model (default: each of them)")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds per z3 query (hard limit)")
+    p.add_argument("--falsify", type=int, default=0, metavar="N", help="also run N simulated trajectories")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument("--save", metavar="DIR", default=None, help="write each counterexample as a JSON fixture")
+    p.add_argument("--json", action="store_true", help="one JSON object per lemma and model")
+    p.set_defaults(func=cmd_check)
+
+    if with_safeperc:  # simulation and learning subcommands live in safeperc (PyBullet, torch models)
+        try:
+            from safeperc.cli import register
+        except ImportError:
+            register = None
+        if register is not None:
+            register(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # the language's own commands never load the simulator (it prints on import and takes a second)
+    parser = build_parser(with_safeperc=not (argv and argv[0] in LANGUAGE_COMMANDS))
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

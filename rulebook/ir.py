@@ -9,7 +9,7 @@ its type. Backends are tables from `Node.op` to an implementation (see backends/
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 
 from rulebook.errors import Span
 from rulebook.units import Dim
@@ -145,6 +145,38 @@ class Aggregate(Node):
         return (*self.conds, self.body)
 
 
+NEXT = "next:"  # prefix of a field or definition at x_{t+dt} (lemmas only)
+
+
+def to_next(node: Node) -> Node:
+    """The same expression evaluated at the next state: fields and definitions get the `next:` prefix.
+
+    `o.acc` (an object's acceleration during the step) belongs to the step, not to a state: unchanged.
+    """
+    if isinstance(node, EgoField):
+        return replace(node, name=_next(node.name))
+    if isinstance(node, ObjField):
+        return node if node.name in ("acc",) else replace(node, name=_next(node.name))
+    if isinstance(node, DefRef):
+        return replace(node, name=_next(node.name))
+    changes = {}
+    for f in fields(node):
+        value = getattr(node, f.name)
+        if isinstance(value, Node):
+            changes[f.name] = to_next(value)
+        elif isinstance(value, tuple) and value and isinstance(value[0], Node):
+            changes[f.name] = tuple(to_next(v) for v in value)
+        elif isinstance(value, tuple) and value and isinstance(value[0], tuple):
+            changes[f.name] = tuple(tuple(to_next(v) for v in pair) for pair in value)
+    return replace(node, **changes) if changes else node
+
+
+def _next(name: str) -> str:
+    if name.startswith(NEXT):
+        raise ValueError("next(next(...)) is two steps ahead; lemmas speak of one step")
+    return NEXT + name
+
+
 def walk(node: Node) -> Iterator[Node]:
     """Every node of a tree, parents first."""
     yield node
@@ -200,6 +232,31 @@ class Priority:
 
 
 @dataclass(frozen=True)
+class LemmaIR:
+    """A lemma about one step of a controller, or (kind "invariant") an induction over realizations."""
+
+    kind: str
+    name: str
+    doc: str | None
+    expect: tuple[str, tuple[str, ...]]  # (verdict, the models it applies to; () = all); else "proved"
+    for_var: str | None  # the generic member `o` of `for o in SET` (IR variable "o1"), or None
+    for_set: str | None
+    member: tuple[Node, ...]  # conditions (over "o1") of the generic member's set
+    cites: tuple[str, ...]
+    assumptions: tuple[tuple[str, Node], ...]
+    show: Node | None
+    init: Node | None
+    controller: str
+    span: Span
+
+
+def expected_verdict(lemma: LemmaIR, model: str) -> str:
+    verdict, models = lemma.expect
+    return verdict if not models or model in models else ("proved" if verdict == "counterexample" else
+                                                          "counterexample")
+
+
+@dataclass(frozen=True)
 class Program:
     params: tuple[ParamInfo, ...]
     ego: tuple[FieldInfo, ...]
@@ -209,6 +266,7 @@ class Program:
     controllers: tuple[ControllerIR, ...]
     priority: Priority
     source: str  # the root file
+    lemmas: tuple[LemmaIR, ...] = ()
 
     def param(self, name: str) -> ParamInfo:
         return next(p for p in self.params if p.name == name)

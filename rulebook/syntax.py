@@ -170,6 +170,23 @@ class RulebookDecl(Decl):
     chains: tuple[tuple[tuple[tuple[str, Span], ...], ...], ...]  # chain -> groups -> (rule, span)
 
 
+@dataclass(frozen=True)
+class LemmaDecl(Decl):
+    """A lemma (or, with kind "invariant", an induction over whole realizations) about a controller."""
+
+    kind: str  # "lemma" | "invariant"
+    name: str
+    doc: str | None
+    expect: tuple[str, tuple[str, ...]] | None  # ("counterexample", models or () for all) | None
+    for_var: str | None
+    for_set: str | None
+    cites: tuple[tuple[str, Span], ...]
+    assumptions: tuple[tuple[str | None, Expr], ...]
+    show: Expr | None
+    init: Expr | None
+    using: str | None
+
+
 # ---------------------------------------------------------------- parse tree -> syntax tree
 
 _COMPARE = {"<": "lt", "<=": "le", ">": "gt", ">=": "ge", "==": "eq", "!=": "ne"}
@@ -384,6 +401,57 @@ class _ToSyntax(Transformer):
         name, *rest = children
         doc = rest[0] if len(rest) == 2 else None
         return ControllerDecl(self._span(meta), str(name), doc, rest[-1])
+
+    def expectation(self, meta, children):
+        word = str(children[0])
+        if word not in ("proved", "counterexample"):
+            raise RuleSyntaxError(f"`expect` takes `proved` or `counterexample`, not `{word}`",
+                                  self._tok_span(children[0]))
+        models = tuple(_string(t) for t in children[1:])
+        return ("expect", (word, models))
+
+    def lemma_for(self, meta, children):
+        return ("for", (str(children[0]), str(children[1])))
+
+    def lemma_cite(self, meta, children):
+        return ("cite", tuple((str(t), self._tok_span(t)) for t in children))
+
+    def lemma_assume_named(self, meta, children):
+        return ("assume", (str(children[0]), children[1]))
+
+    def lemma_assume(self, meta, children):
+        return ("assume", (None, children[0]))
+
+    def lemma_show(self, meta, children):
+        return ("show", children[0])
+
+    def lemma_init(self, meta, children):
+        return ("init", children[0])
+
+    def lemma_using(self, meta, children):
+        return ("using", str(children[0]))
+
+    def _lemma(self, kind, meta, children):
+        name, *rest = children
+        doc = rest.pop(0) if rest and isinstance(rest[0], str) and not isinstance(rest[0], Token) else None
+        items: dict[str, list] = {}
+        for key, value in rest:
+            items.setdefault(key, []).append(value)
+        span = self._span(meta)
+        for key in ("for", "show", "init", "using", "expect"):
+            if len(items.get(key, [])) > 1:
+                raise RuleSyntaxError(f"a {kind} has at most one `{key}`", span)
+        one = {k: (v[0] if v else None) for k, v in items.items()}
+        for_var, for_set = one.get("for") or (None, None)
+        cites = tuple(c for group in items.get("cite", []) for c in group)
+        return LemmaDecl(span, kind, str(name), doc, one.get("expect"), for_var, for_set, cites,
+                         tuple(items.get("assume", [])), one.get("show"), one.get("init"), one.get("using"))
+
+    def lemma_decl(self, meta, children):
+        return self._lemma("lemma", meta, children)
+
+    def invariant_decl(self, meta, children):
+        return self._lemma("invariant", meta, children)
 
     def group(self, meta, children):
         return tuple((str(t), self._tok_span(t)) for t in children)

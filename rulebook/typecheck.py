@@ -63,6 +63,8 @@ class _Checker:
         self.rules: dict[str, syntax.RuleDecl] = {}
         self.controllers: dict[str, syntax.ControllerDecl] = {}
         self.rulebooks: list[syntax.RulebookDecl] = []
+        self.lemma_decls: list[syntax.LemmaDecl] = []
+        self.lemma_mode = False  # inside a lemma: rule names, `next(...)` and `o.acc` are allowed
         self.lowered_defs: dict[str, ir.Node] = {}
         self.def_order: list[str] = []
         self.in_progress: list[str] = []
@@ -112,6 +114,10 @@ class _Checker:
                         f"controller `{d.name}` is already defined at {self.controllers[d.name].span}", d.span
                     )
                 self.controllers[d.name] = d
+            elif isinstance(d, syntax.LemmaDecl):
+                if any(x.name == d.name for x in self.lemma_decls):
+                    raise RuleNameError(f"lemma `{d.name}` is already defined", d.span)
+                self.lemma_decls.append(d)
             elif isinstance(d, syntax.RulebookDecl):
                 if self.rulebooks:
                     raise RuleNameError(
@@ -171,6 +177,10 @@ class _Checker:
         if n in self.object_defs:
             p = self.object_defs[n].param
             raise RuleTypeError(f"`{n}` is a per-object function: call it as `{n}({p})`", e.span)
+        if self.lemma_mode and n in self.rules:
+            return self.rule_ref(n)
+        if self.lemma_mode and n in self.controllers:
+            return self.controller_ref(n)
         if n in self.sets or n == "objects":
             raise RuleTypeError(
                 f"`{n}` is a set, not a value: use `count({n})` or an aggregate like `sum(... for o in {n})`",
@@ -179,6 +189,22 @@ class _Checker:
         if n in ("ego",):
             raise RuleTypeError("`ego` is the ego vehicle; use one of its fields, e.g. `ego.v`", e.span)
         raise RuleNameError(f"unknown name `{n}`{did_you_mean(n, self.all_names(scope))}", e.span)
+
+    def rule_ref(self, name: str) -> ir.Node:
+        key = f"rule:{name}"
+        if key not in self.lowered_defs:
+            body = self.lower(self.rules[name].body, _Scope({}))
+            self.lowered_defs[key] = body
+            self.def_order.append(key)
+        return ir.DefRef(self.lowered_defs[key].ty, key)
+
+    def controller_ref(self, name: str) -> ir.Node:
+        key = f"ctrl:{name}"
+        if key not in self.lowered_defs:
+            body = self.lower(self.controllers[name].body, _Scope({}))
+            self.lowered_defs[key] = body
+            self.def_order.append(key)
+        return ir.DefRef(self.lowered_defs[key].ty, key)
 
     def lower_def(self, name: str, span: Span) -> ir.Node:
         if name in self.lowered_defs:
@@ -202,6 +228,8 @@ class _Checker:
                 )
             return ir.EgoField(self.field_type(self.ego[e.name]), e.name)
         if e.base in scope.vars:
+            if e.name == "acc" and self.lemma_mode and "acc" not in self.objects:
+                return ir.ObjField(F(ACCELERATION), scope.vars[e.base], "acc")
             if e.name == "valid":
                 return ir.ObjField(BOOL, scope.vars[e.base], "valid")
             if e.name not in self.objects:
@@ -362,6 +390,13 @@ class _Checker:
             body = self.lower(d.body, _Scope({d.param: scope.vars[args[0].id]}, scope.depth))
             self.in_progress.pop()
             return body
+        if fn == "next" and self.lemma_mode and fn not in self.object_defs:
+            if len(args) != 1:
+                raise RuleTypeError("`next` takes one expression: its value at the next state", e.span)
+            try:
+                return ir.to_next(self.lower(args[0], scope))
+            except ValueError as err:
+                raise RuleTypeError(str(err), e.span) from None
         if fn in self.state_defs or fn in self.params:
             raise RuleTypeError(f"`{fn}` is a value, not a function; write `{fn}` without arguments", e.span)
         if fn in ("count", "empty"):
@@ -455,10 +490,62 @@ class _Checker:
             t = self.expect_float(body, c.body.span, f"controller `{c.name}`")
             self.unify_dims(t.dim, ACCELERATION, c.body.span, "a controller commands an acceleration; got")
             controllers.append(ir.ControllerIR(c.name, c.doc, body, c.span))
+        lemmas = self.lemmas(controllers)
         return ir.Program(
             tuple(params), ego, objects, tuple((n, self.lowered_defs[n]) for n in self.def_order),
-            tuple(rules), tuple(controllers), self.priority(), self.source,
+            tuple(rules), tuple(controllers), self.priority(), self.source, lemmas,
         )
+
+    def lemmas(self, controllers: list[ir.ControllerIR]) -> tuple[ir.LemmaIR, ...]:
+        out: list[ir.LemmaIR] = []
+        self.lemma_mode = True
+        for d in self.lemma_decls:
+            for name, span in d.cites:
+                if name not in [x.name for x in out]:
+                    raise RuleNameError(
+                        f"a lemma can cite only earlier lemmas; `{name}` is not one"
+                        f"{did_you_mean(name, [x.name for x in out])}", span)
+            using = d.using
+            if using is None:
+                if len(controllers) != 1:
+                    raise RuleNameError(f"{d.kind} `{d.name}`: name the controller with `using NAME`", d.span)
+                using = controllers[0].name
+            elif using not in self.controllers:
+                raise RuleNameError(f"unknown controller `{using}`{did_you_mean(using, self.controllers)}", d.span)
+            scope, member = _Scope({}), ()
+            if d.for_var is not None:
+                member = self.set_conditions(d.for_set, "o1", d.span, 1)
+                scope = _Scope({d.for_var: "o1"}, 1)
+            assumptions = []
+            for i, (label, expr) in enumerate(d.assumptions):
+                node = self.lower(expr, scope)
+                self.expect_bool(node, expr.span, "an assumption")
+                assumptions.append((label or f"a{i + 1}", node))
+            show = init = None
+            if d.show is not None:
+                show = self.lower(d.show, scope)
+                self.expect_bool(show, d.show.span, "`show`")
+            if d.init is not None:
+                init = self.lower(d.init, scope)
+                self.expect_bool(init, d.init.span, "`init`")
+            if d.kind == "lemma" and show is None:
+                raise RuleTypeError(f"lemma `{d.name}` has no `show`", d.span)
+            if d.kind == "invariant" and (show is None or init is None):
+                raise RuleTypeError(f"invariant `{d.name}` needs `init` (about x_0) and `show` (the invariant)",
+                                    d.span)
+            for name in self.rules:  # every invariant's last step speaks of every rule
+                self.rule_ref(name)
+            self.controller_ref(using)
+            if d.expect is not None:
+                from rulebook.check.models import MODELS
+
+                for m in d.expect[1]:
+                    if m not in MODELS:
+                        raise RuleNameError(f"unknown model `{m}`{did_you_mean(m, MODELS)}", d.span)
+            out.append(ir.LemmaIR(d.kind, d.name, d.doc, d.expect or ("proved", ()), d.for_var, d.for_set, member,
+                                  tuple(n for n, _ in d.cites), tuple(assumptions), show, init, using, d.span))
+        self.lemma_mode = False
+        return tuple(out)
 
     def priority(self) -> ir.Priority:
         if not self.rulebooks:

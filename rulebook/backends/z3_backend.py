@@ -70,7 +70,16 @@ class Z3Encoder:
 
     # ------------------------------------------------------------ the op tables
     def encode(self, node: ir.Node, env: Mapping[str, int] | None = None) -> z3.ExprRef:
+        """The term of `node` with bound variables mapped to object indices; equal subtrees share terms
+        (and their fresh sqrt / quotient symbols)."""
         env = env or {}
+        key = (node, tuple(sorted(env.items())))
+        cache = self.__dict__.setdefault("_memo", {})
+        if key not in cache:
+            cache[key] = self._encode(node, env)
+        return cache[key]
+
+    def _encode(self, node: ir.Node, env: Mapping[str, int]) -> z3.ExprRef:
         if isinstance(node, ir.Const):
             if isinstance(node.value, bool):
                 return z3.BoolVal(node.value)

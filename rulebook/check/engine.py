@@ -1,0 +1,232 @@
+"""The z3 engine: a lemma -> z3 queries (one per case) -> PROVED / COUNTEREXAMPLE / UNKNOWN.
+
+A lemma `for o in S` is proved for a *generic member* o of S, so that it holds for any number of
+objects: o is the only symbolic object; every aggregate over the other objects becomes a fresh symbol
+that keeps only what must hold of it given o (min <= body(o), all -> P(o), a sum of non-negative terms
+>= body(o)...), and a conclusion `sum(t for o in S) == 0` or `all(P for o in S)` is proved term by
+term. A lemma without `for` is proved over a bounded number of symbolic objects, and says so.
+
+Facts of every query: parameter constraints; the one-step model (ego and objects); ego.a = the
+controller at x_t and next(ego.a) = the controller at x_{t+dt} (ground-truth perception); the set
+of objects is the same at t and t+dt; cited lemmas (proved earlier) as hypotheses; the assumptions.
+Cases: the branches of the controller's `if` at x_t and at x_{t+dt}, each case its own query.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import z3
+
+from rulebook import ir
+from rulebook.backends.z3_backend import Z3Encoder
+from rulebook.check.models import StepModel
+from rulebook.check.program import STEP_FIELDS
+from rulebook.check.solver import Answer, solve
+
+BOUNDED_OBJECTS = 2
+
+
+@dataclass
+class Query:
+    """What the z3 side of one lemma needs, with the symbols a counterexample is read from."""
+
+    solver_facts: list
+    goal: z3.BoolRef
+    cases: list[tuple[str, z3.BoolRef]]
+    assumptions: list[str]
+
+
+@dataclass
+class EngineResult:
+    status: str  # "proved" | "counterexample" | "unknown"
+    reason: str = ""
+    model: dict | None = None
+    case: str | None = None
+    queries: int = 0
+    assumptions: list[str] = field(default_factory=list)
+
+
+class LemmaEncoder(Z3Encoder):
+    """Z3Encoder over the step program; in generic mode aggregates are abstracted around object 0."""
+
+    def __init__(self, program: ir.Program, params: Mapping, n_objects: int, generic: bool):
+        super().__init__(program, params, n_objects)
+        self.generic = generic
+
+    def _aggregate(self, node: ir.Aggregate, env):
+        if not self.generic:
+            return super()._aggregate(node, env)
+        inner = {**env, node.var: 0}
+        member = z3.And(self.objects[0]["valid"], *(self.encode(c, inner) for c in node.conds))
+        body = self.encode(node.body, inner)
+        self._fresh += 1
+        if node.op in ("all", "any"):
+            value = z3.Bool(f"{node.op}!{self._fresh}")
+            if node.op == "all":
+                self.side.append(z3.Implies(z3.And(value, member), body))
+            else:
+                self.side.append(z3.Implies(z3.And(member, body), value))
+            return value
+        value = z3.Real(f"{node.op}!{self._fresh}")
+        if node.op == "min":
+            self.side.append(z3.Implies(member, value <= body))
+        elif node.op == "max":
+            self.side.append(z3.Implies(member, value >= body))
+        elif node.op == "count":
+            self.side.append(value >= z3.If(z3.And(member, body), 1, 0))
+        else:  # sum: this member's term plus the others'; the others are >= 0 when every term is
+            rest = z3.Real(f"rest!{self._fresh}")
+            self.side.append(z3.Implies(member, value == body + rest))
+            self.side.append(z3.Implies(z3.Not(member), value == rest))
+            if _terms_nonnegative(self.program, node):
+                self.side.append(rest >= 0)
+        return value
+
+
+def _terms_nonnegative(program: ir.Program, node: ir.Aggregate) -> bool:
+    from rulebook.nonneg import _AbstractEncoder, _check, _param_symbols
+
+    symbols, facts = _param_symbols(program)
+    enc = _AbstractEncoder(program, symbols, 1)
+    value = enc.encode(node.body, {node.var: 0})
+    verdict, _ = _check([*facts, *enc.side], value < 0)
+    return verdict == "unsat"
+
+
+def _unfold(node: ir.Node, program: ir.Program) -> ir.Node:
+    while isinstance(node, ir.DefRef):
+        node = program.def_body(node.name)
+    return node
+
+
+def decompose(node: ir.Node, lemma: ir.LemmaIR, program: ir.Program) -> ir.Node:
+    """A conclusion about all members of the lemma's set -> the same for the generic member `o1`."""
+    if lemma.for_var is None:
+        return node
+    members = {lemma.member, tuple(ir.to_next(c) for c in lemma.member)}
+    if isinstance(node, ir.Binary) and node.op == "and":
+        return ir.Binary(node.ty, "and", decompose(node.left, lemma, program),
+                         decompose(node.right, lemma, program))
+    if isinstance(node, ir.Binary) and node.op in ("eq", "le") and isinstance(node.right, ir.Const) \
+            and node.right.value == 0:
+        agg = _unfold(node.left, program)
+        if isinstance(agg, ir.Aggregate) and agg.op == "sum" and agg.conds in members and agg.var == "o1":
+            return ir.Binary(node.ty, node.op, agg.body, node.right)
+    agg = _unfold(node, program)
+    if isinstance(agg, ir.Aggregate) and agg.op == "all" and agg.conds in members and agg.var == "o1":
+        return agg.body
+    return node
+
+
+def _branch_cases(body: ir.Node, encode) -> list[tuple[str, z3.BoolRef]]:
+    """The branches of the first `if` in a controller: [(label, condition that selects it)]."""
+    piece = next((n for n in ir.walk(body) if isinstance(n, ir.Piecewise)), None)
+    if piece is None:
+        return [("all", z3.BoolVal(True))]
+    cases, earlier = [], []
+    for i, (cond, _) in enumerate(piece.cases):
+        c = encode(cond)
+        cases.append((f"branch {i + 1}", z3.And(*[z3.Not(e) for e in earlier], c)))
+        earlier.append(c)
+    cases.append(("else", z3.And(*[z3.Not(e) for e in earlier])))
+    return cases
+
+
+def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], step: StepModel,
+          params: Mapping[str, object] | None, part: str = "step") -> tuple[LemmaEncoder, Query]:
+    """Encode one lemma (or one obligation of an invariant: part = init | step | rules)."""
+    generic = lemma.for_var is not None
+    symbols = {p.name: z3.Real(f"param.{p.name}") for p in program.params}
+    if params is not None:
+        symbols = {n: params.get(n, s) for n, s in symbols.items()}
+    enc = LemmaEncoder(program, symbols, 1 if generic else BOUNDED_OBJECTS, generic)
+    env = {"o1": 0} if generic else {}
+    facts: list = [enc.encode(p.constraint) for p in program.params if p.constraint is not None]
+    described = ["parameter constraints of the rule file"]
+    # ---- the one-step model
+    dt = enc.encode(ir.Param(ir.FloatT(None), "dt"))
+    ego_v_next, ego_s = step.z3_step(enc.ego["v"], enc.ego["a"], dt, enc.fresh, facts)
+    facts += [enc.ego["next:v"] == ego_v_next, enc.ego["v"] >= 0]
+    for f in program.ego:
+        if not f.name.startswith(ir.NEXT) and f.name not in ("v", "a"):
+            facts.append(enc.ego[ir.NEXT + f.name] == enc.ego[f.name])
+    for obj in enc.objects:
+        v_next, s = step.z3_step(obj["v"], obj["acc"], dt, enc.fresh, facts)
+        facts += [obj["next:v"] == v_next, obj["next:d"] == obj["d"] + s - ego_s, obj["next:valid"] == obj["valid"]]
+        for f in program.objects:
+            if not f.name.startswith(ir.NEXT) and f.name not in (*STEP_FIELDS, "acc"):
+                facts.append(obj[ir.NEXT + f.name] == obj[f.name])
+    described.append(f"one step of the `{step.name}` model; ego.v >= 0; the objects and their lane stay the same")
+    # ---- ground-truth perception: the command is the controller's
+    ctrl = ir.DefRef(ir.FloatT(None), f"ctrl:{lemma.controller}")
+    facts.append(enc.ego["a"] == enc.encode(ctrl))
+    facts.append(enc.ego["next:a"] == enc.encode(ir.to_next(ctrl)))
+    described.append(f"ego.a = {lemma.controller}(x_t), next(ego.a) = {lemma.controller}(x_t+dt) "
+                     "(ground-truth perception)")
+    if generic:
+        facts.append(z3.And(enc.objects[0]["valid"], *(enc.encode(c, env) for c in lemma.member)))
+        described.append(f"`{lemma.for_var}` is any member of {lemma.for_set} (holds for any number of objects)")
+    else:
+        described.append(f"up to {BOUNDED_OBJECTS} objects")
+    # ---- cited lemmas
+    for name in lemma.cites:
+        cited = lemmas[name]
+        premise = [enc.encode(a, env) for _, a in cited.assumptions]
+        conclusion = enc.encode(decompose(cited.show, cited, program), env)
+        facts.append(z3.Implies(z3.And(*premise), conclusion))
+        described.append(f"cites `{name}`")
+    # ---- the statement
+    if lemma.kind == "invariant":
+        inv = lemma.show
+        if part == "init":
+            facts.append(enc.encode(lemma.init, env))
+            goal = enc.encode(decompose(inv, lemma, program), env)
+        elif part == "step":
+            facts.append(enc.encode(inv, env))
+            goal = enc.encode(decompose(ir.to_next(inv), lemma, program), env)
+        else:  # rules: inv => every rule is 0
+            facts.append(enc.encode(inv, env))
+            zero = ir.Const(ir.FloatT(None), 0.0)
+            goals = [decompose(ir.Binary(ir.BoolT(), "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero),
+                               lemma, program) for r in program.rules]
+            goal = z3.And(*[enc.encode(g, env) for g in goals])
+    else:
+        goal = enc.encode(decompose(lemma.show, lemma, program), env)
+    for label, a in lemma.assumptions:
+        facts.append(enc.encode(a, env))
+        described.append(f"assume {label}")
+    cases = [(f"x_t: {a}; x_t+dt: {b}", z3.And(ca, cb)) for (a, ca), (b, cb) in itertools.product(
+        _branch_cases(program.def_body(ctrl.name), lambda c: enc.encode(c, {})),
+        _branch_cases(program.def_body(ir.NEXT + ctrl.name), lambda c: enc.encode(c, {})))]
+    return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described)
+
+
+def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], step: StepModel,
+          timeout_s: float, params: Mapping[str, object] | None = None) -> EngineResult:
+    parts = ("init", "step", "rules") if lemma.kind == "invariant" else ("step",)
+    queries = 0
+    described: list[str] = []
+    unknown: list[str] = []
+    for part in parts:
+        enc, q = build(program, lemma, lemmas, step, params, part)
+        described = q.assumptions
+        for label, case in q.cases:
+            s = z3.Solver()
+            s.add(*q.solver_facts, case, z3.Not(q.goal))
+            started = time.perf_counter()
+            answer: Answer = solve(s, timeout_s)
+            queries += 1
+            if answer.status == "sat":
+                where = label if lemma.kind == "lemma" else f"{part}: {label}"
+                return EngineResult("counterexample", model=answer.model, case=where, queries=queries,
+                                    assumptions=described)
+            if answer.status == "unknown":
+                unknown.append(f"{part}/{label}: {answer.reason or 'z3 gave up'} "
+                               f"({time.perf_counter() - started:.2f} s)")
+    if unknown:
+        return EngineResult("unknown", reason="; ".join(unknown), queries=queries, assumptions=described)
+    return EngineResult("proved", queries=queries, assumptions=described)

@@ -1,0 +1,107 @@
+"""Falsification: multi-step trajectories with adversarial objects, driven by the compiled controller.
+
+hypothesis draws an initial state (ego speed, objects in the ego's path) and, for every step, each
+object's acceleration anywhere in [-a_brake_i, a_obj_max]; the controller sees ground truth. At every
+step where a lemma's assumptions hold, its conclusion must hold; hypothesis shrinks a failure to a
+minimal trajectory. z3 counterexamples are replayed first, as explicit examples.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from rulebook import ir
+from rulebook.api import Rulebook
+from rulebook.check.models import StepModel
+from rulebook.check.replay import statement_holds, step_world
+
+A_OBJ_MAX = 2.0  # m/s^2, the largest acceleration an adversarial object uses
+
+
+@dataclass(frozen=True)
+class Falsification:
+    trajectories: int
+    steps: int
+    steps_checked: int  # steps at which the assumptions held
+    failure: dict | None  # the shrunk failing trajectory
+
+
+def _trajectory(draw, book: Rulebook, steps: int):
+    p = book.params
+    v_lim = p.get("v_lim", 15.0)
+    m = draw(st.integers(1, 3))
+    ego_v = draw(st.floats(0, v_lim, allow_nan=False))
+    objects = []
+    for _ in range(m):
+        vehicle = draw(st.booleans())
+        a_brake_i = draw(st.floats(p.get("a_brake", 3.0), 2.5 * p.get("a_brake", 3.0)))
+        objects.append({
+            "d": draw(st.floats(0, 80)), "v": draw(st.floats(0, v_lim)) if vehicle else 0.0,
+            "a_brake": a_brake_i, "vehicle": vehicle, "in_path": True,
+        })
+    accs = draw(st.lists(st.lists(st.floats(-1.0, 1.0), min_size=m, max_size=m), min_size=steps, max_size=steps))
+    return ego_v, objects, accs
+
+
+def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, step: StepModel, ego_v: float,
+                   objects: list[dict], accs: list[list[float]]) -> tuple[int, dict | None]:
+    """(steps where the assumptions held, the first failing step or None)."""
+    x = {"ego.v": np.array([ego_v]), "ego.a": np.zeros(1)}
+    for key in ("d", "v", "a_brake"):
+        x[f"obj.{key}"] = np.array([[o[key] for o in objects]], dtype=float)
+    for key in ("vehicle", "in_path"):
+        x[f"obj.{key}"] = np.array([[o[key] for o in objects]], dtype=bool)
+    x["obj.valid"] = np.ones((1, len(objects)), dtype=bool)
+    x = {k: v for k, v in x.items() if k in _schema_keys(book.program)}
+    x["ego.a"] = book.control(x)
+    checked = 0
+    for t, u in enumerate(accs):
+        a_brake = x["obj.a_brake"] if "obj.a_brake" in x else np.full((1, len(objects)), 3.0)
+        # u in [-1, 1] -> acceleration in [-a_brake_i, A_OBJ_MAX]; pedestrians stay where they are
+        acc = np.where(np.asarray(u)[None] < 0, np.asarray(u)[None] * a_brake, np.asarray(u)[None] * A_OBJ_MAX)
+        if "obj.vehicle" in x:
+            acc = np.where(x["obj.vehicle"], acc, 0.0)
+        nxt = step_world(book, x, acc, step)
+        held, fine = statement_holds(step_prog, lemma, book.params, x, nxt, acc)
+        checked += int(held[0])
+        if held[0] and not fine[0]:
+            return checked, {"step": t, "x_t": _plain(x), "x_t+dt": _plain(nxt), "acc": acc[0].tolist()}
+        x = nxt
+    return checked, None
+
+
+def _schema_keys(program: ir.Program) -> set[str]:
+    return {f"ego.{f.name}" for f in program.ego} | {f"obj.{f.name}" for f in program.objects} | {"obj.valid"}
+
+
+def _plain(world: Mapping[str, np.ndarray]) -> dict:
+    return {k: v[0].tolist() for k, v in world.items()}
+
+
+def falsify(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, step: StepModel, n: int,
+            steps: int = 30) -> Falsification:
+    """N trajectories of `steps` steps (derandomized: the same file gives the same trajectories)."""
+    stats = {"checked": 0}
+    failures: list[dict] = []
+
+    @settings(max_examples=n, deadline=None, database=None, derandomize=True,
+              suppress_health_check=list(HealthCheck), phases=[Phase.explicit, Phase.generate, Phase.shrink])
+    @given(st.data())
+    def trajectory(data):
+        ego_v, objects, accs = _trajectory(data.draw, book, steps)
+        checked, failure = run_trajectory(book, step_prog, lemma, step, ego_v, objects, accs)
+        stats["checked"] += checked
+        if failure is not None:
+            failures.append(failure)
+            raise AssertionError("lemma violated")
+
+    try:
+        trajectory()
+    except AssertionError:
+        return Falsification(n, steps, stats["checked"], failures[-1])
+    return Falsification(n, steps, stats["checked"], None)

@@ -1,0 +1,117 @@
+"""Numeric replay of a z3 counterexample through the compiled numpy controller and scorer.
+
+The z3 model gives x_t (and the objects' accelerations); the replay recomputes the command with the
+compiled controller, takes the step with the numpy version of the same model, recomputes the next
+command, scores both states and evaluates the lemma's assumptions and conclusion numerically.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from rulebook import ir
+from rulebook.api import Rulebook
+from rulebook.backends import numpy_backend
+from rulebook.check.engine import decompose
+from rulebook.check.models import StepModel
+
+TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class Replay:
+    confirmed: bool
+    rules_before: dict[str, float]
+    rules_after: dict[str, float]
+    command: float
+    next_command: float
+    note: str
+
+
+def _objects_in(values: Mapping[str, float]) -> int:
+    n = 0
+    while f"obj.valid[{n}]" in values or f"obj.d[{n}]" in values:
+        n += 1
+    return max(n, 1)
+
+
+def world_pair(program: ir.Program, values: Mapping[str, float], step: StepModel,
+               params: Mapping[str, float]) -> tuple[dict, dict, np.ndarray]:
+    """x_t and x_t+dt as worlds (ego.a still unset), and the objects' accelerations."""
+    m = _objects_in(values)
+
+    def get(name: str, default: float = 0.0) -> float:
+        return float(values.get(name, default))
+
+    x = {f"ego.{f.name}": np.array([get(f"ego.{f.name}")], dtype=bool if isinstance(f.ty, ir.BoolT) else float)
+         for f in program.ego}
+    for f in program.objects:
+        dtype = bool if isinstance(f.ty, ir.BoolT) else float
+        x[f"obj.{f.name}"] = np.array([[get(f"obj.{f.name}[{j}]") for j in range(m)]], dtype=dtype)
+    x["obj.valid"] = np.array([[bool(get(f"obj.valid[{j}]", 1.0)) for j in range(m)]])
+    acc = np.array([[get(f"obj.acc[{j}]") for j in range(m)]])
+    return x, _step_world(x, acc, step, params["dt"]), acc
+
+
+def _step_world(x: dict, acc: np.ndarray, step: StepModel, dt: float) -> dict:
+    nxt = {k: v.copy() for k, v in x.items()}
+    v_next, s_ego = step.np_step(x["ego.v"], x["ego.a"], dt)
+    nxt["ego.v"] = v_next
+    ov, so = step.np_step(x["obj.v"], acc, dt)
+    nxt["obj.v"] = ov
+    nxt["obj.d"] = x["obj.d"] + so - s_ego[:, None]
+    return nxt
+
+
+def step_world(book: Rulebook, x: dict, acc: np.ndarray, step: StepModel) -> dict:
+    """x_t (with ego.a the command) -> x_t+dt with its own command (ground-truth perception)."""
+    nxt = _step_world(x, acc, step, book.params["dt"])
+    nxt["ego.a"] = book.control(nxt)
+    return nxt
+
+
+def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[str, float], x: dict, nxt: dict,
+                    acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per state: do the assumptions hold, and does the conclusion (for every member) hold?"""
+    world = dict(x)
+    world.update({f"ego.next:{k[4:]}": v for k, v in nxt.items() if k.startswith("ego.")})
+    world.update({f"obj.next:{k[4:]}": v for k, v in nxt.items() if k.startswith("obj.") and k != "obj.valid"})
+    world["obj.next:valid"] = nxt["obj.valid"]
+    world["obj.acc"] = acc
+    for f in step_prog.ego:  # controller commands as definitions: fill `ego.a` for both states
+        world.setdefault(f"ego.{f.name}", np.zeros(len(x["ego.v"])))
+    ev = numpy_backend.compile_program(step_prog, params)
+    t = ir.BoolT()
+    premise = ir.Const(t, True)
+    for _, a in lemma.assumptions:
+        premise = ir.Binary(t, "and", premise, a)
+    show = decompose(lemma.show, lemma, step_prog)
+    if lemma.for_var is not None:
+        premise_all = ir.Aggregate(t, "all", "o1", lemma.for_set, lemma.member, premise)
+        implication = ir.Binary(t, "or", ir.Unary(t, "not", premise), show)
+        ok = ir.Aggregate(t, "all", "o1", lemma.for_set, lemma.member, implication)
+        any_premise = ir.Aggregate(t, "any", "o1", lemma.for_set, lemma.member, premise)
+        held, fine, _ = (v.astype(bool) for v in numpy_backend.evaluate(ev, [any_premise, ok, premise_all],
+                                                                          world).T)
+        return held, fine
+    held, fine = (v.astype(bool) for v in numpy_backend.evaluate(ev, [premise, show], world).T)
+    return held, ~held | fine
+
+
+def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values: Mapping[str, float],
+           step: StepModel, params: Mapping[str, float]) -> Replay:
+    params = {**params, **{k[6:]: v for k, v in values.items() if k.startswith("param.")}}
+    book = Rulebook(program, params)
+    x, _, acc = world_pair(program, values, step, params)
+    x["ego.a"] = book.control(x)
+    nxt = step_world(book, x, acc, step)
+    before = dict(zip(book.rule_names, book.score(x)[0].tolist()))
+    after = dict(zip(book.rule_names, book.score(nxt)[0].tolist()))
+    held, fine = statement_holds(step_prog, lemma, params, x, nxt, acc)
+    confirmed = bool(held[0] and not fine[0])
+    note = "the replay violates the conclusion" if confirmed else (
+        "the replay does not meet the assumptions" if not held[0] else "the replay satisfies the conclusion")
+    return Replay(confirmed, before, after, float(x["ego.a"][0]), float(nxt["ego.a"][0]), note)
