@@ -11,6 +11,9 @@ import argparse
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add every safeperc subcommand (sim, pretrain, detect, train, eval) to `subparsers`."""
+    from safeperc.detector.cli import register as register_detector
+
+    register_detector(subparsers)
     from safeperc.world.cli import register as register_world
 
     register_world(subparsers)

@@ -1,0 +1,136 @@
+"""Detector evaluation: COCO AP and AP50 (pycocotools), recall, and recall of the nearest in-path object.
+
+Data flow: a `DetectorPolicy` and a `FrameSet` rendered at one fog density -> greedy decoding in
+batches -> `FogMetrics`; `evaluate_fogs` renders (or loads from the cache) one held-out set per fog
+level of the evaluation map. AP and AP50 are pycocotools' COCOeval on every decoded box ranked by
+its class-token score. The two recalls count a ground-truth object as found when a box with score
+>= `score_threshold` (the boxes a controller would act on) overlaps it with IoU >= 0.5, one box per
+object, any class: they measure whether the controller sees the object at all; AP checks classes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from pycocotools.coco import COCO
+from pycocotools.cocoeval import COCOeval
+
+from safeperc.detector.dataset import FrameSet
+from safeperc.detector.policy import Detections, DetectorPolicy
+
+MATCH_IOU = 0.5
+
+
+@dataclass(frozen=True)
+class FogMetrics:
+    AP: float
+    """COCO AP averaged over IoU 0.50:0.95."""
+    AP50: float
+    """COCO AP at IoU 0.5."""
+    recall: float
+    """Fraction of ground-truth objects found (module docstring)."""
+    nearest_in_path_recall: float
+    """Fraction of frames with an in-path object whose nearest in-path object is found (nan if none)."""
+    images: int
+    objects: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _xywh(boxes: np.ndarray) -> np.ndarray:
+    """`[x_min, x_max, y_min, y_max]` -> COCO's `[x, y, width, height]`."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    return np.stack([boxes[:, 0], boxes[:, 2], boxes[:, 1] - boxes[:, 0], boxes[:, 3] - boxes[:, 2]], axis=1)
+
+
+def coco_ap(frames: FrameSet, detections: list[Detections], n_classes: int) -> tuple[float, float]:
+    """(AP, AP50) from pycocotools; 0 when nothing was detected."""
+    images, annotations, results = [], [], []
+    for i, det in enumerate(detections):
+        images.append({"id": i, "width": frames.images.shape[2], "height": frames.images.shape[1]})
+        boxes, classes = frames.frame_boxes(i)
+        for box, cls in zip(_xywh(boxes), classes):
+            annotations.append({"id": len(annotations) + 1, "image_id": i, "category_id": int(cls),
+                                "bbox": box.tolist(), "area": float(box[2] * box[3]), "iscrowd": 0})
+        for box, cls, score in zip(_xywh(det.boxes), det.classes, det.scores):
+            results.append({"image_id": i, "category_id": int(cls), "bbox": box.tolist(),
+                            "score": float(score)})
+    if not annotations:
+        raise ValueError("the evaluation frames hold no objects: AP is undefined")
+    if not results:
+        return 0.0, 0.0
+    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints its progress
+        truth = COCO()
+        truth.dataset = {"images": images, "annotations": annotations,
+                         "categories": [{"id": c} for c in range(n_classes)]}
+        truth.createIndex()
+        evaluator = COCOeval(truth, truth.loadRes(results), iouType="bbox")
+        evaluator.evaluate()
+        evaluator.accumulate()
+        evaluator.summarize()
+    return float(evaluator.stats[0]), float(evaluator.stats[1])
+
+
+def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """IoU of (P, 4) against (Q, 4) boxes `[x_min, x_max, y_min, y_max]` -> (P, Q)."""
+    a, b = np.asarray(a, np.float64)[:, None], np.asarray(b, np.float64)[None]
+    w = np.clip(np.minimum(a[..., 1], b[..., 1]) - np.maximum(a[..., 0], b[..., 0]), 0, None)
+    h = np.clip(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 2], b[..., 2]), 0, None)
+    inter = w * h
+    area = lambda x: (x[..., 1] - x[..., 0]) * (x[..., 3] - x[..., 2])  # noqa: E731
+    union = area(a) + area(b) - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+
+
+def matched_truth(truth: np.ndarray, boxes: np.ndarray, iou_threshold: float = MATCH_IOU) -> np.ndarray:
+    """(K,) bool: which ground-truth boxes get a box of their own, matching greedily by IoU."""
+    found = np.zeros(len(truth), dtype=bool)
+    if len(truth) == 0 or len(boxes) == 0:
+        return found
+    iou = iou_matrix(truth, boxes)
+    used = np.zeros(len(boxes), dtype=bool)
+    for flat in np.argsort(-iou, axis=None):
+        t, d = np.unravel_index(flat, iou.shape)
+        if iou[t, d] < iou_threshold:
+            break
+        if not found[t] and not used[d]:
+            found[t], used[d] = True, True
+    return found
+
+
+def evaluate(policy: DetectorPolicy, frames: FrameSet, batch_size: int = 32,
+             score_threshold: float = 0.5) -> FogMetrics:
+    """Greedy detections on `frames` -> AP, AP50, recall and nearest in-path recall."""
+    detections: list[Detections] = []
+    with torch.no_grad():
+        for start in range(0, len(frames), batch_size):
+            detections.extend(policy.detect(frames.images[start:start + batch_size]))
+    ap, ap50 = coco_ap(frames, detections, policy.tokenizer.n_classes)
+    found_total, objects, nearest_found, nearest_frames = 0, 0, 0, 0
+    for i, det in enumerate(detections):
+        truth, _ = frames.frame_boxes(i)
+        found = matched_truth(truth, det.boxes[det.scores >= score_threshold])
+        found_total, objects = found_total + int(found.sum()), objects + len(truth)
+        in_path = np.flatnonzero(frames.in_path[i, :len(truth)])
+        if len(in_path):
+            nearest = in_path[np.argmin(frames.distance[i, in_path])]
+            nearest_found, nearest_frames = nearest_found + int(found[nearest]), nearest_frames + 1
+    nearest_recall = nearest_found / nearest_frames if nearest_frames else float("nan")
+    return FogMetrics(AP=ap, AP50=ap50, recall=found_total / max(1, objects),
+                      nearest_in_path_recall=nearest_recall, images=len(frames), objects=objects)
+
+
+def evaluate_fogs(policy: DetectorPolicy, map_name: str, fogs: list[float], n_images: int, seed: int,
+                  progress: bool = True) -> dict[float, FogMetrics]:
+    """One held-out frame set per fog level (same scenes, fog added) -> metrics per fog level."""
+    from safeperc.detector.dataset import render_frames
+
+    resolution = policy.tokenizer.image_size
+    return {fog: evaluate(policy, render_frames(map_name, n_images, seed, fog=fog, resolution=resolution,
+                                                progress=progress))
+            for fog in fogs}

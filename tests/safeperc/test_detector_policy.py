@@ -1,0 +1,90 @@
+"""Policy: constrained decoding is always well formed; sample and log_prob agree to 1e-5."""
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
+from safeperc.detector.policy import DecodingRules, DetectorPolicy
+from safeperc.detector.tokenizer import Tokenizer
+
+TOK = Tokenizer(("car", "van", "pedestrian"), image_size=32, n_bins=32)
+
+
+def make_policy(seed: int, max_objects: int = 4, bias_scale: float = 0.0, allow_noise: bool = False):
+    """A random tiny detector; a large random output bias makes it push for arbitrary tokens."""
+    torch.manual_seed(seed)
+    rules = DecodingRules(TOK, max_objects, allow_noise)
+    model = Pix2SeqDetector(DetectorConfig(vocab_size=TOK.vocab_size, max_len=rules.length, image_size=32,
+                                           d_model=32, n_heads=2))
+    with torch.no_grad():
+        model.head.bias.normal_(0.0, bias_scale)
+    return DetectorPolicy(model.eval(), rules)
+
+
+def images(seed: int, n: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, size=(n, 32, 32, 3), dtype=np.uint8)
+
+
+def assert_well_formed(tokens: np.ndarray, max_objects: int, allow_noise: bool) -> None:
+    stops = np.flatnonzero(tokens == TOK.eos)
+    assert len(stops) == 1, f"exactly one EOS expected: {tokens}"
+    end = stops[0]
+    assert end % 5 == 0 and end <= 5 * max_objects, f"EOS inside an object: {tokens}"
+    assert np.all(tokens[end + 1:] == TOK.pad)
+    objects = tokens[:end].reshape(-1, 5)
+    assert np.all(objects[:, :4] < TOK.n_bins)
+    assert np.all(objects[:, 1] >= objects[:, 0]) and np.all(objects[:, 3] >= objects[:, 2])
+    top = TOK.noise if allow_noise else TOK.noise - 1
+    assert np.all((objects[:, 4] >= TOK.class_offset) & (objects[:, 4] <= top))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5, 1.0, 2.0]), st.sampled_from([0.0, 8.0]),
+       st.booleans())
+def test_sampling_never_emits_an_ill_formed_sequence(seed, temperature, bias_scale, allow_noise):
+    """Whatever the network prefers, every sampled sequence follows the grammar of objects."""
+    policy = make_policy(seed % 7, bias_scale=bias_scale, allow_noise=allow_noise)
+    out = policy.sample(images(seed, 3), temperature, torch.Generator().manual_seed(seed))
+    for row, mask in zip(out.tokens.numpy(), out.mask.numpy()):
+        assert_well_formed(row, 4, allow_noise)
+        assert mask.sum() == np.flatnonzero(row == TOK.eos)[0] + 1
+    assert np.all(out.log_probs.numpy() <= 1e-6)
+    assert np.all((out.scores.numpy() >= 0) & (out.scores.numpy() <= 1))
+
+
+@pytest.mark.parametrize("temperature", [1.0, 0.7, 0.0])
+def test_log_prob_recomputes_the_sampled_log_probs(temperature):
+    policy = make_policy(1, bias_scale=1.0)
+    batch = images(3, 5)
+    out = policy.sample(batch, temperature, torch.Generator().manual_seed(0))
+    again = policy.log_prob(batch, out.tokens, temperature if temperature > 0 else 1.0)
+    assert again.requires_grad
+    assert torch.allclose(again, out.log_probs, atol=1e-5)
+    assert torch.all(again[~out.mask] == 0)
+
+
+def test_log_prob_refuses_tokens_the_rules_forbid():
+    policy = make_policy(2)
+    tokens = torch.full((1, policy.rules.length), TOK.pad)
+    tokens[0, 0] = TOK.class_offset  # a class where x_min belongs
+    with pytest.raises(ValueError, match="do not allow"):
+        policy.log_prob(images(0, 1), tokens)
+
+
+def test_batched_greedy_equals_one_image_at_a_time():
+    policy = make_policy(4, bias_scale=1.0)
+    batch = images(5, 4)
+    together = policy.greedy(batch).tokens
+    alone = torch.cat([policy.greedy(batch[i:i + 1]).tokens for i in range(4)])
+    assert torch.equal(together, alone)
+
+
+def test_detections_carry_class_token_scores():
+    policy = make_policy(6, bias_scale=1.0)
+    out = policy.sample(images(7, 2), 1.0, torch.Generator().manual_seed(1))
+    for i, det in enumerate(policy.detections(out)):
+        assert np.allclose(det.scores, out.scores[i, det.token_start + 4].numpy())
+        assert det.boxes.shape == (len(det.classes), 4)
