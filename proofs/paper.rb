@@ -1,25 +1,79 @@
 # The paper's Lemmas 1-3 and its corollary (section IV-D), stated over the rules and the controller of
-# rules/paper.rb, then the repaired statements. `rulebook check proofs/paper.rb` decides each lemma
-# under each one-step model; docs/paper.md explains every difference from the paper's text.
+# rules/paper.rb, with the repaired statements beside the ones the checker refutes.
+# `rulebook check proofs/paper.rb` decides each lemma under each one-step model (docs/check.md);
+# docs/paper.md sets every statement beside the paper's wording.
 include "../rules/paper.rb"
 
-# Lemma 1, as the text states it: (1) r1 = r2 = 0 at t, (2) O is the same at t and t + dt (every
-# one-step model keeps the objects and their lanes), (3) a_brake,i is o's maximum braking; plus what
-# section IV-C assumes: a_brake,i >= a_brake, v_i >= 0, and eps >= 0 (a parameter constraint).
-lemma lemma1 "Lemma 1: r1 and r2 stay at 0 over one step (the paper's wording)" expect counterexample {
+# ---------------------------------------------------------------- Lemma 1
+# As the text states it: (1) r1 = r2 = 0 at t; (2) O is the same at t and t + dt (every one-step model
+# keeps the objects and their lanes); (3) a_brake,i is each object's maximum braking; and what section
+# IV-C assumes of every object: a_brake,i >= a_brake and v_i >= 0.
+lemma lemma1 "Lemma 1: applying CTRL keeps r1 = r2 = 0 over one step (the paper's wording)"
+    expect counterexample "semi-implicit" "euler" {
   for o in O
   assume h1_rules_zero: collision == 0 and clearance == 0
-  assume h3_max_braking: o.acc >= -o.a_brake
-  assume text_a_brake_i: o.a_brake >= a_brake
-  assume text_v_i: o.v >= 0
+  assume h3_max_braking: all(p.acc >= -p.a_brake for p in O)
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
+  assume text_v_i: all(p.v >= 0 for p in O)
   show next(collision) == 0 and next(clearance) == 0
 }
 
-# Repaired for a standing pedestrian with eps = 0: what the exact and semi-implicit models prove.
-lemma lemma1_pedestrian "Lemma 1 for a static pedestrian, eps = 0" expect counterexample "euler" {
+# What is proved of a standing pedestrian (the exact and semi-implicit models; explicit Euler moves a
+# braking ego by v*dt, further than it really travels).
+lemma lemma1_pedestrian "Lemma 1 for a standing pedestrian" expect counterexample "euler" {
   for o in O
   assume h1_rules_zero: collision == 0 and clearance == 0
   assume static_pedestrian: not o.vehicle and o.v == 0 and o.acc == 0
-  assume eps_zero: eps == 0
   show next(collision) == 0 and next(clearance) == 0
+}
+
+# ---------------------------------------------------------------- Lemmas 2 and 3 (about x_t)
+lemma lemma2 "Lemma 2: with v_e <= v_lim and tau >= dt, CTRL does not brake unnecessarily (r3 = 0)" {
+  for o in O
+  assume h1_rules_zero: collision == 0 and clearance == 0
+  assume h4_speed_limit: ego.v <= v_lim
+  assume h5_time_buffer: tau >= dt
+  show unnecessary_brake == 0
+}
+
+lemma lemma3 "Lemma 3: under the assumptions of Lemmas 1 and 2, CTRL makes progress (r4 = 0)" {
+  for o in O
+  assume h1_rules_zero: collision == 0 and clearance == 0
+  assume h4_speed_limit: ego.v <= v_lim
+  assume h5_time_buffer: tau >= dt
+  show progress == 0
+}
+
+# ---------------------------------------------------------------- the corollary
+# Lemmas 2 and 3 need v_e <= v_lim at every t, but nothing in CTRL keeps it: with an object in O far
+# ahead, its third branch accelerates by a_max regardless of the limit. The induction fails there.
+lemma speed_limit_kept "CTRL keeps v_e <= v_lim over one step (needed by the corollary)"
+    expect counterexample {
+  assume ego.v <= v_lim
+  show next(ego.v) <= v_lim
+}
+
+invariant corollary "Corollary: zero violation of r1..r4 along the whole realization" expect counterexample {
+  for o in O
+  init collision == 0 and clearance == 0 and unnecessary_brake == 0 and progress == 0 and ego.v <= v_lim
+  assume h3_max_braking: all(p.acc >= -p.a_brake for p in O)
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
+  assume text_v_i: all(p.v >= 0 for p in O)
+  assume h5_time_buffer: tau >= dt
+  show collision == 0 and clearance == 0 and ego.v <= v_lim
+}
+
+# ---------------------------------------------------------------- the repair
+# The limit inside CTRL's third branch (what rules/paper.rb's controller lacks):
+controller ctrl_limited "CTRL with the speed limit in its third branch" =
+  clip(
+    if empty(O) then min(a_max, (v_lim - ego.v) / dt)
+    elif ego.v > v_lim then -a_min
+    else min(a_max, (v_max - a_brake * dt - ego.v) / dt, (v_lim - ego.v) / dt),
+    -a_min, a_max)
+
+lemma speed_limit_kept_repaired "the repaired controller keeps v_e <= v_lim" {
+  using ctrl_limited
+  assume ego.v <= v_lim
+  show next(ego.v) <= v_lim
 }

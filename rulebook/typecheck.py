@@ -506,9 +506,9 @@ class _Checker:
                         f"a lemma can cite only earlier lemmas; `{name}` is not one"
                         f"{did_you_mean(name, [x.name for x in out])}", span)
             using = d.using
-            if using is None:
-                if len(controllers) != 1:
-                    raise RuleNameError(f"{d.kind} `{d.name}`: name the controller with `using NAME`", d.span)
+            if using is None:  # the first controller declared (the rule file's, when a proof file adds more)
+                if not controllers:
+                    raise RuleNameError(f"{d.kind} `{d.name}` needs a controller; none is declared", d.span)
                 using = controllers[0].name
             elif using not in self.controllers:
                 raise RuleNameError(f"unknown controller `{using}`{did_you_mean(using, self.controllers)}", d.span)

@@ -38,11 +38,16 @@ class Z3Encoder:
         self._fresh = 0
         self._defs: dict[str, z3.ExprRef] = {}
         self.ego = {f.name: self._const(f"ego.{f.name}", f.ty) for f in program.ego}
-        self.objects = [
-            {**{f.name: self._const(f"obj.{f.name}[{j}]", f.ty) for f in program.objects},
-             "valid": z3.Bool(f"{prefix}obj.valid[{j}]")}
-            for j in range(n_objects)
-        ]
+        self.objects: list[dict[str, z3.ExprRef]] = []
+        for _ in range(n_objects):
+            self.add_object()
+
+    def add_object(self) -> int:
+        """A new symbolic object (fields named obj.FIELD[j]); returns its index j."""
+        j = len(self.objects)
+        self.objects.append({**{f.name: self._const(f"obj.{f.name}[{j}]", f.ty) for f in self.program.objects},
+                             "valid": z3.Bool(f"{self.prefix}obj.valid[{j}]")})
+        return j
 
     def _const(self, name: str, ty: ir.Type) -> z3.ExprRef:
         name = self.prefix + name

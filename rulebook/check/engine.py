@@ -51,40 +51,78 @@ class EngineResult:
 
 
 class LemmaEncoder(Z3Encoder):
-    """Z3Encoder over the step program; in generic mode aggregates are abstracted around object 0."""
+    """Z3Encoder over the step program; in generic mode aggregates are abstracted around symbolic members.
+
+    Generic mode: object 0 is the lemma's generic member. A `min`/`max` over a non-empty set equals its
+    body at a *witness*, a fresh symbolic object that is a member (any real world has one: the argmin),
+    and is <= (>=) its body at every symbolic member. `all`/`any` hold of every symbolic member. A sum
+    is object 0's term plus the others' (>= 0 when every term is). These facts hold in every world with
+    any number of objects, so a proof from them does too.
+    """
 
     def __init__(self, program: ir.Program, params: Mapping, n_objects: int, generic: bool):
         super().__init__(program, params, n_objects)
         self.generic = generic
+        self._quantified: list[tuple[ir.Aggregate, dict, z3.ExprRef]] = []  # facts for every member
+        self._done: set[tuple[int, int]] = set()
+        self._nonnegative_sums: set[int] = set()
+
+    def member(self, node: ir.Aggregate, env, j: int) -> z3.BoolRef:
+        inner = {**env, node.var: j}
+        return z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
 
     def _aggregate(self, node: ir.Aggregate, env):
         if not self.generic:
             return super()._aggregate(node, env)
-        inner = {**env, node.var: 0}
-        member = z3.And(self.objects[0]["valid"], *(self.encode(c, inner) for c in node.conds))
-        body = self.encode(node.body, inner)
         self._fresh += 1
         if node.op in ("all", "any"):
             value = z3.Bool(f"{node.op}!{self._fresh}")
-            if node.op == "all":
-                self.side.append(z3.Implies(z3.And(value, member), body))
-            else:
-                self.side.append(z3.Implies(z3.And(member, body), value))
-            return value
-        value = z3.Real(f"{node.op}!{self._fresh}")
-        if node.op == "min":
-            self.side.append(z3.Implies(member, value <= body))
-        elif node.op == "max":
-            self.side.append(z3.Implies(member, value >= body))
-        elif node.op == "count":
-            self.side.append(value >= z3.If(z3.And(member, body), 1, 0))
-        else:  # sum: this member's term plus the others'; the others are >= 0 when every term is
+        else:
+            value = z3.Real(f"{node.op}!{self._fresh}")
+        if node.op in ("min", "max"):
+            w = self.add_object()
+            nonempty = z3.Bool(f"nonempty!{self._fresh}")
+            self.side.append(nonempty == self.member(node, env, w))  # w is a member iff the set is not empty
+            self.side.append(z3.Implies(nonempty, value == self.encode(node.body, {**env, node.var: w})))
+            self.side.append(z3.Implies(self.member(node, env, 0), nonempty))
+        if node.op == "sum":
             rest = z3.Real(f"rest!{self._fresh}")
-            self.side.append(z3.Implies(member, value == body + rest))
-            self.side.append(z3.Implies(z3.Not(member), value == rest))
+            member = self.member(node, env, 0)
+            body = self.encode(node.body, {**env, node.var: 0})
+            self.side.append(value == z3.If(member, body, 0) + rest)
             if _terms_nonnegative(self.program, node):
                 self.side.append(rest >= 0)
+                self._nonnegative_sums.add(id(node))
+        elif node.op == "count":
+            self.side.append(value >= 0)
+        self._quantified.append((node, dict(env), value))
         return value
+
+    def close(self) -> None:
+        """Facts of every quantified aggregate at every symbolic member (witnesses included)."""
+        changed = True
+        while changed:
+            changed = False
+            for k, (node, env, value) in enumerate(list(self._quantified)):
+                for j in range(len(self.objects)):
+                    if (k, j) in self._done or (node.op == "sum" and id(node) not in self._nonnegative_sums):
+                        continue
+                    self._done.add((k, j))
+                    changed = True
+                    member = self.member(node, env, j)
+                    body = self.encode(node.body, {**env, node.var: j})
+                    if node.op == "all":
+                        self.side.append(z3.Implies(z3.And(value, member), body))
+                    elif node.op == "any":
+                        self.side.append(z3.Implies(z3.And(member, body), value))
+                    elif node.op == "min":
+                        self.side.append(z3.Implies(member, value <= body))
+                    elif node.op == "max":
+                        self.side.append(z3.Implies(member, value >= body))
+                    elif node.op == "count":
+                        self.side.append(z3.Implies(z3.And(member, body), value >= 1))
+                    elif node.op == "sum":  # terms >= 0: each member's term is at most the sum
+                        self.side.append(z3.Implies(member, value >= body))
 
 
 def _terms_nonnegative(program: ir.Program, node: ir.Aggregate) -> bool:
@@ -147,26 +185,27 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     env = {"o1": 0} if generic else {}
     facts: list = [enc.encode(p.constraint) for p in program.params if p.constraint is not None]
     described = ["parameter constraints of the rule file"]
-    # ---- the one-step model
+    # A statement about x_t alone needs no step: leaving the model out keeps z3's problem small.
+    stepping = lemma.kind == "invariant" or _speaks_of_next(lemma, lemmas, program)
     dt = enc.encode(ir.Param(ir.FloatT(None), "dt"))
-    ego_v_next, ego_s = step.z3_step(enc.ego["v"], enc.ego["a"], dt, enc.fresh, facts)
-    facts += [enc.ego["next:v"] == ego_v_next, enc.ego["v"] >= 0]
-    for f in program.ego:
-        if not f.name.startswith(ir.NEXT) and f.name not in ("v", "a"):
-            facts.append(enc.ego[ir.NEXT + f.name] == enc.ego[f.name])
-    for obj in enc.objects:
-        v_next, s = step.z3_step(obj["v"], obj["acc"], dt, enc.fresh, facts)
-        facts += [obj["next:v"] == v_next, obj["next:d"] == obj["d"] + s - ego_s, obj["next:valid"] == obj["valid"]]
-        for f in program.objects:
-            if not f.name.startswith(ir.NEXT) and f.name not in (*STEP_FIELDS, "acc"):
-                facts.append(obj[ir.NEXT + f.name] == obj[f.name])
-    described.append(f"one step of the `{step.name}` model; ego.v >= 0; the objects and their lane stay the same")
+    facts.append(enc.ego["v"] >= 0)
+    if stepping:
+        ego_v_next, ego_s = step.z3_step(enc.ego["v"], enc.ego["a"], dt, enc.fresh, facts)
+        facts.append(enc.ego["next:v"] == ego_v_next)
+        for f in program.ego:
+            if not f.name.startswith(ir.NEXT) and f.name not in ("v", "a"):
+                facts.append(enc.ego[ir.NEXT + f.name] == enc.ego[f.name])
+        described.append(f"one step of the `{step.name}` model; ego.v >= 0; the objects and their lanes stay "
+                         "the same")
+    else:
+        described.append("ego.v >= 0 (a statement about x_t: no step is taken)")
     # ---- ground-truth perception: the command is the controller's
     ctrl = ir.DefRef(ir.FloatT(None), f"ctrl:{lemma.controller}")
     facts.append(enc.ego["a"] == enc.encode(ctrl))
-    facts.append(enc.ego["next:a"] == enc.encode(ir.to_next(ctrl)))
-    described.append(f"ego.a = {lemma.controller}(x_t), next(ego.a) = {lemma.controller}(x_t+dt) "
-                     "(ground-truth perception)")
+    if stepping:
+        facts.append(enc.ego["next:a"] == enc.encode(ir.to_next(ctrl)))
+    described.append(f"ego.a = {lemma.controller}(x_t)" + (f", next(ego.a) = {lemma.controller}(x_t+dt)"
+                     if stepping else "") + " (ground-truth perception)")
     if generic:
         facts.append(z3.And(enc.objects[0]["valid"], *(enc.encode(c, env) for c in lemma.member)))
         described.append(f"`{lemma.for_var}` is any member of {lemma.for_set} (holds for any number of objects)")
@@ -199,10 +238,34 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     for label, a in lemma.assumptions:
         facts.append(enc.encode(a, env))
         described.append(f"assume {label}")
-    cases = [(f"x_t: {a}; x_t+dt: {b}", z3.And(ca, cb)) for (a, ca), (b, cb) in itertools.product(
-        _branch_cases(program.def_body(ctrl.name), lambda c: enc.encode(c, {})),
-        _branch_cases(program.def_body(ir.NEXT + ctrl.name), lambda c: enc.encode(c, {})))]
+    now = _branch_cases(program.def_body(ctrl.name), lambda c: enc.encode(c, {}))
+    later = _branch_cases(program.def_body(ir.NEXT + ctrl.name), lambda c: enc.encode(c, {})) if stepping else [
+        ("-", z3.BoolVal(True))]
+    stops = [("-", z3.BoolVal(True))]
+    if stepping:  # does the ego stop inside the step? (the models' own piecewise condition)
+        halt = z3.And(enc.ego["v"] >= 0, enc.ego["v"] + enc.ego["a"] * dt < 0)
+        stops = [("ego stops", halt), ("ego moves", z3.Not(halt))]
+    cases = [(f"x_t: {a}; x_t+dt: {b}; {c}" if stepping else f"x_t: {a}", z3.And(ca, cb, cc))
+             for (a, ca), (b, cb), (c, cc) in itertools.product(now, later, stops)]
+    enc.close()
+    for obj in enc.objects if stepping else ():  # every symbolic object, witnesses included, takes the step
+        v_next, s = step.z3_step(obj["v"], obj["acc"], dt, enc.fresh, facts)
+        facts += [obj["next:v"] == v_next, obj["next:d"] == obj["d"] + s - ego_s, obj["next:valid"] == obj["valid"]]
+        for f in program.objects:
+            if not f.name.startswith(ir.NEXT) and f.name not in (*STEP_FIELDS, "acc"):
+                facts.append(obj[ir.NEXT + f.name] == obj[f.name])
     return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described)
+
+
+def _speaks_of_next(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> bool:
+    nodes = [a for _, a in lemma.assumptions] + [lemma.show]
+    nodes += [x for name in lemma.cites for x in (lemmas[name].show, *(a for _, a in lemmas[name].assumptions))]
+    for node in nodes:
+        for n in ir.walk(node):
+            if isinstance(n, ir.EgoField | ir.ObjField | ir.DefRef) and (
+                    n.name.startswith(ir.NEXT) or getattr(n, "name", "") == "acc"):
+                return True
+    return False
 
 
 def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], step: StepModel,

@@ -58,7 +58,7 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
         x[f"obj.{key}"] = np.array([[o[key] for o in objects]], dtype=bool)
     x["obj.valid"] = np.ones((1, len(objects)), dtype=bool)
     x = {k: v for k, v in x.items() if k in _schema_keys(book.program)}
-    x["ego.a"] = book.control(x)
+    x["ego.a"] = book.control(x, lemma.controller)
     checked = 0
     for t, u in enumerate(accs):
         a_brake = x["obj.a_brake"] if "obj.a_brake" in x else np.full((1, len(objects)), 3.0)
@@ -66,7 +66,7 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
         acc = np.where(np.asarray(u)[None] < 0, np.asarray(u)[None] * a_brake, np.asarray(u)[None] * A_OBJ_MAX)
         if "obj.vehicle" in x:
             acc = np.where(x["obj.vehicle"], acc, 0.0)
-        nxt = step_world(book, x, acc, step)
+        nxt = step_world(book, x, acc, step, lemma.controller)
         held, fine = statement_holds(step_prog, lemma, book.params, x, nxt, acc)
         checked += int(held[0])
         if held[0] and not fine[0]:

@@ -66,10 +66,10 @@ def _step_world(x: dict, acc: np.ndarray, step: StepModel, dt: float) -> dict:
     return nxt
 
 
-def step_world(book: Rulebook, x: dict, acc: np.ndarray, step: StepModel) -> dict:
+def step_world(book: Rulebook, x: dict, acc: np.ndarray, step: StepModel, controller: str) -> dict:
     """x_t (with ego.a the command) -> x_t+dt with its own command (ground-truth perception)."""
     nxt = _step_world(x, acc, step, book.params["dt"])
-    nxt["ego.a"] = book.control(nxt)
+    nxt["ego.a"] = book.control(nxt, controller)
     return nxt
 
 
@@ -101,13 +101,43 @@ def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[st
     return held, ~held | fine
 
 
+def obligation(lemma: ir.LemmaIR, part: str) -> ir.LemmaIR:
+    """An invariant's obligation (init / step / rules) as a plain lemma, for numeric evaluation."""
+    if lemma.kind != "invariant":
+        return lemma
+    from dataclasses import replace
+
+    t = ir.BoolT()
+    if part == "init":
+        return replace(lemma, kind="lemma", assumptions=(*lemma.assumptions, ("init", lemma.init)))
+    if part == "step":
+        return replace(lemma, kind="lemma", assumptions=(*lemma.assumptions, ("invariant", lemma.show)),
+                       show=ir.to_next(lemma.show))
+    return replace(lemma, kind="lemma", assumptions=(*lemma.assumptions, ("invariant", lemma.show)))
+
+
+def _with_rules(lemma: ir.LemmaIR, program: ir.Program) -> ir.LemmaIR:
+    from dataclasses import replace
+
+    t = ir.BoolT()
+    zero = ir.Const(ir.FloatT(None), 0.0)
+    show: ir.Node = ir.Const(t, True)
+    for r in program.rules:
+        show = ir.Binary(t, "and", show, ir.Binary(t, "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero))
+    return replace(lemma, show=show)
+
+
 def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values: Mapping[str, float],
-           step: StepModel, params: Mapping[str, float]) -> Replay:
+           step: StepModel, params: Mapping[str, float], part: str = "step") -> Replay:
+    if lemma.kind == "invariant":
+        lemma = obligation(lemma, part)
+        if part == "rules":
+            lemma = _with_rules(lemma, program)
     params = {**params, **{k[6:]: v for k, v in values.items() if k.startswith("param.")}}
     book = Rulebook(program, params)
     x, _, acc = world_pair(program, values, step, params)
-    x["ego.a"] = book.control(x)
-    nxt = step_world(book, x, acc, step)
+    x["ego.a"] = book.control(x, lemma.controller)
+    nxt = step_world(book, x, acc, step, lemma.controller)
     before = dict(zip(book.rule_names, book.score(x)[0].tolist()))
     after = dict(zip(book.rule_names, book.score(nxt)[0].tolist()))
     held, fine = statement_holds(step_prog, lemma, params, x, nxt, acc)

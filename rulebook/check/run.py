@@ -40,7 +40,8 @@ def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
             cex = {k: v[1] for k, v in result.model.items() if "!" not in k}
             row["counterexample"] = cex
             row["exact"] = {k: v[0] for k, v in result.model.items() if "!" not in k}
-            rep = replay(program, sp, lemma, cex, step, values)
+            part = result.case.split(":")[0] if lemma.kind == "invariant" else "step"
+            rep = replay(program, sp, lemma, cex, step, values, part)
             row["replay"] = {**rep.rules_before, **{f"next:{k}": v for k, v in rep.rules_after.items()},
                              "ego.a": rep.command, "next:ego.a": rep.next_command,
                              "confirmed": rep.confirmed, "note": rep.note}
