@@ -8,7 +8,7 @@ command, scores both states and evaluates the lemma's assumptions and conclusion
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -101,38 +101,25 @@ def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[st
     return held, ~held | fine
 
 
-def obligation(lemma: ir.LemmaIR, part: str) -> ir.LemmaIR:
+def obligation(lemma: ir.LemmaIR, part: str, program: ir.Program) -> ir.LemmaIR:
     """An invariant's obligation (init / step / rules) as a plain lemma, for numeric evaluation."""
     if lemma.kind != "invariant":
         return lemma
-    from dataclasses import replace
-
-    t = ir.BoolT()
     if part == "init":
         return replace(lemma, kind="lemma", assumptions=(*lemma.assumptions, ("init", lemma.init)))
+    carried = (*lemma.assumptions, ("invariant", lemma.show))
     if part == "step":
-        return replace(lemma, kind="lemma", assumptions=(*lemma.assumptions, ("invariant", lemma.show)),
-                       show=ir.to_next(lemma.show))
-    return replace(lemma, kind="lemma", assumptions=(*lemma.assumptions, ("invariant", lemma.show)))
-
-
-def _with_rules(lemma: ir.LemmaIR, program: ir.Program) -> ir.LemmaIR:
-    from dataclasses import replace
-
-    t = ir.BoolT()
-    zero = ir.Const(ir.FloatT(None), 0.0)
+        return replace(lemma, kind="lemma", assumptions=carried, show=ir.to_next(lemma.show))
+    t, zero = ir.BoolT(), ir.Const(ir.FloatT(None), 0.0)
     show: ir.Node = ir.Const(t, True)
     for r in program.rules:
         show = ir.Binary(t, "and", show, ir.Binary(t, "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero))
-    return replace(lemma, show=show)
+    return replace(lemma, kind="lemma", assumptions=carried, show=show)
 
 
 def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values: Mapping[str, float],
            step: StepModel, params: Mapping[str, float], part: str = "step") -> Replay:
-    if lemma.kind == "invariant":
-        lemma = obligation(lemma, part)
-        if part == "rules":
-            lemma = _with_rules(lemma, program)
+    lemma = obligation(lemma, part, program)
     params = {**params, **{k[6:]: v for k, v in values.items() if k.startswith("param.")}}
     book = Rulebook(program, params)
     x, _, acc = world_pair(program, values, step, params)
