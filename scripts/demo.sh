@@ -2,15 +2,21 @@
 # `make demo`: the main job on its built-in defaults, growing as the project does.
 set -euo pipefail
 RB=.venv/bin/rulebook
+mkdir -p runs
 echo "== lint every rule file (syntax, names, types, units, priorities, z3 proof that rules are >= 0)"
 $RB lint rules/paper.rb rules/examples/*.rb
 echo "== the paper's rulebook"
 $RB show rules/paper.rb
 echo "== score a random realization of 1000 states x 8 objects"
-mkdir -p runs
 .venv/bin/python - <<'PY'
 import numpy as np
 from benchmarks.bench_scorer import random_world
 np.savez("runs/demo_world.npz", **random_world(1000, 8, seed=0))
 PY
 $RB score rules/paper.rb runs/demo_world.npz
+echo "== prove the paper's lemmas (Lemma 1 for vehicles is still undecided under two models: see docs/check.md)"
+$RB check proofs/paper.rb --timeout 5 --save runs/counterexamples || echo "(some lemma lacks its expected verdict; see the table)"
+echo "== one closed-loop episode with ground-truth perception, as a GIF"
+$RB sim --map train --scenario lead_brake --seed 3 --fog 40 --out runs/demo_lead_brake.gif
+echo "== the shipped detector, per fog level"
+$RB detect --fog 0,20,40,60 --images 100
