@@ -191,18 +191,15 @@ class _Checker:
         raise RuleNameError(f"unknown name `{n}`{did_you_mean(n, self.all_names(scope))}", e.span)
 
     def rule_ref(self, name: str) -> ir.Node:
-        key = f"rule:{name}"
-        if key not in self.lowered_defs:
-            body = self.lower(self.rules[name].body, _Scope({}))
-            self.lowered_defs[key] = body
-            self.def_order.append(key)
-        return ir.DefRef(self.lowered_defs[key].ty, key)
+        return self._declaration_ref(f"rule:{name}", self.rules[name].body)
 
     def controller_ref(self, name: str) -> ir.Node:
-        key = f"ctrl:{name}"
+        return self._declaration_ref(f"ctrl:{name}", self.controllers[name].body)
+
+    def _declaration_ref(self, key: str, body: syntax.Expr) -> ir.Node:
+        """A rule or controller used as a value (lemmas only): a definition named `rule:R` / `ctrl:C`."""
         if key not in self.lowered_defs:
-            body = self.lower(self.controllers[name].body, _Scope({}))
-            self.lowered_defs[key] = body
+            self.lowered_defs[key] = self.lower(body, _Scope({}))
             self.def_order.append(key)
         return ir.DefRef(self.lowered_defs[key].ty, key)
 
