@@ -202,10 +202,13 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     # ---- ground-truth perception: the command is the controller's
     ctrl = ir.DefRef(ir.FloatT(None), f"ctrl:{lemma.controller}")
     facts.append(enc.ego["a"] == enc.encode(ctrl))
-    if stepping:
+    # next(ego.a) only matters to statements that read it (r3, r4 at x_t+dt); leaving it out otherwise
+    # spares z3 a second copy of the controller
+    next_command = stepping and (lemma.kind == "invariant" or "ego.next:a" in _fields_read(lemma, lemmas, program))
+    if next_command:
         facts.append(enc.ego["next:a"] == enc.encode(ir.to_next(ctrl)))
     described.append(f"ego.a = {lemma.controller}(x_t)" + (f", next(ego.a) = {lemma.controller}(x_t+dt)"
-                     if stepping else "") + " (ground-truth perception)")
+                     if next_command else "") + " (ground-truth perception)")
     if generic:
         facts.append(z3.And(enc.objects[0]["valid"], *(enc.encode(c, env) for c in lemma.member)))
         described.append(f"`{lemma.for_var}` is any member of {lemma.for_set} (holds for any number of objects)")
@@ -239,13 +242,13 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         facts.append(enc.encode(a, env))
         described.append(f"assume {label}")
     now = _branch_cases(program.def_body(ctrl.name), lambda c: enc.encode(c, {}))
-    later = _branch_cases(program.def_body(ir.NEXT + ctrl.name), lambda c: enc.encode(c, {})) if stepping else [
-        ("-", z3.BoolVal(True))]
+    later = _branch_cases(program.def_body(ir.NEXT + ctrl.name), lambda c: enc.encode(c, {})) if next_command \
+        else [("-", z3.BoolVal(True))]
     stops = [("-", z3.BoolVal(True))]
     if stepping:  # does the ego stop inside the step? (the models' own piecewise condition)
         halt = z3.And(enc.ego["v"] >= 0, enc.ego["v"] + enc.ego["a"] * dt < 0)
         stops = [("ego stops", halt), ("ego moves", z3.Not(halt))]
-    cases = [(f"x_t: {a}; x_t+dt: {b}; {c}" if stepping else f"x_t: {a}", z3.And(ca, cb, cc))
+    cases = [(f"x_t: {a}; x_t+dt: {b}; {c}" if next_command else f"x_t: {a}; {c}", z3.And(ca, cb, cc))
              for (a, ca), (b, cb), (c, cc) in itertools.product(now, later, stops)]
     enc.close()
     for obj in enc.objects if stepping else ():  # every symbolic object, witnesses included, takes the step
@@ -255,6 +258,24 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
             if not f.name.startswith(ir.NEXT) and f.name not in (*STEP_FIELDS, "acc"):
                 facts.append(obj[ir.NEXT + f.name] == obj[f.name])
     return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described)
+
+
+def _fields_read(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> set[str]:
+    """Every world field the lemma's statements read, through definitions (`ego.next:a`, `obj.d`...)."""
+    stack = [a for _, a in lemma.assumptions] + [lemma.show] + [
+        x for name in lemma.cites for x in (lemmas[name].show, *(a for _, a in lemmas[name].assumptions))]
+    seen_defs: set[str] = set()
+    out: set[str] = set()
+    while stack:
+        for n in ir.walk(stack.pop()):
+            if isinstance(n, ir.EgoField):
+                out.add(f"ego.{n.name}")
+            elif isinstance(n, ir.ObjField):
+                out.add(f"obj.{n.name}")
+            elif isinstance(n, ir.DefRef) and n.name not in seen_defs:
+                seen_defs.add(n.name)
+                stack.append(program.def_body(n.name))
+    return out
 
 
 def _speaks_of_next(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> bool:
