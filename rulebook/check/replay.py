@@ -15,6 +15,7 @@ import numpy as np
 from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.backends import numpy_backend
+from rulebook.backends.vectorized import intern
 from rulebook.check.engine import decompose
 from rulebook.check.models import StepModel
 
@@ -81,24 +82,37 @@ def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[st
     world.update({f"obj.next:{k[4:]}": v for k, v in nxt.items() if k.startswith("obj.") and k != "obj.valid"})
     world["obj.next:valid"] = nxt["obj.valid"]
     world["obj.acc"] = acc
-    for f in step_prog.ego:  # controller commands as definitions: fill `ego.a` for both states
-        world.setdefault(f"ego.{f.name}", np.zeros(len(x["ego.v"])))
-    ev = numpy_backend.compile_program(step_prog, params)
+    ev, roots = _compiled_statement(step_prog, lemma, params)
+    held, fine = (v.astype(bool) for v in numpy_backend.evaluate(ev, roots, world).T)
+    return held, fine
+
+
+_COMPILED: dict[tuple, tuple] = {}
+
+
+def _compiled_statement(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[str, float]) -> tuple:
+    """(evaluator, [premise holds for some member, statement holds]) compiled once per lemma and params;
+    falsification evaluates it at every step of every trajectory."""
+    key = (id(step_prog), lemma, tuple(sorted(params.items())))
+    if key in _COMPILED:
+        return _COMPILED[key][:2]
     t = ir.BoolT()
-    premise = ir.Const(t, True)
+    premise: ir.Node = ir.Const(t, True)
     for _, a in lemma.assumptions:
         premise = ir.Binary(t, "and", premise, a)
     show = decompose(lemma.show, lemma, step_prog)
+    implication = ir.Binary(t, "or", ir.Unary(t, "not", premise), show)
     if lemma.for_var is not None:
-        premise_all = ir.Aggregate(t, "all", "o1", lemma.for_set, lemma.member, premise)
-        implication = ir.Binary(t, "or", ir.Unary(t, "not", premise), show)
-        ok = ir.Aggregate(t, "all", "o1", lemma.for_set, lemma.member, implication)
-        any_premise = ir.Aggregate(t, "any", "o1", lemma.for_set, lemma.member, premise)
-        held, fine, _ = (v.astype(bool) for v in numpy_backend.evaluate(ev, [any_premise, ok, premise_all],
-                                                                          world).T)
-        return held, fine
-    held, fine = (v.astype(bool) for v in numpy_backend.evaluate(ev, [premise, show], world).T)
-    return held, ~held | fine
+        roots = [ir.Aggregate(t, "any", "o1", lemma.for_set, lemma.member, premise),
+                 ir.Aggregate(t, "all", "o1", lemma.for_set, lemma.member, implication)]
+    else:
+        roots = [premise, implication]
+    table: dict = {}  # shared subtrees of the two roots are computed once
+    roots = [intern(r, table) for r in roots]
+    if len(_COMPILED) > 64:
+        _COMPILED.clear()
+    _COMPILED[key] = (numpy_backend.compile_program(step_prog, params), roots, step_prog)  # keeps id(step_prog)
+    return _COMPILED[key][:2]
 
 
 def obligation(lemma: ir.LemmaIR, part: str, program: ir.Program) -> ir.LemmaIR:
