@@ -108,13 +108,22 @@ class Rulebook:
              chunk_size: int, device: Any = None):
         if backend not in BACKENDS:
             raise RulebookError(f"unknown backend `{backend}`{did_you_mean(backend, BACKENDS)}")
-        checked = validate_world(self.program, world, needed)
         if backend == "numpy":
             from rulebook.backends import numpy_backend
 
-            ev = self._numpy
+            checked = validate_world(self.program, world, needed, check_finite=False)
             arrays = {k: np.asarray(v.cpu() if hasattr(v, "cpu") else v) for k, v in checked.items()}
-            return numpy_backend.evaluate(ev, roots_of(ev), arrays, chunk_size)
+            floats = [k for k, v in arrays.items() if v.dtype == np.float64]
+            fully_checked = []
+
+            def check_chunk(chunk):  # NaN/inf, chunk by chunk; the full check names the first bad value
+                if not fully_checked and not all(np.isfinite(chunk[k].sum()) for k in floats):
+                    validate_world(self.program, world, needed)
+                    fully_checked.append(True)  # only padded slots hold NaN/inf: fine
+
+            ev = self._numpy
+            return numpy_backend.evaluate(ev, roots_of(ev), arrays, chunk_size, check_chunk)
+        checked = validate_world(self.program, world, needed)
         if backend == "torch":
             from rulebook.backends import torch_backend
 

@@ -27,11 +27,13 @@ def _is_torch(x: Any) -> bool:
     return type(x).__module__.startswith("torch")
 
 
-def validate_world(program: ir.Program, world: Mapping[str, Any], needed: set[str] | None = None) -> dict:
+def validate_world(program: ir.Program, world: Mapping[str, Any], needed: set[str] | None = None,
+                   check_finite: bool = True) -> dict:
     """Check and normalise a world; returns a new dict (numpy arrays, or tensors if given tensors).
 
     `needed` restricts the check to the fields some computation reads (a controller does not read
-    `ego.a`); None means every field of the schema.
+    `ego.a`); None means every field of the schema. `check_finite=False` leaves the NaN/inf check to
+    the caller (the numpy backend does it chunk by chunk, while the data is in cache).
     """
     if not isinstance(world, Mapping):
         raise WorldError(f"a world is a dict of arrays, got {type(world).__name__}")
@@ -64,11 +66,12 @@ def validate_world(program: ir.Program, world: Mapping[str, Any], needed: set[st
         if key == "obj.valid":
             continue
         out[key] = _check_field(key, ty, world[key], (n,) if key.startswith("ego.") else (n, m), valid,
-                                use_torch)
+                                use_torch, check_finite)
     return out
 
 
-def _check_field(key: str, ty: ir.Type, value: Any, shape: tuple[int, ...], valid: Any, use_torch: bool) -> Any:
+def _check_field(key: str, ty: ir.Type, value: Any, shape: tuple[int, ...], valid: Any, use_torch: bool,
+                 check_finite: bool = True) -> Any:
     if use_torch:
         import torch
 
@@ -106,7 +109,7 @@ def _check_field(key: str, ty: ir.Type, value: Any, shape: tuple[int, ...], vali
         finite = torch.isfinite(arr)
     else:
         arr = arr.astype(np.float64, copy=False)
-        if np.isfinite(arr.sum()):  # one pass, no temporary: a finite sum means every value is finite
+        if not check_finite or np.isfinite(arr.sum()):  # a finite sum: every value is finite (one pass)
             return arr
         finite = np.isfinite(arr)
     bad = ~finite

@@ -7,7 +7,7 @@ for every state and may divide by zero there.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -81,14 +81,20 @@ def compile_program(program: ir.Program, params: Mapping[str, float]) -> Vectori
 
 
 def evaluate(ev: VectorizedEvaluator, roots: list[ir.Node], world: Mapping[str, np.ndarray],
-             chunk_size: int = 1 << 14) -> np.ndarray:
-    """Evaluate `roots` (nodes of `ev`) on every state of a validated world: float64 (N, len(roots))."""
+             chunk_size: int = 1 << 14, check_chunk: Callable[[Mapping[str, np.ndarray]], None] | None = None
+             ) -> np.ndarray:
+    """Evaluate `roots` (nodes of `ev`) on every state of a validated world: float64 (N, len(roots)).
+
+    `check_chunk` sees each chunk before it is evaluated (the NaN/inf check, while the chunk is in cache).
+    """
     n = len(world["obj.valid"])
     out = np.empty((n, len(roots)), dtype=np.float64)
     with np.errstate(all="ignore"):
         for start in range(0, n, chunk_size):
             stop = min(n, start + chunk_size)
             chunk = {k: v[start:stop] for k, v in world.items()}
+            if check_chunk is not None:
+                check_chunk(chunk)
             for j, value in enumerate(ev.evaluate(roots, chunk, stop - start)):
                 out[start:stop, j] = value
     return out
