@@ -100,7 +100,7 @@ def _compiled_statement(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mappin
     premise: ir.Node = ir.Const(t, True)
     for _, a in lemma.assumptions:
         premise = ir.Binary(t, "and", premise, a)
-    show = decompose(lemma.show, lemma, step_prog)
+    show = relax(decompose(lemma.show, lemma, step_prog))
     implication = ir.Binary(t, "or", ir.Unary(t, "not", premise), show)
     if lemma.for_var is not None:
         roots = [ir.Aggregate(t, "any", "o1", lemma.for_set, lemma.member, premise),
@@ -113,6 +113,34 @@ def _compiled_statement(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mappin
         _COMPILED.clear()
     _COMPILED[key] = (numpy_backend.compile_program(step_prog, params), roots, step_prog)  # keeps id(step_prog)
     return _COMPILED[key][:2]
+
+
+def relax(node: ir.Node, tol: float = TOLERANCE) -> ir.Node:
+    """A conclusion judged with an absolute tolerance: floating-point rounding is no violation.
+
+    A state exactly on the clearance bound gives r2 ~ 1e-17 after an exact step; z3, in exact
+    arithmetic, rightly calls it 0. Comparisons of numbers are widened by `tol` in the conclusion's
+    favour (assumptions stay strict): x == y becomes |x - y| <= tol, x <= y becomes x <= y + tol.
+    """
+    if isinstance(node, ir.Binary) and node.op in ("and", "or"):
+        return replace(node, left=relax(node.left, tol), right=relax(node.right, tol))
+    flip = {"lt": "ge", "le": "gt", "gt": "le", "ge": "lt"}
+    inner = node.operand if isinstance(node, ir.Unary) and node.op == "not" else None
+    if isinstance(inner, ir.Binary) and inner.op in flip and isinstance(inner.left.ty, ir.FloatT):
+        return relax(replace(inner, op=flip[inner.op]), tol)  # not (x > y) is x <= y
+    if isinstance(node, ir.Binary) and isinstance(node.left.ty, ir.FloatT) and node.op in (
+            "eq", "ne", "lt", "le", "gt", "ge"):
+        f = ir.FloatT(None)
+        slack = ir.Const(f, tol)
+        diff = ir.Binary(f, "sub", node.left, node.right)
+        if node.op == "eq":
+            return ir.Binary(node.ty, "le", ir.Call(f, "abs", (diff,)), slack)
+        if node.op == "ne":
+            return node
+        if node.op in ("lt", "le"):
+            return ir.Binary(node.ty, node.op, diff, slack)
+        return ir.Binary(node.ty, node.op, diff, ir.Unary(f, "neg", slack))
+    return node
 
 
 def obligation(lemma: ir.LemmaIR, part: str, program: ir.Program) -> ir.LemmaIR:

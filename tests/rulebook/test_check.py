@@ -32,7 +32,7 @@ def test_true_lemma_is_proved_and_false_one_refuted_with_a_confirmed_replay(tmp_
     path = _write(tmp_path, """
 lemma never_speeds_up "the command never accelerates" { show ego.a <= 0 }
 lemma speed_drops "the speed does not grow over a step" { show next(ego.v) <= ego.v }
-lemma always_brakes "wrong: it brakes only near objects" expect counterexample { show ego.a < 0 }
+lemma always_brakes "wrong: it brakes only near objects" expect counterexample { show ego.a <= -1 [m/s^2] }
 lemma far_object_gets_closer "per object: gaps to static objects shrink or stay" {
   for o in O
   assume o.v == 0 and o.acc == 0
@@ -83,7 +83,7 @@ def test_falsification_refutes_a_false_lemma(tmp_path):
     from rulebook.check.models import model
     from rulebook.check.program import step_program
 
-    path = _write(tmp_path, "lemma always_brakes expect counterexample { show ego.a < 0 }\n")
+    path = _write(tmp_path, "lemma always_brakes expect counterexample { show ego.a <= -1 [m/s^2] }\n")
     program = rulebook.compile_file(path)
     sp = step_program(program)
     f = falsify(Rulebook(program, resolve_params(program, {})), sp, sp.lemmas[0], model("exact"), 50)
@@ -110,7 +110,7 @@ def test_malformed_lemma_files_are_rejected_with_a_position(tmp_path, body, frag
 
 
 def test_json_contract(tmp_path, capsys):
-    path = _write(tmp_path, "lemma always_brakes expect counterexample { show ego.a < 0 }\n")
+    path = _write(tmp_path, "lemma always_brakes expect counterexample { show ego.a <= -1 [m/s^2] }\n")
     assert main(["check", path, "--model", "exact", "--json", "--save", str(tmp_path / "cex")]) == 0
     row = json.loads(capsys.readouterr().out.splitlines()[0])
     for key in ("lemma", "model", "status", "expected", "time_s", "assumptions", "counterexample", "replay"):
