@@ -17,3 +17,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     from safeperc.world.cli import register as register_world
 
     register_world(subparsers)
+    from safeperc.rl.cli import register as register_rl
+
+    register_rl(subparsers)

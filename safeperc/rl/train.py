@@ -1,0 +1,360 @@
+"""`rulebook train`: RL fine-tuning of the detector with rulebook rewards (the paper's Algorithms 1-2).
+
+Data flow, one epoch (Algorithm 1):
+  for each of `rollouts` rollouts, a random initial state (a scenario of the training map) ->
+  Algorithm 2, all rollouts in lockstep, for T steps: the frame s_t -> tokens sampled from pi_theta
+  (policy.sample) -> 3D fusion (fusion.fuse) -> the rule file's controller -> one world step; the
+  realization's per-step violations from the compiled rules ->
+  rewards: per-box attribution (attribution.py) -> per-token targets and weights (rewards.py) ->
+  Loss = -(1/N) sum_i sum_j log pi(A_ij | T_i) R_ij, gradients accumulated over every image of every
+  rollout, one Adam step (lr 1e-4, clip 1.0) -> checkpoint + one JSONL line, written atomically.
+
+The run folder (`--out`): config.json, metrics.jsonl (one object per finished epoch), last.pt
+(weights, optimizer, epochs done), detector.pt (the fine-tuned detector, loadable by load_policy).
+`--resume` continues after the last finished epoch; every epoch's scenarios, token samples and
+mini-batch order derive from (seed, epoch), so a resumed run repeats an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from safeperc.detector.checkpoint import SHIPPED_CHECKPOINT, export_detector, load_policy, save_atomic
+from safeperc.detector.fusion import FusionConfig, fuse
+from safeperc.detector.policy import DetectorPolicy
+from safeperc.rl.attribution import BoxBlame, StepPerception, attribute
+from safeperc.rl.books import ClosedLoopBook, closed_loop_book
+from safeperc.rl.config import TrainConfig
+from safeperc.rl.rewards import (
+    corrected_sequence,
+    loo_advantages,
+    mix_weights,
+    perception_step_reward,
+    returns_to_go,
+)
+from safeperc.world.loop import Episode, step_lockstep
+from safeperc.world.scenarios import Scenario, make_scenario
+
+LAST, DETECTOR, METRICS, CONFIG = "last.pt", "detector.pt", "metrics.jsonl", "config.json"
+RESUMABLE_CHANGES = ("epochs", "threads")  # settings a resumed run may change
+
+
+class RunFolderError(ValueError):
+    """The run folder cannot be used as asked (exists without --resume, other settings, ...)."""
+
+
+# =====================================================================================================
+# Rollouts (Algorithm 2)
+# =====================================================================================================
+@dataclass(frozen=True)
+class Rollout:
+    """One rollout of T steps: what the loss and the attribution need."""
+
+    scenario: Scenario
+    images: np.ndarray  # (T, H, W, 3) uint8 frames s_t
+    tokens: np.ndarray  # (T, L) sampled token sequences A_t
+    token_starts: tuple[np.ndarray, ...]  # (T) first token of each decoded box
+    steps: tuple[StepPerception, ...]  # (T) boxes, ground truth, command
+    violations: np.ndarray  # (T, K) per-step violations of x_t
+    collided: bool  # an in-path object's gap went below 0 at some state
+
+
+def scenario_for(config: TrainConfig, book: ClosedLoopBook, epoch: int, rollout: int) -> Scenario:
+    """The random initial state of one rollout, a function of (seed, epoch, rollout) only.
+
+    With the leave-one-out estimator every rollout of an epoch shares rollout 0's start state.
+    """
+    rollout = 0 if config.estimator == "loo" else rollout
+    rng = np.random.default_rng([config.seed, epoch, rollout, 7])
+    weights = np.asarray(config.families_weights or [1.0] * len(config.families), dtype=np.float64)
+    family = config.families[int(rng.choice(len(config.families), p=weights / weights.sum()))]
+    return make_scenario(family, config.map_name, int(rng.integers(1 << 30)), book.params)
+
+
+COLLISION_GAP = -0.01  # m; CTRL creeps up to a standing obstacle until the gap is ~-3e-15 (docs/world.md,
+# Exception 3): floating-point contact at standstill, not a collision
+
+
+def collided(realization: dict[str, np.ndarray]) -> bool:
+    """Whether the ego's front passed an in-path object's rear by more than 1 cm in some state."""
+    hit = (realization["obj.d"] < COLLISION_GAP) & realization["obj.in_path"] & realization["obj.valid"]
+    return bool(hit.any())
+
+
+def sample_rollouts(policy: DetectorPolicy, episodes: list[Episode], scenarios: list[Scenario], steps: int,
+                    temperature: float, generator: torch.Generator, fusion: FusionConfig,
+                    on_step=None) -> list[Rollout]:
+    """Run all episodes in lockstep for `steps` steps with tokens sampled from the policy."""
+    for ep, sc in zip(episodes, scenarios):
+        ep.reset(sc)
+    R = len(episodes)
+    images = [[] for _ in range(R)]
+    tokens = [[] for _ in range(R)]
+    starts = [[] for _ in range(R)]
+    records: list[list[StepPerception]] = [[] for _ in range(R)]
+    for _ in range(steps):
+        frames = [ep.observe() for ep in episodes]
+        batch = np.stack([f.rgb for f in frames])  # (R, H, W, 3)
+        samples = policy.sample(batch, temperature=temperature, generator=generator)
+        detections = policy.detections(samples)
+        perceived = [fuse(d, f, fusion) for d, f in zip(detections, frames)]
+        truths = [tuple(ep.true_boxes()) for ep in episodes]
+        speeds = [ep.ego_v for ep in episodes]
+        done = step_lockstep(episodes, perceived)
+        for r in range(R):
+            f, d = frames[r], detections[r]
+            actor_of = {box: i for i, box in enumerate(truths[r])}
+            records[r].append(StepPerception(
+                pred_boxes=d.boxes, pred_classes=d.classes, used=d.scores >= fusion.score_threshold,
+                perceived=tuple(perceived[r]), gt_boxes=f.boxes, gt_classes=f.classes, gt_boxes3d=f.boxes3d,
+                gt_actor=np.array([actor_of[b] for b in f.boxes3d], dtype=np.int64), true_boxes=truths[r],
+                ego_v=float(speeds[r]), command=float(done[r].command)))
+            images[r].append(f.rgb)
+            tokens[r].append(samples.tokens[r].numpy())
+            starts[r].append(d.token_start)
+        if on_step is not None:
+            on_step()
+    return [Rollout(sc, np.stack(images[r]), np.stack(tokens[r]), tuple(starts[r]), tuple(records[r]),
+                    ep.violations(), collided(ep.realization()))
+            for r, (ep, sc) in enumerate(zip(episodes, scenarios))]
+
+
+# =====================================================================================================
+# Rewards (section V-D, or REINFORCE with a leave-one-out baseline)
+# =====================================================================================================
+@dataclass(frozen=True)
+class EpochTargets:
+    images: np.ndarray  # (B, H, W, 3), B = rollouts x steps
+    tokens: torch.Tensor  # (B, L) targets
+    w_pc: torch.Tensor  # (B, L) perception part of the weight, scaled (beta and normalisation applied)
+    w_rb: torch.Tensor  # (B, L) rulebook part
+    unit_pc: torch.Tensor  # (B, L) the raw perception weights scaled to unit sum (for the logged loss_pc)
+    unit_rb: torch.Tensor  # (B, L) the same for the rulebook weights (loss_rb)
+    raw_pc: float  # sums of the unscaled weights (how much signal the epoch had)
+    raw_rb: float
+    charged_boxes: int  # boxes (wrong detections or misses) charged with a violation
+
+
+def reward_score(book: ClosedLoopBook, config: TrainConfig):
+    """The scorer rewards are computed with: the rule book's, each state's rule value capped at `state_cap`."""
+    if config.state_cap is None:
+        return book.score
+    cap = float(config.state_cap)
+    return lambda world: np.minimum(book.score(world), cap)
+
+
+def paper_targets(policy: DetectorPolicy, rollouts: list[Rollout], blames: list[list[BoxBlame]],
+                  config: TrainConfig) -> EpochTargets:
+    tok, L, max_obj = policy.tokenizer, policy.rules.length, policy.rules.max_objects
+    seqs, w_pc, w_rb, charged = [], [], [], 0
+    for ro, bl in zip(rollouts, blames):
+        for t, (step, blame) in enumerate(zip(ro.steps, bl)):
+            target = corrected_sequence(tok, max_obj, L, ro.tokens[t], ro.token_starts[t], step.gt_boxes,
+                                        step.gt_classes, blame, config.w_percp)
+            seqs.append(target.tokens)
+            w_pc.append(target.w_pc)
+            w_rb.append(target.w_rb)
+            charged += int((blame.pred_rb.sum(axis=1) > 0).sum() + (blame.missed_rb.sum(axis=1) > 0).sum())
+    return _finish(rollouts, np.stack(seqs), np.stack(w_pc), np.stack(w_rb), config, charged)
+
+
+def loo_targets(policy: DetectorPolicy, rollouts: list[Rollout], blames: list[list[BoxBlame]],
+                config: TrainConfig) -> EpochTargets:
+    """REINFORCE: sampled tokens weighted by leave-one-out advantages of the returns-to-go."""
+    r_pc = np.array([[perception_step_reward(b, config.w_percp) for b in bl] for bl in blames])  # (R, T)
+    cap = np.inf if config.state_cap is None else config.state_cap
+    r_rb = -np.stack([np.minimum(ro.violations, cap).sum(axis=1) for ro in rollouts])  # (R, T): less is better
+    a_pc, a_rb = (loo_advantages(returns_to_go(r)) for r in (r_pc, r_rb))
+    if config.normalize:  # each part to unit scale before mixing (NOTES: the parts differ by 10-100x)
+        a_pc, a_rb = (a / (np.abs(a).mean() + 1e-12) / a.size for a in (a_pc, a_rb))
+    tokens = np.concatenate([ro.tokens for ro in rollouts])  # (B, L)
+    mask = tokens != policy.tokenizer.pad
+    w_pc = a_pc.reshape(-1, 1) * mask
+    w_rb = a_rb.reshape(-1, 1) * mask
+    return _finish(rollouts, tokens, w_pc, w_rb, config, int((np.abs(a_rb) > 0).sum()), scaled=True)
+
+
+def _finish(rollouts: list[Rollout], tokens: np.ndarray, w_pc: np.ndarray, w_rb: np.ndarray, config: TrainConfig,
+            charged: int, scaled: bool = False) -> EpochTargets:
+    beta = config.effective_beta
+    if scaled:
+        s_pc, s_rb = beta * w_pc, (1 - beta) * w_rb
+    else:
+        s_pc, s_rb = mix_weights(w_pc, w_rb, beta, config.normalize)
+        if not config.normalize:  # the paper's 1/N over the epoch's images
+            s_pc, s_rb = s_pc / len(tokens), s_rb / len(tokens)
+    def unit(x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(x / max(float(np.abs(x).sum()), 1e-12), dtype=torch.float32)
+
+    return EpochTargets(np.concatenate([ro.images for ro in rollouts]), torch.as_tensor(tokens),
+                        torch.as_tensor(s_pc, dtype=torch.float32), torch.as_tensor(s_rb, dtype=torch.float32),
+                        unit(w_pc), unit(w_rb), float(np.abs(w_pc).sum()), float(np.abs(w_rb).sum()), charged)
+
+
+# =====================================================================================================
+# Update (Algorithm 1: gradients accumulated over all rollouts, one Adam step)
+# =====================================================================================================
+def update(policy: DetectorPolicy, optimizer: torch.optim.Optimizer, targets: EpochTargets,
+           config: TrainConfig) -> dict[str, float]:
+    """One epoch's step. Returns the losses (total, and perception / rulebook parts each normalised to
+    unit weight, as the paper's Fig. 3 plots them) and the gradient norm before clipping."""
+    model = policy.model
+    model.train()
+    optimizer.zero_grad(set_to_none=True)
+    w = targets.w_pc + targets.w_rb  # (B, L)
+    unit_pc, unit_rb = targets.unit_pc, targets.unit_rb
+    total = part_pc = part_rb = 0.0
+    B = len(targets.tokens)
+    for lo in range(0, B, config.minibatch):
+        sl = slice(lo, lo + config.minibatch)
+        lp = policy.log_prob(targets.images[sl], targets.tokens[sl])  # (b, L), differentiable
+        loss = -(w[sl] * lp).sum()
+        if w[sl].abs().sum() > 0:
+            loss.backward()
+        total += float(loss.detach())
+        part_pc += float(-(unit_pc[sl] * lp.detach()).sum())
+        part_rb += float(-(unit_rb[sl] * lp.detach()).sum())
+    params = [p for p in model.parameters() if p.grad is not None]
+    grad_norm = float(torch.nn.utils.clip_grad_norm_(params, config.grad_clip)) if params else 0.0
+    if params:
+        optimizer.step()
+    model.eval()
+    return {"loss_total": total, "loss_pc": part_pc, "loss_rb": part_rb, "grad_norm": grad_norm}
+
+
+# =====================================================================================================
+# The run folder: config, checkpoints, metrics, resume
+# =====================================================================================================
+def init_path(config: TrainConfig) -> Path:
+    return Path(config.init) if config.init else SHIPPED_CHECKPOINT
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def read_metrics(out: Path) -> list[dict]:
+    path = Path(out) / METRICS
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _prepare_folder(config: TrainConfig, out: Path, resume: bool) -> int:
+    """Check the run folder; returns the number of finished epochs (0 for a fresh run)."""
+    last = out / LAST
+    if last.is_file() and not resume:
+        raise RunFolderError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    if not last.is_file():
+        out.mkdir(parents=True, exist_ok=True)
+        config.save(out / CONFIG)
+        _write_text_atomic(out / METRICS, "")
+        return 0
+    stored = TrainConfig.load(out / CONFIG)
+    changed = [k for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES and stored.to_dict()[k] != v]
+    if changed:
+        raise RunFolderError(f"{out} was trained with other settings ({', '.join(changed)}); "
+                             "resume with the same ones")
+    config.save(out / CONFIG)
+    done = int(torch.load(last, map_location="cpu", weights_only=True)["epochs_done"])
+    # keep exactly the finished epochs' metrics: a kill between the metrics line and the checkpoint
+    # would otherwise leave a line for an epoch that is about to be redone
+    kept = [m for m in read_metrics(out) if m["epoch"] < done]
+    _write_text_atomic(out / METRICS, "".join(json.dumps(m) + "\n" for m in kept))
+    return done
+
+
+def train(config: TrainConfig, out: Path | str, resume: bool = False, progress: bool = True,
+          stop_after: int | None = None) -> Path:
+    """Fine-tune per `config` into the run folder `out`; returns the path of the fine-tuned detector.
+
+    `stop_after` ends the process's work after that many epochs of this call (tests use it to simulate
+    a kill between epochs).
+    """
+    out = Path(out)
+    torch.set_num_threads(config.threads)  # deliberately: see TrainConfig.threads
+    book = closed_loop_book(config.rules, config.controller_rules)
+    policy = load_policy(init_path(config))
+    start = _prepare_folder(config, out, resume)
+    torch.manual_seed(config.seed)
+    optimizer = torch.optim.Adam(policy.model.parameters(), lr=config.lr)
+    if start > 0:
+        state = torch.load(out / LAST, map_location="cpu", weights_only=True)
+        policy.model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+    policy.model.eval()
+    fusion = FusionConfig()
+    lane_book = book
+    episodes: list[Episode] = []
+    meta = {"init": str(init_path(config)), "rules": config.rules, "reward": config.reward,
+            "beta": config.effective_beta, "estimator": config.estimator, "seed": config.seed}
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, disable=not progress, transient=False) as bar:
+        epochs_task = bar.add_task(f"train {config.reward}", total=config.epochs, completed=start)
+        steps_task = bar.add_task("  rollout steps", total=config.steps)
+        try:
+            for epoch in range(start, config.epochs):
+                if stop_after is not None and epoch - start >= stop_after:
+                    break
+                t0 = time.perf_counter()
+                # ---- Algorithm 1: max_traj random initial states, rollouts in lockstep
+                scenarios = [scenario_for(config, book, epoch, r) for r in range(config.rollouts)]
+                if not episodes:
+                    episodes = [Episode(lane_book, sc, fog=config.fog) for sc in scenarios]
+                generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
+                bar.reset(steps_task, total=config.steps)
+                rollouts = sample_rollouts(policy, episodes, scenarios, config.steps, config.temperature, generator,
+                                           fusion, on_step=lambda: bar.advance(steps_task))
+                t_roll = time.perf_counter() - t0
+                # ---- rewards from violations
+                lane, max_objects = episodes[0].lane, episodes[0].max_objects
+                blames = [attribute(reward_score(book, config), book.control, book.overs, ro.steps, lane, max_objects,
+                                    config.iou_threshold, config.control_tol, config.horizon) for ro in rollouts]
+                make = loo_targets if config.estimator == "loo" else paper_targets
+                targets = make(policy, rollouts, blames, config)
+                # ---- update
+                losses = update(policy, optimizer, targets, config)
+                metrics = _epoch_metrics(epoch, book, rollouts, blames, targets, losses, t_roll,
+                                         time.perf_counter() - t0)
+                # metrics line first, then the checkpoint: resume drops lines of unfinished epochs
+                with open(out / METRICS, "a") as fh:
+                    fh.write(json.dumps(metrics) + "\n")
+                save_atomic({"model": policy.model.state_dict(), "optimizer": optimizer.state_dict(),
+                             "epochs_done": epoch + 1}, out / LAST)
+                export_detector(policy.model, policy.tokenizer, policy.rules.max_objects,
+                                {**meta, "epochs_done": epoch + 1}, out / DETECTOR)
+                bar.advance(epochs_task)
+        finally:
+            for ep in episodes:
+                ep.close()
+    return out / DETECTOR
+
+
+def _epoch_metrics(epoch: int, book: ClosedLoopBook, rollouts: list[Rollout], blames: list[list[BoxBlame]],
+                   targets: EpochTargets, losses: dict[str, float], t_roll: float, seconds: float) -> dict:
+    matched = sum(int((b.match >= 0).sum()) for bl in blames for b in bl)
+    visible = sum(len(b.missed) for bl in blames for b in bl)
+    predicted = sum(len(b.match) for bl in blames for b in bl)
+    totals = np.stack([ro.violations.sum(axis=0) for ro in rollouts]).mean(axis=0)
+    return {
+        "epoch": epoch, **{k: round(v, 6) for k, v in losses.items()},
+        "weight_pc": round(targets.raw_pc, 4), "weight_rb": round(targets.raw_rb, 4),
+        "charged_boxes": targets.charged_boxes,
+        "violation": {name: round(float(v), 4) for name, v in zip(book.rule_names, totals)},
+        "violation_total": round(float(totals.sum()), 4),
+        "collisions": int(sum(ro.collided for ro in rollouts)),
+        "recall": round(matched / max(visible, 1), 4), "precision": round(matched / max(predicted, 1), 4),
+        "families": [ro.scenario.family for ro in rollouts],
+        "rollout_seconds": round(t_roll, 2), "seconds": round(seconds, 2),
+    }

@@ -1,0 +1,108 @@
+"""Per-box attribution: a missed pedestrian that causes the only collision is charged with all of it."""
+
+import numpy as np
+import pytest
+
+import rulebook
+from safeperc.rl.attribution import StepPerception, attribute, object_shares, rest_of_realization
+from safeperc.rl.books import closed_loop_book
+from safeperc.world.actors import CLASSES
+from safeperc.world.kinematics import advance
+from safeperc.world.schema import Box3D, LaneFrame, stack_states, world_state
+
+LANE, M = LaneFrame(3.5, 4.5), 8
+CAR, PED = CLASSES.index("car"), CLASSES.index("pedestrian")
+CAR_PX = np.array([[60.0, 70.0, 50.0, 56.0]], dtype=np.float32)
+PED_PX = np.array([[46.0, 49.0, 48.0, 60.0]], dtype=np.float32)
+
+
+@pytest.fixture(scope="module")
+def book():
+    return rulebook.load("rules/paper.rb")
+
+
+def missed_pedestrian_rollout(book, steps=25):
+    """Ego at 10 m/s; a standing pedestrian 12 m ahead in its lane (never detected) and a car in the next
+    lane (always detected exactly). The controller sees only the car, so it never brakes."""
+    v, x = 10.0, 0.0
+    out = []
+    for _ in range(steps):
+        ped = Box3D((12.0 + 0.15 - x, 0.0, 0.85), (0.3, 0.5, 1.7), 0.0, PED)
+        car = Box3D((20.0 + 2.25 - x + 10.0 * len(out) * 0.1, 3.5, 0.75), (4.5, 1.8, 1.5), 10.0, CAR)
+        perceived = (car,)
+        u = float(book.control(stack_states([world_state(v, 0.0, perceived, LANE, M)]))[0])
+        out.append(StepPerception(
+            pred_boxes=CAR_PX, pred_classes=np.array([CAR]), used=np.array([True]), perceived=perceived,
+            gt_boxes=np.concatenate([PED_PX, CAR_PX]), gt_classes=np.array([PED, CAR]), gt_boxes3d=(ped, car),
+            gt_actor=np.array([0, 1]), true_boxes=(ped, car), ego_v=v, command=u))
+        dist, v_next = advance(v, u, 0.1)
+        x, v = x + float(dist), float(v_next)
+    return out
+
+
+def test_the_missed_pedestrian_carries_the_whole_collision(book):
+    steps = missed_pedestrian_rollout(book)
+    # by hand: r1 = v_e^2 in every state whose gap to the pedestrian is below eps = 0 while it is in path
+    gaps = np.array([s.true_boxes[0].gap for s in steps])
+    centre_ahead = np.array([s.true_boxes[0].center[0] > -LANE.ego_length / 2 for s in steps])
+    speeds = np.array([s.ego_v for s in steps])
+    hit = (gaps < 0) & centre_ahead
+    assert hit.any(), "the scene must end in a collision"
+    collision_by_hand = float((speeds[hit] ** 2).sum())
+    k = book.rule_names.index("collision")
+    blames = attribute(book.score, book.control, [r.over for r in book.rules], steps, LANE, M)
+    first_miss = blames[0]
+    assert first_miss.missed.tolist() == [True, False] and first_miss.match.tolist() == [1]
+    np.testing.assert_allclose(first_miss.missed_rb[0, k], collision_by_hand, rtol=1e-12)
+    for t, b in enumerate(blames):
+        assert b.missed_rb[1].sum() == 0, "the correctly detected car is never charged"
+        assert b.pred_rb.sum() == 0, "the only predicted box is correct"
+        # what is charged at t is the pedestrian's violation over the rest of the realization
+        rest = hit[t:] * speeds[t:] ** 2
+        if b.missed_rb[0].sum() > 0:
+            np.testing.assert_allclose(b.missed_rb[0, k], rest.sum(), rtol=1e-12)
+    # every collision state is explained by the pedestrian's share, none by the ego-level residual
+    violation, phi, psi = object_shares(book.score, steps, LANE, M)
+    np.testing.assert_allclose(phi[:, 0, k], violation[:, k])
+    assert psi[:, k].sum() == 0
+
+
+def test_a_miss_that_does_not_change_the_command_is_not_charged(book):
+    steps = missed_pedestrian_rollout(book)
+    # after the ego has passed the pedestrian's centre it no longer matters to the controller
+    late = [s for s in steps if s.true_boxes[0].center[0] < -LANE.ego_length / 2]
+    assert late
+    for b in attribute(book.score, book.control, [r.over for r in book.rules], late, LANE, M):
+        assert b.missed_rb.sum() == 0
+
+
+def test_a_phantom_that_makes_the_ego_brake_is_charged_the_unnecessary_braking():
+    book = rulebook.load("rules/paper.rb")
+    phantom = Box3D((6.0 + 2.25, 0.0, 0.75), (4.5, 1.8, 1.5), 0.0, CAR)  # a standing "car" 6 m ahead
+    steps, v = [], 12.0
+    for _ in range(5):
+        u = float(book.control(stack_states([world_state(v, 0.0, (phantom,), LANE, M)]))[0])
+        steps.append(StepPerception(np.array([[40.0, 56.0, 40.0, 60.0]]), np.array([CAR]), np.array([True]),
+                                    (phantom,), np.zeros((0, 4)), np.zeros(0, dtype=np.int64), (),
+                                    np.zeros(0, dtype=np.int64), (), v, u))
+        v = float(advance(v, u, 0.1)[1])
+    blames = attribute(book.score, book.control, [r.over for r in book.rules], steps, LANE, M)
+    k = book.rule_names.index("unnecessary_brake")
+    braking = np.array([max(0.0, -s.command) for s in steps])  # r3 with an empty road: max(0, -a_e)
+    assert braking[0] > 0
+    np.testing.assert_allclose(blames[0].pred_rb[0, k], braking.sum())
+    np.testing.assert_allclose([b.pred_rb[0, k] for b in blames], np.cumsum(braking[::-1])[::-1])
+
+
+def test_rest_of_realization_sums_and_maxes_with_a_horizon():
+    x = np.array([[1.0, 1.0], [2.0, 5.0], [3.0, 2.0]])
+    np.testing.assert_allclose(rest_of_realization(x, ["sum", "max"]), [[6, 5], [5, 5], [3, 2]])
+    np.testing.assert_allclose(rest_of_realization(x, ["sum", "max"], horizon=2), [[3, 5], [5, 5], [3, 2]])
+
+
+def test_another_rule_file_is_scored_and_the_paper_controller_drives():
+    book = closed_loop_book("rules/examples/headway.rb", "rules/paper.rb")
+    world = stack_states([world_state(10.0, 0.0, (Box3D((5.0, 0.0, 0.75), (4.5, 1.8, 1.5), 10.0, CAR),), LANE, M)])
+    assert book.rule_names == ("headway", "closing_fast")
+    assert book.score(world).shape == (1, 2) and book.score(world)[0, 0] > 0
+    assert book.control(world).shape == (1,) and "dt" in book.params
