@@ -19,4 +19,10 @@ $RB check proofs/paper.rb --timeout 5 --save runs/counterexamples || echo "(some
 echo "== one closed-loop episode with ground-truth perception, as a GIF"
 $RB sim --map train --scenario lead_brake --seed 3 --fog 40 --out runs/demo_lead_brake.gif
 echo "== the shipped detector, per fog level"
-$RB detect --fog 0,20,40,60 --images 100
+$RB detect --fog 0,20,40,60 --images 50
+echo "== fine-tune it briefly with the perception reward (pc) and the rulebook reward (rb), then evaluate"
+rm -rf runs/demo_pc runs/demo_rb report/demo
+$RB train --reward pc --epochs 3 --seed 0 --out runs/demo_pc
+$RB train --reward rb --epochs 3 --seed 0 --out runs/demo_rb
+$RB eval runs/demo_pc runs/demo_rb --fog 0,40 --episodes 10 --out report/demo
+echo "tables: report/demo/tables.md; figures: report/demo/*.png"
