@@ -78,75 +78,112 @@ class VectorizedEvaluator:
                 parents[id(child)] = parents.get(id(child), 0) + 1
                 stack.append(child)
         self.shared = {i for i, k in parents.items() if k > 1}
+        self._fns: dict[tuple[int, int], tuple[ir.Node, Callable[[_Context], Any]]] = {}
 
     def evaluate(self, roots: list[ir.Node], world: Mapping[str, Any], n: int) -> list[Any]:
         """Each root evaluated on the n states of `world` (arrays already on the right device)."""
         ctx = _Context(self, world, n)
-        return [self.ops.broadcast_to(ctx.eval(root, {}), (n,)) for root in roots]
+        return [self.ops.broadcast_to(self.compiled(root, 0)(ctx), (n,)) for root in roots]
+
+    # ------------------------------------------------------------ IR -> closures, once per node and depth
+    def compiled(self, node: ir.Node, depth: int) -> Callable[[_Context], Any]:
+        """A closure computing `node` inside `depth` aggregates (variable oK is object axis K).
+
+        Compiling once removes the dispatch on node types from every chunk. Shared subtrees keep their
+        value for the rest of the chunk.
+        """
+        key = (id(node), depth)
+        if key not in self._fns:
+            fn = self._compile(node, depth)
+            if id(node) in self.shared:
+                fn = _memoized(fn, key)
+            self._fns[key] = (node, fn)  # holding the node keeps its id from being reused
+        return self._fns[key][1]
+
+    def _compile(self, node: ir.Node, depth: int) -> Callable[[_Context], Any]:
+        ops = self.ops
+        if isinstance(node, ir.Const | ir.Param):
+            value = node.value if isinstance(node, ir.Const) else self.params[node.name]
+            return lambda ctx: ops.constant(value, ctx.like)
+        if isinstance(node, ir.EgoField):
+            key, ones = f"ego.{node.name}", (1,) * depth
+            return lambda ctx: ops.reshape(ctx.world[key], (ctx.n, *ones))
+        if isinstance(node, ir.ObjField):
+            key, axis = f"obj.{node.name}", int(node.var[1:])
+            return lambda ctx: ops.reshape(ctx.world[key], ctx.leaf_shape(depth, axis))
+        if isinstance(node, ir.DefRef):
+            name, ones = node.name, (1,) * depth
+            body = self.compiled(self.defs[name], 0)
+
+            def definition(ctx):
+                if name not in ctx.defs:
+                    ctx.defs[name] = ops.broadcast_to(body(ctx), (ctx.n,))
+                return ops.reshape(ctx.defs[name], (ctx.n, *ones))
+
+            return definition
+        if isinstance(node, ir.Unary):
+            f, x = ops.unary[node.op], self.compiled(node.operand, depth)
+            return lambda ctx: f(x(ctx))
+        if isinstance(node, ir.Binary):
+            f, a, b = ops.binary[node.op], self.compiled(node.left, depth), self.compiled(node.right, depth)
+            return lambda ctx: f(a(ctx), b(ctx))
+        if isinstance(node, ir.Call):
+            f, args = ops.call[node.fn], [self.compiled(a, depth) for a in node.args]
+            return lambda ctx: f(*(a(ctx) for a in args))
+        if isinstance(node, ir.Piecewise):
+            cases = [(self.compiled(c, depth), self.compiled(v, depth)) for c, v in reversed(node.cases)]
+            otherwise, where = self.compiled(node.otherwise, depth), ops.where
+
+            def piecewise(ctx):
+                result = otherwise(ctx)
+                for cond, value in cases:
+                    result = where(cond(ctx), value(ctx), result)
+                return result
+
+            return piecewise
+        if isinstance(node, ir.Aggregate):
+            inner = depth + 1
+            conds = [self.compiled(c, inner) for c in node.conds]
+            mask_key = (tuple(id(c) for c in node.conds), inner)
+            op, reduce, logical_and = node.op, ops.reduce, ops.logical_and
+
+            def membership(ctx):  # valid & every condition, shared by aggregates over the same set
+                mask = ctx.masks.get(mask_key)
+                if mask is None:
+                    mask = ops.reshape(ctx.world["obj.valid"], ctx.leaf_shape(inner, inner))
+                    for cond in conds:
+                        mask = logical_and(mask, cond(ctx))
+                    ctx.masks[mask_key] = mask
+                return mask
+
+            if isinstance(node.body, ir.Const) and node.body.value is True and op in ("any", "count"):
+                return lambda ctx: reduce(op, membership(ctx), membership(ctx))  # count(S), empty(S)
+            body = self.compiled(node.body, inner)
+            return lambda ctx: reduce(op, body(ctx), membership(ctx))
+        raise NotImplementedError(f"vectorized evaluator: unknown node {type(node).__name__}")
+
+
+def _memoized(fn: Callable[[_Context], Any], key: tuple[int, int]) -> Callable[[_Context], Any]:
+    def memo(ctx):
+        value = ctx.memo.get(key)
+        if value is None:
+            value = ctx.memo[key] = fn(ctx)
+        return value
+
+    return memo
 
 
 class _Context:
+    """One chunk's world and the values computed on it so far."""
+
     def __init__(self, ev: VectorizedEvaluator, world: Mapping[str, Any], n: int):
-        self.ev, self.ops, self.world, self.n = ev, ev.ops, world, n
+        self.world, self.n = world, n
+        self.m = world["obj.valid"].shape[1]
+        self.like = world["obj.valid"]
         self.memo: dict[tuple[int, int], Any] = {}
         self.defs: dict[str, Any] = {}
         self.masks: dict[tuple, Any] = {}
-        self.like = world["obj.valid"]
 
     def leaf_shape(self, depth: int, axis: int | None) -> tuple[int, ...]:
-        m = self.world["obj.valid"].shape[1]
+        m = self.m
         return (self.n, *(m if k == axis else 1 for k in range(1, depth + 1)))
-
-    def membership(self, conds: tuple[ir.Node, ...], inner: Mapping[str, int]) -> Any:
-        """valid & every condition, shared by the aggregates over the same set (e.g. O, five times)."""
-        depth = len(inner)
-        key = (tuple(id(c) for c in conds), depth)
-        if key not in self.masks:
-            mask = self.ops.reshape(self.world["obj.valid"], self.leaf_shape(depth, depth))
-            for cond in conds:
-                mask = self.ops.logical_and(mask, self.eval(cond, inner))
-            self.masks[key] = mask
-        return self.masks[key]
-
-    def eval(self, node: ir.Node, env: Mapping[str, int]) -> Any:
-        depth = len(env)
-        key = (id(node), depth)
-        if key in self.memo:
-            return self.memo[key]
-        value = self._eval(node, env, depth)
-        if id(node) in self.ev.shared:
-            self.memo[key] = value
-        return value
-
-    def _eval(self, node: ir.Node, env: Mapping[str, int], depth: int) -> Any:
-        ops = self.ops
-        if isinstance(node, ir.Const):
-            return ops.constant(node.value, self.like)
-        if isinstance(node, ir.Param):
-            return ops.constant(self.ev.params[node.name], self.like)
-        if isinstance(node, ir.EgoField):
-            return ops.reshape(self.world[f"ego.{node.name}"], self.leaf_shape(depth, None))
-        if isinstance(node, ir.ObjField):
-            return ops.reshape(self.world[f"obj.{node.name}"], self.leaf_shape(depth, env[node.var]))
-        if isinstance(node, ir.DefRef):
-            if node.name not in self.defs:
-                self.defs[node.name] = ops.broadcast_to(self.eval(self.ev.defs[node.name], {}), (self.n,))
-            return ops.reshape(self.defs[node.name], self.leaf_shape(depth, None))
-        if isinstance(node, ir.Unary):
-            return ops.unary[node.op](self.eval(node.operand, env))
-        if isinstance(node, ir.Binary):
-            return ops.binary[node.op](self.eval(node.left, env), self.eval(node.right, env))
-        if isinstance(node, ir.Call):
-            return ops.call[node.fn](*(self.eval(a, env) for a in node.args))
-        if isinstance(node, ir.Piecewise):
-            result = self.eval(node.otherwise, env)
-            for cond, value in reversed(node.cases):
-                result = ops.where(self.eval(cond, env), self.eval(value, env), result)
-            return result
-        if isinstance(node, ir.Aggregate):
-            inner = {**env, node.var: depth + 1}
-            mask = self.membership(node.conds, inner)
-            if isinstance(node.body, ir.Const) and node.body.value is True and node.op in ("any", "count"):
-                return ops.reduce(node.op, mask, mask)  # `count(S)`, `empty(S)`: only the mask matters
-            return ops.reduce(node.op, self.eval(node.body, inner), mask)
-        raise NotImplementedError(f"vectorized evaluator: unknown node {type(node).__name__}")
