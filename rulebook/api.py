@@ -54,6 +54,7 @@ class Rulebook:
     def __init__(self, program: ir.Program, params: Mapping[str, Any] | None = None):
         self.program = program
         self.params: dict[str, float] = resolve_params(program, params)
+        self._fields_needed: dict[str, set[str]] = {}
 
     # ------------------------------------------------------------ description
     @property
@@ -164,7 +165,9 @@ class Rulebook:
                 chunk_size: int = 1 << 14, device: Any = None):
         """The controller's command for every state: (N,) float64."""
         ctrl = self._controller(controller)
-        needed = _fields_read(ctrl.body, self.program)
+        if ctrl.name not in self._fields_needed:  # the closed loop calls this every step: walk the IR once
+            self._fields_needed[ctrl.name] = ir.fields_read([ctrl.body], dict(self.program.defs))
+        needed = self._fields_needed[ctrl.name]
         if backend == "reference":
             _, arrays = self._run(None, world, "reference", needed, chunk_size)
             full = _fill_unread(arrays, self.program)
@@ -190,20 +193,6 @@ def aggregate_realization(scores: np.ndarray, overs: Sequence[str]) -> np.ndarra
     if scores.shape[0] == 0:
         return np.zeros(len(overs))
     return np.array([scores[:, k].max() if over == "max" else scores[:, k].sum() for k, over in enumerate(overs)])
-
-
-def _fields_read(node: ir.Node, program: ir.Program, seen: set[str] | None = None) -> set[str]:
-    seen = set() if seen is None else seen
-    out: set[str] = set()
-    for n in ir.walk(node):
-        if isinstance(n, ir.EgoField):
-            out.add(f"ego.{n.name}")
-        elif isinstance(n, ir.ObjField):
-            out.add(f"obj.{n.name}")
-        elif isinstance(n, ir.DefRef) and n.name not in seen:
-            seen.add(n.name)
-            out |= _fields_read(program.def_body(n.name), program, seen)
-    return out
 
 
 def _fill_unread(arrays: dict, program: ir.Program) -> dict:

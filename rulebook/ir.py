@@ -8,7 +8,7 @@ its type. Backends are tables from `Node.op` to an implementation (see backends/
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, fields, replace
 
 from rulebook.errors import Span
@@ -182,6 +182,21 @@ def walk(node: Node) -> Iterator[Node]:
     yield node
     for child in node.children():
         yield from walk(child)
+
+
+def fields_read(nodes: Iterable[Node], defs: Mapping[str, Node]) -> set[str]:
+    """Every world field (`ego.v`, `obj.d`, ...) the expressions read, through definitions."""
+    stack, seen, out = list(nodes), set(), set()
+    while stack:
+        for n in walk(stack.pop()):
+            if isinstance(n, EgoField):
+                out.add(f"ego.{n.name}")
+            elif isinstance(n, ObjField):
+                out.add(f"obj.{n.name}")
+            elif isinstance(n, DefRef) and n.name not in seen:
+                seen.add(n.name)
+                stack.append(defs[n.name])
+    return out
 
 
 # ---------------------------------------------------------------- declarations

@@ -262,20 +262,9 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
 
 def _fields_read(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> set[str]:
     """Every world field the lemma's statements read, through definitions (`ego.next:a`, `obj.d`...)."""
-    stack = [a for _, a in lemma.assumptions] + [lemma.show] + [
+    nodes = [a for _, a in lemma.assumptions] + [lemma.show] + [
         x for name in lemma.cites for x in (lemmas[name].show, *(a for _, a in lemmas[name].assumptions))]
-    seen_defs: set[str] = set()
-    out: set[str] = set()
-    while stack:
-        for n in ir.walk(stack.pop()):
-            if isinstance(n, ir.EgoField):
-                out.add(f"ego.{n.name}")
-            elif isinstance(n, ir.ObjField):
-                out.add(f"obj.{n.name}")
-            elif isinstance(n, ir.DefRef) and n.name not in seen_defs:
-                seen_defs.add(n.name)
-                stack.append(program.def_body(n.name))
-    return out
+    return ir.fields_read(nodes, dict(program.defs))
 
 
 def _speaks_of_next(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> bool:
