@@ -35,34 +35,17 @@ def _close(a, b) -> None:
     np.testing.assert_allclose(np.asarray(a, dtype=float), np.asarray(b, dtype=float), equal_nan=True, **TOL)
 
 
-def _safe_book(program, values):
-    return Rulebook(program, values)
-
-
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
 @pytest.mark.parametrize("path", RULE_FILES)
-def test_numpy_equals_reference(path):
-    _run(path, lambda data: _test_numpy_equals_reference(path, data))
+def test_array_backend_equals_reference(path, backend):
+    """numpy and torch scores (and controller commands) equal the oracle's, state by state."""
 
+    def check(data):
+        program = PROGRAMS[path]
+        book = Rulebook(program, data.draw(params(program)))
+        _check_backend(book, data.draw(worlds(program)), backend)
 
-def _test_numpy_equals_reference(path, data):
-    """numpy scores (and controller commands) equal the oracle's, state by state."""
-    program = PROGRAMS[path]
-    book = _safe_book(program, data.draw(params(program)))
-    world = data.draw(worlds(program))
-    _check_backend(book, world, "numpy")
-
-
-@pytest.mark.parametrize("path", RULE_FILES)
-def test_torch_equals_reference(path):
-    _run(path, lambda data: _test_torch_equals_reference(path, data))
-
-
-def _test_torch_equals_reference(path, data):
-    """torch scores equal the oracle's."""
-    program = PROGRAMS[path]
-    book = _safe_book(program, data.draw(params(program)))
-    world = data.draw(worlds(program))
-    _check_backend(book, world, "torch")
+    _run(path, check)
 
 
 def _check_backend(book, world, backend):
@@ -92,7 +75,7 @@ def test_lambdified_sympy_equals_reference(path):
 def _test_lambdified_sympy_equals_reference(path, data):
     """sympy's lambdified forms (3 objects) equal the oracle's."""
     program = PROGRAMS[path]
-    book = _safe_book(program, data.draw(params(program)))
+    book = Rulebook(program, data.draw(params(program)))
     world = data.draw(worlds(program, max_objects=3))
     m = world["obj.valid"].shape[1]
     key = (path, m)
@@ -122,7 +105,7 @@ def test_z3_terms_equal_reference(path):
 def _test_z3_terms_equal_reference(path, data):
     """z3 terms, solved with every input fixed, have the oracle's values (where they are determined)."""
     program = PROGRAMS[path]
-    book = _safe_book(program, data.draw(params(program)))
+    book = Rulebook(program, data.draw(params(program)))
     world = data.draw(worlds(program, max_states=1, max_objects=2))
     state = states_from_world(world, program)[0]
     interp = book._reference

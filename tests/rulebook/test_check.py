@@ -49,8 +49,9 @@ lemma far_object_gets_closer "per object: gaps to static objects shrink or stay"
     assert all(verdict_ok(r) for r in rows.values())
 
 
-def test_the_model_decides_the_verdict(tmp_path):
-    """Explicit Euler moves a braking body by v*dt: the ego can travel further than the exact model allows."""
+def test_next_speed_bound_holds_under_exact_and_euler(tmp_path):
+    """The same bound on the next speed holds under the exact and the Euler model (the models differ in
+    distance, not in the clipped next speed); the distance difference is what refutes lemma1_pedestrian."""
     path = _write(tmp_path, """
 lemma short_travel {
   assume ego.v <= 1 [m/s]
