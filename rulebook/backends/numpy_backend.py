@@ -15,15 +15,47 @@ from rulebook import ir
 from rulebook.backends.vectorized import ArrayOps, VectorizedEvaluator
 
 _IDENTITY = {"sum": 0.0, "min": np.inf, "max": -np.inf, "all": True, "any": False, "count": 0.0}
+_INF_BITS = {"min": np.uint64(0x7FF0000000000000), "max": np.uint64(0xFFF0000000000000)}  # +inf, -inf
 
 
 def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    if op == "count":
-        return np.logical_and(mask, values).sum(axis=-1, dtype=np.float64)
-    if values is mask and op == "any":
-        return mask.any(axis=-1)
-    # (np.sum(..., where=mask) avoids this copy but measured slower than where + reduce)
+    """Reduce the last (object) axis of `values` over the members `mask`.
+
+    The obvious `np.where(mask, values, identity).op(axis=-1)` is slow twice over: `where` on an
+    irregular mask mispredicts a branch per element, and numpy reduces a short last axis row by row.
+    So the float reductions multiply or add a branch-free penalty and fold the columns; they fall back
+    to the obvious form for a chunk whose result holds a NaN (a masked-out inf or NaN can cause one,
+    and only the obvious form gives the reference's answer then). bench_scorer.py measures the gain.
+    """
+    if values is mask and op in ("any", "count"):  # empty(S), count(S)
+        hit = mask
+    else:
+        shape = np.broadcast_shapes(np.shape(values), mask.shape)
+        values, mask = np.broadcast_to(values, shape), np.broadcast_to(mask, shape)
+        hit = None
+    if mask.shape[-1] == 0:
+        return _reduce_with_where(op, values, mask)
+    if op in ("all", "any", "count"):
+        if hit is None:
+            hit = np.logical_and(mask, np.logical_not(values) if op == "all" else values)
+        if op == "count":
+            return np.einsum("...j->...", hit, dtype=np.float64, casting="safe")
+        found = _fold_columns(np.logical_or, hit)
+        return ~found if op == "all" else found
+    if op == "sum":
+        result = np.einsum("...j->...", np.multiply(values, mask))
+    else:
+        penalty = (np.logical_not(mask).astype(np.uint64) * _INF_BITS[op]).view(np.float64)
+        result = _fold_columns(np.minimum if op == "min" else np.maximum, values + penalty)
+    if np.isnan(result).any():
+        return _reduce_with_where(op, values, mask)
+    return result
+
+
+def _reduce_with_where(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     masked = np.where(mask, values, _IDENTITY[op])
+    if op == "count":
+        return masked.sum(axis=-1, dtype=np.float64)
     if op == "sum":
         return masked.sum(axis=-1)
     if op == "min":
@@ -33,6 +65,14 @@ def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     if op == "all":
         return masked.all(axis=-1)
     return masked.any(axis=-1)
+
+
+def _fold_columns(f: np.ufunc, x: np.ndarray) -> np.ndarray:
+    """f folded over the last axis one column at a time (elementwise over the other axes: vectorized)."""
+    out = np.array(x[..., 0], copy=True)
+    for k in range(1, x.shape[-1]):
+        f(out, x[..., k], out=out)
+    return out
 
 
 def _pow(a, b):

@@ -1,0 +1,56 @@
+"""The numpy backend's fast masked reductions equal the plain `where` + reduce they replace, including
+on the values that force the fallback (a masked-out inf or NaN) and on broadcast shapes."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from rulebook.backends.numpy_backend import _reduce, _reduce_with_where
+
+# evaluate() silences floating-point warnings around these calls; inf * 0 is expected here too
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+SPECIAL = st.sampled_from([0.0, -0.0, 1.5, -2.0, 1e300, -1e300, np.inf, -np.inf, np.nan])
+FLOATS = st.one_of(st.floats(-1e6, 1e6), SPECIAL)
+
+
+def same(a, b) -> bool:
+    return a.shape == b.shape and np.allclose(a, b, rtol=1e-12, atol=0, equal_nan=True)
+
+
+@settings(max_examples=400, deadline=None)
+@given(data=st.data(), n=st.integers(1, 6), m=st.integers(0, 9), op=st.sampled_from(["sum", "min", "max"]))
+def test_float_reductions_match_where_form(data, n, m, op):
+    values = data.draw(arrays(np.float64, (n, m), elements=FLOATS))
+    mask = data.draw(arrays(np.bool_, (n, m)))
+    assert same(_reduce(op, values, mask), _reduce_with_where(op, values, mask))
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data(), n=st.integers(1, 6), m=st.integers(0, 9), op=st.sampled_from(["all", "any", "count"]))
+def test_bool_reductions_match_where_form(data, n, m, op):
+    values = data.draw(arrays(np.bool_, (n, m)))
+    mask = data.draw(arrays(np.bool_, (n, m)))
+    assert same(_reduce(op, values, mask).astype(np.float64), _reduce_with_where(op, values, mask).astype(np.float64))
+    assert same(_reduce(op, mask, mask).astype(np.float64), _reduce_with_where(op, mask, mask).astype(np.float64))
+
+
+def test_broadcast_values_and_nested_axes():
+    rng = np.random.default_rng(0)
+    mask = rng.random((5, 1, 4)) < 0.5  # an aggregate over the inner object axis
+    per_state = rng.normal(size=(5, 1, 1))  # a body that depends on the state only
+    nested = rng.normal(size=(5, 3, 4))  # a body that depends on both object axes
+    for op in ("sum", "min", "max"):
+        for values in (per_state, nested, np.float64(2.5)):
+            assert same(_reduce(op, values, mask), _reduce_with_where(op, values, mask))
+
+
+def test_masked_out_infinity_takes_the_exact_path():
+    values = np.array([[np.inf, 1.0], [-np.inf, 2.0]])
+    mask = np.array([[False, True], [False, True]])
+    assert _reduce("sum", values, mask).tolist() == [1.0, 2.0]  # inf * 0 would give NaN
+    assert _reduce("max", values, mask).tolist() == [1.0, 2.0]
+    assert _reduce("min", values, mask).tolist() == [1.0, 2.0]
+    assert _reduce("min", values, np.zeros_like(mask)).tolist() == [np.inf, np.inf]
