@@ -1,11 +1,13 @@
-"""Pix2Seq's training-time augmentation: noise boxes appended to the target sequence, and image flips.
+"""Pix2Seq's training-time augmentation: noise boxes in the target sequence; image flips and colour jitter.
 
 Data flow: pretraining takes a frame's ground-truth boxes (nearest-first) -> `training_sequence` ->
 (decoder input, target, per-token loss weight). The sequence is filled up to `max_objects` with noise
 boxes (jittered copies of real boxes and random boxes) whose class target is NOISE and whose
 coordinates carry no loss: the model learns to keep proposing boxes after the real ones and to
 label duplicates and background as noise, which is what lets greedy decoding reach high recall
-(Pix2Seq, section 3.4). Everything draws from the `numpy.random.Generator` it is given.
+(Pix2Seq, section 3.4). Images are mirrored and colour-jittered (brightness, contrast, per-channel
+gain): with the procedural maps this keeps the detector from keying on one map's palette. Everything
+draws from the `numpy.random.Generator` it is given.
 """
 
 from __future__ import annotations
@@ -72,3 +74,13 @@ def hflip(images: np.ndarray, boxes: np.ndarray, image_width: int) -> tuple[np.n
     flipped = np.asarray(boxes, dtype=np.float64).copy()
     flipped[:, 0], flipped[:, 1] = image_width - boxes[:, 1], image_width - boxes[:, 0]
     return images[:, ::-1], flipped
+
+
+def color_jitter(image: np.ndarray, rng: np.random.Generator, strength: float = 0.25) -> np.ndarray:
+    """An (H, W, 3) uint8 image with random brightness, contrast and per-channel gain (±`strength`)."""
+    x = image.astype(np.float32)
+    mean = x.mean()
+    contrast = rng.uniform(1 - strength, 1 + strength)
+    gain = rng.uniform(1 - strength, 1 + strength) * rng.uniform(1 - strength / 2, 1 + strength / 2, size=3)
+    x = ((x - mean) * contrast + mean) * gain.astype(np.float32)
+    return np.clip(np.rint(x), 0, 255).astype(np.uint8)

@@ -40,14 +40,16 @@ def run_pretrain(args: argparse.Namespace) -> int:
     from safeperc.detector.dataset import render_frames
     from safeperc.detector.pretrain import PretrainConfig, pretrain
     from safeperc.world.actors import CLASSES
+    from safeperc.world.frames import RANDOM_MAPS
     from safeperc.world.maps import get_map
 
     if args.minutes <= 0 or args.frames < args.batch_size or args.max_steps < 0 or args.lr <= 0:
         return _usage_error("need --minutes > 0, --lr > 0, --frames >= --batch-size and --max-steps >= 0")
-    try:
-        get_map(args.map)
-    except ValueError as err:
-        return _usage_error(str(err))
+    if args.map != RANDOM_MAPS:
+        try:
+            get_map(args.map)
+        except ValueError as err:
+            return _usage_error(str(err))
     config = PretrainConfig(out=args.out, seed=args.seed, minutes=args.minutes, max_steps=args.max_steps,
                             map_name=args.map, frames=args.frames, batch_size=args.batch_size,
                             lr=args.lr, threads=args.threads)
@@ -86,7 +88,8 @@ def run_detect(args: argparse.Namespace) -> int:
             return None if math.isnan(x) else round(x, 4)
 
         print(json.dumps({"fog": {f"{fog:g}": {k: clean(getattr(m, k)) for k in
-                                               ("AP", "AP50", "recall", "nearest_in_path_recall")}
+                                               ("AP", "AP50", "recall", "nearest_in_path_recall",
+                                                "AP50_all", "recall_all")}
                                   for fog, m in metrics.items()}}))
         return 0
     from rich.console import Console
@@ -94,11 +97,13 @@ def run_detect(args: argparse.Namespace) -> int:
 
     table = Table(title=f"detector {args.checkpoint or SHIPPED_CHECKPOINT} on map {args.map!r}, "
                         f"{args.images} images per fog level")
-    for column in ("fog", "AP", "AP50", "recall", "nearest in-path recall", "objects"):
+    for column in ("fog", "AP", "AP50", "recall", "nearest in-path recall", "AP50 (all sizes)",
+                   "recall (all sizes)", "objects"):
         table.add_column(column, justify="right")
     for fog, m in metrics.items():
         table.add_row(f"{fog:g}", f"{m.AP:.3f}", f"{m.AP50:.3f}", f"{m.recall:.3f}",
-                      f"{m.nearest_in_path_recall:.3f}", str(m.objects))
+                      f"{m.nearest_in_path_recall:.3f}", f"{m.AP50_all:.3f}", f"{m.recall_all:.3f}",
+                      str(m.objects))
     Console().print(table)
     return 0
 
@@ -109,8 +114,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="runs/pretrain", help="run folder (resumes if it holds last.pt)")
     p.add_argument("--minutes", type=float, default=15.0, help="training time budget (default 15)")
     p.add_argument("--seed", type=int, default=0, help="seed of frames, weights and augmentation")
-    p.add_argument("--frames", type=int, default=12_000, help="rendered training frames (default 12000)")
-    p.add_argument("--map", default="train", help="world map to render (default train)")
+    p.add_argument("--frames", type=int, default=24_000, help="rendered training frames (default 24000)")
+    p.add_argument("--map", default="random",
+                   help="world map to render: random (a new procedural map every 50 frames; default), "
+                        "train, eval or random-<seed>")
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate (default 3e-4)")
     p.add_argument("--max-steps", type=int, default=0, help="stop after this many steps (0: no limit)")

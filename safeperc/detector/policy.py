@@ -46,21 +46,38 @@ class DecodingRules:
         prev: the previous token; position: index of the token being chosen (0 = first after BOS);
         finished: whether EOS (or PAD) already occurred before `position`.
         """
-        tok = self.tokenizer
         allow_noise = self.allow_noise if allow_noise is None else allow_noise
-        v = torch.arange(tok.vocab_size, device=prev.device)
-        is_coord = v < tok.n_bins
-        is_class = (v >= tok.class_offset) & (v < tok.noise)
-        if allow_noise:
-            is_class = is_class | (v == tok.noise)
-        prev, position, finished = (t.unsqueeze(-1) for t in (prev, position, finished))
-        slot = position % TOKENS_PER_OBJECT
-        at_end = position >= TOKENS_PER_OBJECT * self.max_objects
-        is_max_slot = (slot == 1) | (slot == 3)  # x_max, y_max: not below the preceding x_min, y_min
-        coord_ok = is_coord & (~is_max_slot | (v >= prev))
-        mask = torch.where(slot == CLASS_SLOT, is_class, coord_ok | ((slot == 0) & (v == tok.eos)))
-        mask = torch.where(at_end, v == tok.eos, mask)
-        return torch.where(finished, v == tok.pad, mask)
+        by_position, pad_only = self._tables(allow_noise, prev.device)
+        mask = by_position[position]  # (*S, V): what each slot allows, before the x_max >= x_min rule
+        slot = (position % TOKENS_PER_OBJECT).unsqueeze(-1)
+        vocab = torch.arange(by_position.shape[1], device=prev.device)
+        # x_max, y_max (slots 1 and 3) may not fall below the x_min, y_min just emitted
+        mask = mask & (((slot != 1) & (slot != 3)) | (vocab >= prev.unsqueeze(-1)))
+        return torch.where(finished.unsqueeze(-1), pad_only, mask)
+
+    def _tables(self, allow_noise: bool, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+        """(L + 1, V) tokens allowed at each position by the slot grammar alone, and the PAD-only row.
+
+        Built once per (allow_noise, device): decoding calls `allowed` once per token, and rebuilding
+        the grammar every time cost a seventh of the sampling time."""
+        key = (allow_noise, str(device))
+        cache = self.__dict__.setdefault("_table_cache", {})  # a frozen dataclass may still cache
+        if key not in cache:
+            tok = self.tokenizer
+            v = torch.arange(tok.vocab_size, device=device)
+            is_class = (v >= tok.class_offset) & (v < tok.noise)
+            if allow_noise:
+                is_class = is_class | (v == tok.noise)
+            rows = []
+            for position in range(self.length + 1):
+                if position >= TOKENS_PER_OBJECT * self.max_objects:
+                    rows.append(v == tok.eos)
+                elif position % TOKENS_PER_OBJECT == CLASS_SLOT:
+                    rows.append(is_class)
+                else:
+                    rows.append((v < tok.n_bins) | ((position % TOKENS_PER_OBJECT == 0) & (v == tok.eos)))
+            cache[key] = (torch.stack(rows), v == tok.pad)
+        return cache[key]
 
     def masks_for(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Masks of a whole (B, L) sequence -> (allowed (B, L, V), finished (B, L))."""
@@ -161,7 +178,8 @@ class DetectorPolicy:
             else:
                 chosen = logp.argmax(dim=-1)
             log_probs[:, t] = logp.gather(1, chosen.unsqueeze(1)).squeeze(1)
-            scores[:, t] = self._class_scores(logits, prev, position, finished, chosen)
+            if t % TOKENS_PER_OBJECT == CLASS_SLOT:  # scores are 0 elsewhere: skip the second softmax
+                scores[:, t] = self._class_scores(logits, prev, position, finished, chosen)
             tokens[:, t] = chosen
             finished = finished | (chosen == tok.eos) | (chosen == tok.pad)
             prev = chosen

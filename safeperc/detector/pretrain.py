@@ -12,6 +12,7 @@ batches an uninterrupted run would (the time budget decides only where it stops)
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from safeperc.detector.augment import hflip, sequence_length, training_sequence
+from safeperc.detector.augment import color_jitter, hflip, sequence_length, training_sequence
 from safeperc.detector.checkpoint import export_detector, save_atomic
 from safeperc.detector.dataset import FrameSet
 from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
@@ -38,9 +39,10 @@ class PretrainConfig:
     """Training time budget in minutes (wall clock, summed over resumes; rendering not included)."""
     max_steps: int = 0
     """Stop after this many optimizer steps in total (0: no limit; the time budget still applies)."""
-    map_name: str = "train"
-    """World map the training frames are rendered from (the paper evaluates on another map)."""
-    frames: int = 12_000
+    map_name: str = "random"
+    """World map of the training frames; "random" draws them from many procedural maps (the stand-in for
+    the paper's COCO pretraining: never the evaluation map)."""
+    frames: int = 24_000
     """Number of rendered training frames (fog 0 only, as in the paper)."""
     resolution: int = 96
     """Camera image side in pixels (the model's input size and, by default, the number of bins)."""
@@ -57,6 +59,10 @@ class PretrainConfig:
     """Loss weight of the EOS token (Pix2Seq)."""
     hflip: bool = True
     """Mirror half of the training images left-right."""
+    color_jitter: float = 0.25
+    """Brightness, contrast and per-channel gain jitter of each training image (0: none)."""
+    warmup_steps: int = 200
+    """Linear learning-rate warm-up; with `max_steps` set, a cosine decay to 0 follows."""
     threads: int = 2
     """torch CPU threads (the machine has 2 cores; oversubscription made training 17x slower)."""
 
@@ -76,6 +82,8 @@ def make_batch(frames: FrameSet, index: np.ndarray, tokenizer: Tokenizer, config
         boxes, classes = frames.frame_boxes(i)
         if config.hflip and rng.random() < 0.5:
             image, boxes = hflip(image, boxes, image.shape[1])
+        if config.color_jitter > 0:
+            image = color_jitter(image, rng, config.color_jitter)
         seq_in, seq_target, seq_weight = training_sequence(tokenizer, boxes, classes, config.max_objects, rng,
                                                            config.eos_weight)
         images.append(image)
@@ -84,6 +92,18 @@ def make_batch(frames: FrameSet, index: np.ndarray, tokenizer: Tokenizer, config
         weights.append(seq_weight)
     return (to_model_input(np.stack(images)), torch.as_tensor(np.stack(inputs)),
             torch.as_tensor(np.stack(targets)), torch.as_tensor(np.stack(weights)))
+
+
+def learning_rate(config: PretrainConfig, step: int) -> float:
+    """The rate of optimizer step `step` (0-based): warm-up, then cosine to 0 over `max_steps` if set.
+
+    A function of the step alone, so a resumed run follows the same schedule."""
+    if step < config.warmup_steps:
+        return config.lr * (step + 1) / config.warmup_steps
+    if config.max_steps <= 0:
+        return config.lr
+    progress = (step - config.warmup_steps) / max(1, config.max_steps - config.warmup_steps)
+    return config.lr * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
 def sequence_loss(logits: torch.Tensor, targets: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
@@ -159,6 +179,8 @@ def pretrain(config: PretrainConfig, frames: FrameSet, classes: tuple[str, ...],
                 index = order[batch * config.batch_size:(batch + 1) * config.batch_size]
                 images, inputs, targets, weights = make_batch(frames, index, tokenizer, config, rng)
                 loss = sequence_loss(model(images, inputs), targets, weights)
+                for group in optimizer.param_groups:
+                    group["lr"] = learning_rate(config, step)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)

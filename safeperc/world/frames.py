@@ -18,11 +18,13 @@ import numpy as np
 
 from safeperc.world.actors import PEDESTRIAN_TYPES, VEHICLE_TYPES, ActorType, class_index
 from safeperc.world.camera import CameraSpec, Frame, VisibleTruth, make_frame
-from safeperc.world.maps import MapSpec, get_map, lane_center, lane_direction
+from safeperc.world.maps import MapSpec, get_map, lane_center, lane_direction, random_map
 from safeperc.world.scenarios import EGO_LENGTH
 from safeperc.world.scene import Scene
 from safeperc.world.schema import Box3D, LaneFrame, in_path
 
+RANDOM_MAPS = "random"  # the map name that means "a fresh procedural map every FRAMES_PER_RANDOM_MAP frames"
+FRAMES_PER_RANDOM_MAP = 50
 POOL_PER_TYPE = 6  # bodies of each actor type available to one frame
 _VEHICLE_WEIGHTS = np.array([0.5, 0.2, 0.18, 0.12])
 MAX_SPEED = 16.0  # m/s, radar speeds of sampled vehicles lie in [0, MAX_SPEED] (sign by direction)
@@ -108,9 +110,13 @@ def sample_frames(map_name: str, n: int, seed: int, fog: float = 0.0, resolution
     `camera` overrides the default CameraSpec(resolution=resolution). Each frame has several objects:
     vehicles in and out of the ego's lane (both directions), pedestrians on the kerb, sidewalk and
     road, and the map's roadside clutter. Frames may have no visible object at all (about 1 in 20).
+    `map_name="random"` draws the frames from a new `maps.random_map` every FRAMES_PER_RANDOM_MAP frames.
     """
     if n < 0:
         raise ValueError(f"n must be >= 0, got {n}")
+    if map_name == RANDOM_MAPS:
+        yield from _randomized_frames(n, seed, fog, resolution, camera)
+        return
     spec = get_map(map_name)
     cam = camera or CameraSpec(resolution=resolution)
     lane = LaneFrame(spec.lane_width, EGO_LENGTH)
@@ -135,3 +141,16 @@ def sample_frames(map_name: str, n: int, seed: int, fog: float = 0.0, resolution
                 truths.append(VisibleTruth(body, box, in_path(box, lane)))
             rgb, depth, seg = scene.render(cam, ego_x, ego_y)
             yield make_frame(rgb, depth, seg, truths, cam, fog, spec.sky_color)
+
+
+def _randomized_frames(n: int, seed: int, fog: float, resolution: int,
+                       camera: CameraSpec | None) -> Iterator[Frame]:
+    """Frames of many procedural maps, FRAMES_PER_RANDOM_MAP each; maps and scenes both from `seed`."""
+    n_maps = -(-n // FRAMES_PER_RANDOM_MAP)
+    rng = np.random.default_rng([seed, 0x52414E44])
+    map_seeds = rng.integers(2**31, size=n_maps)
+    frame_seeds = rng.integers(2**31, size=n_maps)
+    for k in range(n_maps):
+        count = min(FRAMES_PER_RANDOM_MAP, n - k * FRAMES_PER_RANDOM_MAP)
+        yield from sample_frames(random_map(int(map_seeds[k])).name, count, int(frame_seeds[k]), fog,
+                                 resolution, camera)

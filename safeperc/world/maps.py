@@ -8,6 +8,10 @@ surface at z = 0. Lanes 0..n_forward-1 carry traffic in +x and lie right of the 
 lane 0 outermost; lanes n_forward.. carry oncoming traffic (-x). The paper evaluates on a different
 map than it trains on: "train" and "eval" differ in lane count and width, length, colours, clutter
 and traffic density.
+
+`random_map(seed)` (also reachable as `get_map("random-<seed>")`) draws a procedural map: lane counts,
+widths, colours, clutter kinds and densities all random. The detector pretrains on many of them (domain
+randomization, our stand-in for the paper's COCO pretraining), never on "eval".
 """
 
 from __future__ import annotations
@@ -69,12 +73,50 @@ MAPS: dict[str, MapSpec] = {
 }
 
 
+RANDOM_PREFIX = "random-"
+_CLUTTER_KINDS = ("tree", "pole", "building", "bush", "cone")
+
+
+def _random_color(rng: np.random.Generator, value: tuple[float, float], saturation: float) -> RGB:
+    """A colour of brightness in `value` whose channels differ by up to `saturation` (a tint)."""
+    base = rng.uniform(*value)
+    tint = rng.uniform(-saturation, saturation, size=3)
+    r, g, b = np.clip(base + tint, 0.0, 1.0)
+    return (float(r), float(g), float(b))
+
+
+def random_map(seed: int) -> MapSpec:
+    """A procedural map named `random-<seed>`: the same seed, the same map.
+
+    The ranges cover the hand-made maps and more (1-4 lanes each way, dark to light asphalt, white or
+    yellow markings, any ground from grass to sand to concrete, every clutter kind), so a detector
+    trained on many such maps has seen no single map's look often enough to rely on it.
+    """
+    if seed < 0:
+        raise ValueError(f"a random map's seed must be >= 0, got {seed}")
+    rng = np.random.default_rng([0x6D6170, seed])  # a stream of its own: not the frames' or layouts'
+    marking = (0.95, 0.95, 0.95) if rng.random() < 0.6 else _random_color(rng, (0.8, 0.9), 0.12)
+    kinds = tuple(str(k) for k in rng.choice(_CLUTTER_KINDS, size=int(rng.integers(2, 6)), replace=False))
+    return MapSpec(
+        name=f"{RANDOM_PREFIX}{seed}", n_forward=int(rng.integers(1, 5)), n_oncoming=int(rng.integers(0, 4)),
+        lane_width=float(rng.uniform(2.9, 3.9)), length=float(rng.uniform(320.0, 480.0)),
+        sidewalk_width=float(rng.uniform(1.5, 4.0)),
+        road_color=_random_color(rng, (0.12, 0.5), 0.03), marking_color=marking,
+        sidewalk_color=_random_color(rng, (0.45, 0.8), 0.06),
+        ground_color=_random_color(rng, (0.25, 0.7), 0.18), sky_color=_random_color(rng, (0.6, 0.92), 0.12),
+        clutter_per_100m=float(rng.uniform(2.0, 12.0)), clutter_kinds=kinds,
+        traffic_per_100m=float(rng.uniform(0.5, 3.0)), layout_seed=int(rng.integers(2**31)),
+    )
+
+
 def get_map(name: str) -> MapSpec:
-    """The map called `name`, or a ValueError naming the maps that exist."""
+    """The map called `name` (a key of MAPS or `random-<seed>`), or a ValueError naming the maps."""
+    if name.startswith(RANDOM_PREFIX) and name[len(RANDOM_PREFIX):].isdigit():
+        return random_map(int(name[len(RANDOM_PREFIX):]))
     try:
         return MAPS[name]
     except KeyError:
-        raise ValueError(f"unknown map {name!r}; maps are: {', '.join(MAPS)}") from None
+        raise ValueError(f"unknown map {name!r}; maps are: {', '.join(MAPS)}, or random-<seed>") from None
 
 
 def lane_center(spec: MapSpec, lane: int) -> float:

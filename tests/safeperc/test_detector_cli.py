@@ -44,6 +44,6 @@ def test_detect_json_contract(tmp_path, monkeypatch, capsys):
     assert cli.main(["detect", str(tmp_path / "d.pt"), "--fog", "0,40", "--images", "4", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out["fog"]) == {"0", "40"}
-    assert set(out["fog"]["0"]) == {"AP", "AP50", "recall", "nearest_in_path_recall"}
+    assert set(out["fog"]["0"]) == {"AP", "AP50", "recall", "nearest_in_path_recall", "AP50_all", "recall_all"}
     assert set(FogMetrics.__dataclass_fields__) >= set(out["fog"]["0"])
     assert all(np.isfinite(v) for v in out["fog"]["40"].values() if v is not None)

@@ -39,3 +39,20 @@ def test_iou_and_one_to_one_matching():
     assert matched_truth(truth, np.array([[0, 10, 0, 10.0]])).sum() == 1
     assert matched_truth(truth, truth).all()
     assert not matched_truth(truth, np.array([[20, 30, 20, 30.0]])).any()
+
+
+def test_boxes_below_the_minimum_height_are_dont_care():
+    """Missing every low box costs nothing in AP once they are don't-care; a box on one is no false
+    positive; counting every size, the misses show."""
+    heights = np.concatenate([b[:, 3] - b[:, 2] for b in (FRAMES.frame_boxes(i)[0] for i in range(len(FRAMES)))])
+    cut = float(np.median(heights))
+    only_tall = []
+    for det in truth_as_detections():
+        keep = det.boxes[:, 3] - det.boxes[:, 2] >= cut
+        only_tall.append(Detections(det.boxes[keep], det.classes[keep], det.scores[keep], det.token_start[keep]))
+    assert coco_ap(FRAMES, only_tall, 3, min_height=cut)[1] == pytest.approx(1.0)
+    assert coco_ap(FRAMES, only_tall, 3)[1] < 0.9
+    # detecting the low boxes too changes nothing under the protocol
+    assert coco_ap(FRAMES, truth_as_detections(), 3, min_height=cut)[1] == pytest.approx(1.0)
+    # every object below the minimum height: AP is undefined (nan), not an error
+    assert np.isnan(coco_ap(FRAMES, only_tall, 3, min_height=1e6)[1])

@@ -1,6 +1,7 @@
 """Pretraining smoke test: a few steps on tiny frames, checkpoints, and an exact resume."""
 
 import numpy as np
+import pytest
 import torch
 
 from safeperc.detector.augment import training_sequence
@@ -15,7 +16,7 @@ FRAMES = synthetic_frames(48, seed=0, n_classes=3, resolution=32)
 
 def config(out, max_steps: int) -> PretrainConfig:
     return PretrainConfig(out=str(out), seed=3, minutes=5.0, max_steps=max_steps, frames=48, resolution=32,
-                          max_objects=3, batch_size=8)
+                          max_objects=3, batch_size=8, warmup_steps=5)
 
 
 def test_pretrain_checkpoints_and_resumes_exactly(tmp_path):
@@ -52,3 +53,23 @@ def test_training_sequence_fills_with_weightless_noise_boxes():
     assert np.all(noise[:, 4] == tok.noise) and np.all(weight[10:20].reshape(2, 5)[:, :4] == 0)
     assert np.all(weight[:10] == 1) and weight[-1] == np.float32(0.1)
     assert np.all(noise[:, 1] >= noise[:, 0]) and np.all(noise[:, 3] >= noise[:, 2])
+
+
+def test_learning_rate_warms_up_then_decays_to_zero_on_a_step_budget():
+    from safeperc.detector.pretrain import learning_rate
+
+    c = PretrainConfig(lr=1e-3, warmup_steps=10, max_steps=110)
+    assert learning_rate(c, 0) == pytest.approx(1e-4) and learning_rate(c, 9) == pytest.approx(1e-3)
+    assert learning_rate(c, 60) == pytest.approx(0.5e-3)  # half way through the cosine
+    assert learning_rate(c, 110) == pytest.approx(0.0, abs=1e-12)
+    assert learning_rate(PretrainConfig(lr=1e-3, warmup_steps=10), 10_000) == 1e-3  # time budget only
+
+
+def test_color_jitter_is_seeded_bounded_and_off_at_zero():
+    from safeperc.detector.augment import color_jitter
+
+    image = FRAMES.images[0]
+    a = color_jitter(image, np.random.default_rng(1))
+    assert a.dtype == np.uint8 and a.shape == image.shape and not np.array_equal(a, image)
+    assert np.array_equal(a, color_jitter(image, np.random.default_rng(1)))
+    assert np.array_equal(color_jitter(image, np.random.default_rng(1), strength=0.0), image)
