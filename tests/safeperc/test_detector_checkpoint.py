@@ -17,12 +17,13 @@ def test_shipped_checkpoint_records_its_command_and_seed():
     assert SHIPPED_CHECKPOINT.stat().st_size < 6_000_000
 
 
-def test_shipped_checkpoint_detects_on_held_out_frames(tmp_path):
-    """Measured on 100 frames of this held-out seed (map train): AP50 0.52, recall 0.66, nearest in-path
-    recall 0.81. On the evaluation map it is still poor (docs/detector.md)."""
+def test_shipped_checkpoint_detects_on_the_held_out_map(tmp_path):
+    """Pretrained on procedural maps only, it detects on map eval: 200 frames of seed 90001 measured
+    AP50 0.43, recall 0.65, nearest in-path recall 0.79 (docs/detector.md); these 40 frames
+    (seed 4242) get floors well below that so that only a real regression fails."""
     policy = load_policy()
     assert policy.tokenizer.classes == CLASSES
-    frames = render_frames("train", 40, seed=777, cache_dir=tmp_path, progress=False)
+    frames = render_frames("eval", 40, seed=4242, cache_dir=tmp_path, progress=False)
     metrics = evaluate(policy, frames)
-    assert metrics.AP50 >= 0.35 and metrics.recall >= 0.5 and metrics.nearest_in_path_recall >= 0.6
-    assert np.isfinite(metrics.AP)
+    assert metrics.AP50 >= 0.25 and metrics.recall >= 0.45 and metrics.nearest_in_path_recall >= 0.55
+    assert np.isfinite(metrics.AP) and metrics.AP50_all <= metrics.AP50 + 0.05
