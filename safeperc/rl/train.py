@@ -213,20 +213,37 @@ def update(policy: DetectorPolicy, optimizer: torch.optim.Optimizer, targets: Ep
     total = part_pc = part_rb = 0.0
     B = len(targets.tokens)
     for lo in range(0, B, config.minibatch):
-        sl = slice(lo, lo + config.minibatch)
-        lp = policy.log_prob(targets.images[sl], targets.tokens[sl])  # (b, L), differentiable
-        loss = -(w[sl] * lp).sum()
-        if w[sl].abs().sum() > 0:
+        index = torch.arange(lo, min(B, lo + config.minibatch))
+        lp = _log_probs(policy, targets, index, weighted=w[index].abs().sum(dim=1) > 0)
+        loss = -(w[index] * lp).sum()
+        if lp.requires_grad:
             loss.backward()
         total += float(loss.detach())
-        part_pc += float(-(unit_pc[sl] * lp.detach()).sum())
-        part_rb += float(-(unit_rb[sl] * lp.detach()).sum())
+        part_pc += float(-(unit_pc[index] * lp.detach()).sum())
+        part_rb += float(-(unit_rb[index] * lp.detach()).sum())
     params = [p for p in model.parameters() if p.grad is not None]
     grad_norm = float(torch.nn.utils.clip_grad_norm_(params, config.grad_clip)) if params else 0.0
     if params:
         optimizer.step()
     model.eval()
     return {"loss_total": total, "loss_pc": part_pc, "loss_rb": part_rb, "grad_norm": grad_norm}
+
+
+def _log_probs(policy: DetectorPolicy, targets: EpochTargets, index: torch.Tensor,
+               weighted: torch.Tensor) -> torch.Tensor:
+    """log pi of the target tokens of images `index` (b, L): with gradients only where a row has weight.
+
+    The losses of Fig. 3 need every image's log-probabilities, the gradient only the weighted ones; the
+    rulebook reward weighs a few dozen of an epoch's 500 images, so the rest skip autograd."""
+    images, tokens = targets.images[index.numpy()], targets.tokens[index]
+    if bool(weighted.all()):
+        return policy.log_prob(images, tokens)
+    with torch.no_grad():
+        lp = policy.log_prob(images, tokens)
+    if bool(weighted.any()):
+        rows = torch.nonzero(weighted).squeeze(1)
+        lp = lp.index_put((rows,), policy.log_prob(images[rows.numpy()], tokens[rows]))
+    return lp
 
 
 # =====================================================================================================

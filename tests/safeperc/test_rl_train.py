@@ -139,3 +139,36 @@ def test_reinforce_with_a_leave_one_out_baseline_trains(tiny_detector, tmp_path)
     # a random detector often earns every rollout the same return: then every advantage is 0
     assert row["grad_norm"] >= 0 and torch.isfinite(torch.tensor(row["loss_total"]))
     assert (tmp_path / "loo" / "detector.pt").is_file()
+
+
+def test_update_with_sparse_weights_equals_full_autograd(tiny_detector):
+    """Images without weight skip autograd in `update`; the step must equal the one full autograd takes."""
+    import copy
+
+    import numpy as np
+
+    from safeperc.detector.checkpoint import load_policy
+    from safeperc.rl.train import EpochTargets, update
+
+    policy = load_policy(tiny_detector)
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 255, size=(7, 96, 96, 3), dtype=np.uint8)
+    tokens = policy.sample(images, 1.0, torch.Generator().manual_seed(0)).tokens
+    w_rb = torch.zeros(tokens.shape)
+    w_rb[[1, 5], :4] = torch.tensor([0.5, 1.0, 0.25, 2.0])  # two weighted images, one per minibatch
+    unit = torch.full(tokens.shape, 1.0 / tokens.numel())
+    targets = EpochTargets(images, tokens, torch.zeros(tokens.shape), w_rb, unit, unit, 1.0, 1.0, 2)
+    config = TrainConfig(minibatch=4)
+    sparse = copy.deepcopy(policy)
+    optimizer = torch.optim.SGD(sparse.model.parameters(), lr=0.1)
+    logged = update(sparse, optimizer, targets, config)
+    full = copy.deepcopy(policy)
+    full.model.train()
+    loss = -(w_rb * full.log_prob(images, tokens)).sum()
+    loss.backward()
+    grad_norm = torch.nn.utils.clip_grad_norm_(list(full.model.parameters()), config.grad_clip)
+    torch.optim.SGD(full.model.parameters(), lr=0.1).step()
+    assert logged["grad_norm"] == pytest.approx(float(grad_norm), rel=1e-5)
+    assert logged["loss_total"] == pytest.approx(float(loss.detach()), rel=1e-5)
+    for a, b in zip(sparse.model.parameters(), full.model.parameters()):
+        assert torch.allclose(a, b, atol=1e-6)
