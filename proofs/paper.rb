@@ -4,13 +4,87 @@
 # docs/paper.md sets every statement beside the paper's wording.
 include "../rules/paper.rb"
 
+# ---------------------------------------------------------------- Lemma 1: the steps of its proof
+# z3 does not decide Lemma 1 in one query (about 15 real variables, square roots, the exact model's
+# stop); it decides each step below in under a second, and Lemma 1 from them (docs/check.md, "Citing").
+# The steps are RSS's argument: the ego's comfortable stopping point stays behind the lead's, and the
+# gap stays >= 0. Some steps fail under a Euler model; `expect` says which, and the checker confirms it.
+
+def reach(o) "where o's rear stops if it brakes at a_brake,i from now on (a non-vehicle's: its rear now)" =
+  if o.vehicle then o.d + o.v^2 / (2 * o.a_brake) else o.d
+
+lemma below_v_max "r2 = 0 keeps the ego at or below v_max (sqrt monotone)" {
+  for o in O
+  assume clearance == 0
+  show ego.v <= v_max
+}
+
+# Under semi-implicit Euler a lead that stops inside the step does not move at all.
+lemma lead_stop_point "an object braking at most a_brake,i moves forward, and its stopping point does not come nearer"
+    expect counterexample "semi-implicit" {
+  for o in O
+  assume o.v >= 0 and o.acc >= -o.a_brake and o.a_brake >= a_brake
+  show o.travel >= 0
+   and (not o.vehicle or o.travel + next(o.v)^2 / (2 * o.a_brake) >= o.v^2 / (2 * o.a_brake))
+   and (next(o.v) != 0 or o.travel >= o.v^2 / (2 * o.a_brake))
+}
+
+# Explicit Euler moves a braking ego by v*dt, past its stopping point.
+lemma ego_stop_point "under CTRL the ego's comfortable stopping point after the step is behind reach(o)"
+    expect counterexample "euler" {
+  for o in O
+  cite below_v_max
+  assume clearance == 0
+  show ego.travel + next(ego.v)^2 / (2 * a_brake) <= reach(o)
+}
+
+lemma ego_stop_travel "an ego that stops inside the step covers at most v dt / 2" expect counterexample "euler" {
+  show next(ego.v) != 0 or ego.travel <= ego.v * dt / 2
+}
+
+lemma end_speed_order "an ego at least as fast as o has at least o's comfortable stopping distance" {
+  for o in O
+  assume o.a_brake >= a_brake and next(o.v) >= 0 and next(o.v) <= next(ego.v)
+  show next(o.v)^2 / (2 * o.a_brake) <= next(ego.v)^2 / (2 * a_brake)
+}
+
+lemma stop_order "after the step the ego's stopping point is still behind o's (r2 = 0 at t + dt, given a gap >= 0)"
+    expect counterexample "semi-implicit" "euler" {
+  for o in O
+  cite lead_stop_point, ego_stop_point
+  assume clearance == 0
+  assume o.v >= 0 and o.acc >= -o.a_brake and o.a_brake >= a_brake
+  show next(o.d) + (if o.vehicle then next(o.v)^2 / (2 * o.a_brake) else 0) >= next(ego.v)^2 / (2 * a_brake)
+}
+
+# The one nonlinear step: the ego closes in during the step and is the slower one at its end.
+lemma gap_overtaking "an ego faster than o at t and no faster at t + dt does not reach o"
+    expect counterexample "euler" {
+  for o in O
+  cite below_v_max, lead_stop_point, ego_stop_point, stop_order
+  assume collision == 0 and clearance == 0
+  assume o.v >= 0 and o.acc >= -o.a_brake and o.a_brake >= a_brake
+  assume o.vehicle and ego.v > o.v and next(ego.v) <= next(o.v)
+  show next(o.d) >= 0
+}
+
+lemma gap_kept "the ego does not reach o within the step" expect counterexample "semi-implicit" "euler" {
+  for o in O
+  cite lead_stop_point, ego_stop_point, ego_stop_travel, end_speed_order, stop_order, gap_overtaking
+  assume collision == 0 and clearance == 0
+  assume o.v >= 0 and o.acc >= -o.a_brake and o.a_brake >= a_brake
+  show next(o.d) >= 0
+}
+
 # ---------------------------------------------------------------- Lemma 1
 # As the text states it: (1) r1 = r2 = 0 at t; (2) O is the same at t and t + dt (every one-step model
 # keeps the objects and their lanes); (3) a_brake,i is each object's maximum braking; and what section
-# IV-C assumes of every object: a_brake,i >= a_brake and v_i >= 0.
+# IV-C assumes of every object: a_brake,i >= a_brake and v_i >= 0. The cited steps add no assumption:
+# each is proved first (a step that is not proved under a model is not cited under it).
 lemma lemma1 "Lemma 1: applying CTRL keeps r1 = r2 = 0 over one step (the paper's wording)"
     expect counterexample "semi-implicit" "euler" {
   for o in O
+  cite lead_stop_point, ego_stop_point, stop_order, gap_kept
   assume h1_rules_zero: collision == 0 and clearance == 0
   assume h3_max_braking: all(p.acc >= -p.a_brake for p in O)
   assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)

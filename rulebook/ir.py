@@ -146,18 +146,18 @@ class Aggregate(Node):
 
 
 NEXT = "next:"  # prefix of a field or definition at x_{t+dt} (lemmas only)
+STEP_QUANTITIES = ("acc", "travel")  # lemma-only fields of the step itself: `o.acc`, `o.travel`, `ego.travel`
 
 
 def to_next(node: Node) -> Node:
     """The same expression evaluated at the next state: fields and definitions get the `next:` prefix.
 
-    `o.acc` (an object's acceleration during the step) belongs to the step, not to a state: unchanged.
+    `o.acc` (an object's acceleration during the step) and `travel` (the distance a body covers during
+    the step) belong to the step, not to a state: unchanged.
     """
-    if isinstance(node, EgoField):
-        return replace(node, name=_next(node.name))
-    if isinstance(node, ObjField):
-        return node if node.name in ("acc",) else replace(node, name=_next(node.name))
-    if isinstance(node, DefRef):
+    if isinstance(node, EgoField | ObjField) and node.name in STEP_QUANTITIES:
+        return node
+    if isinstance(node, EgoField | ObjField | DefRef):
         return replace(node, name=_next(node.name))
     changes = {}
     for f in fields(node):

@@ -64,7 +64,7 @@ class _Checker:
         self.controllers: dict[str, syntax.ControllerDecl] = {}
         self.rulebooks: list[syntax.RulebookDecl] = []
         self.lemma_decls: list[syntax.LemmaDecl] = []
-        self.lemma_mode = False  # inside a lemma: rule names, `next(...)` and `o.acc` are allowed
+        self.lemma_mode = False  # inside a lemma: rule names, `next(...)`, `o.acc` and `travel` are allowed
         self.lowered_defs: dict[str, ir.Node] = {}
         self.def_order: list[str] = []
         self.in_progress: list[str] = []
@@ -219,6 +219,8 @@ class _Checker:
 
     def lower_field(self, e: syntax.Field, scope: _Scope) -> ir.Node:
         if e.base == "ego":
+            if e.name == "travel" and self.lemma_mode and "travel" not in self.ego:
+                return ir.EgoField(F(LENGTH), "travel")
             if e.name not in self.ego:
                 raise RuleNameError(
                     f"the ego has no field `{e.name}`{did_you_mean(e.name, self.ego)}", e.span
@@ -227,6 +229,8 @@ class _Checker:
         if e.base in scope.vars:
             if e.name == "acc" and self.lemma_mode and "acc" not in self.objects:
                 return ir.ObjField(F(ACCELERATION), scope.vars[e.base], "acc")
+            if e.name == "travel" and self.lemma_mode and "travel" not in self.objects:
+                return ir.ObjField(F(LENGTH), scope.vars[e.base], "travel")
             if e.name == "valid":
                 return ir.ObjField(BOOL, scope.vars[e.base], "valid")
             if e.name not in self.objects:

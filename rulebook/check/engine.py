@@ -6,17 +6,20 @@ that keeps only what must hold of it given o (min <= body(o), all -> P(o), a sum
 >= body(o)...), and a conclusion `sum(t for o in S) == 0` or `all(P for o in S)` is proved term by
 term. A lemma without `for` is proved over a bounded number of symbolic objects, and says so.
 
-Facts of every query: parameter constraints; the one-step model (ego and objects); ego.a = the
-controller at x_t and next(ego.a) = the controller at x_{t+dt} (ground-truth perception); the set
-of objects is the same at t and t+dt; cited lemmas (proved earlier) as hypotheses; the assumptions.
-Cases: the branches of the controller's `if` at x_t and at x_{t+dt}, each case its own query.
+Facts of every query: parameter constraints; the one-step model (ego and objects, with each body's
+`travel`); ego.a = the controller at x_t and next(ego.a) = the controller at x_{t+dt} (ground-truth
+perception); the set of objects is the same at t and t+dt; cited lemmas (proved earlier under the same
+model) as hypotheses; the assumptions. Cases: the branches of the controller's `if` at x_t and at
+x_{t+dt}, and whether the ego stops inside the step, each case its own query. A citing lemma's case is
+first tried as a *lean* query, without the nonlinear definitions (Query): a proof by its steps is
+what citing is for, and z3 decides those small problems in milliseconds where the whole one times out.
 """
 
 from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 
 import z3
@@ -25,19 +28,36 @@ from rulebook import ir
 from rulebook.backends.z3_backend import Z3Encoder
 from rulebook.check.models import StepModel
 from rulebook.check.program import STEP_FIELDS
-from rulebook.check.solver import Answer, solve
+from rulebook.check.solver import Answer, Session
 
 BOUNDED_OBJECTS = 2
+EGO_MOVING = ("v", "a")  # the ego's fields a step changes (next(ego.a) is the controller's next command)
 
 
 @dataclass
 class Query:
-    """What the z3 side of one lemma needs, with the symbols a counterexample is read from."""
+    """What the z3 side of one lemma needs, with the symbols a counterexample is read from.
+
+    `definitions` are the nonlinear facts that define fresh symbols (a square root, a quotient by a
+    variable, a stopping distance). A lemma that cites others is first tried without them: the cited
+    lemmas say what the proof needs of those symbols, and z3 is fast on the small problem that remains.
+    Leaving facts out can only make a proof harder, so `unsat` there is a proof; anything else falls
+    back to the whole query."""
 
     solver_facts: list
     goal: z3.BoolRef
     cases: list[tuple[str, z3.BoolRef]]
     assumptions: list[str]
+    definitions: list = field(default_factory=list)
+    cites: int = 0  # how many cited lemmas the facts hold
+
+    def facts(self, lean: bool = False) -> list:
+        return self.solver_facts if lean else [*self.solver_facts, *self.definitions]
+
+    def assertions(self, key: tuple[int, bool]) -> list:
+        """Query (case i, lean?): its facts, the case, and the negated goal."""
+        i, lean = key
+        return [*self.facts(lean), self.cases[i][1], z3.Not(self.goal)]
 
 
 @dataclass
@@ -61,11 +81,63 @@ class LemmaEncoder(Z3Encoder):
     """
 
     def __init__(self, program: ir.Program, params: Mapping, n_objects: int, generic: bool):
+        self._shared: dict[tuple, z3.ArithRef] = {}
+        self._alive: list = []
+        self._by_id: dict[tuple, tuple[ir.Node, z3.ExprRef]] = {}
+        self.definitions: list[z3.BoolRef] = []  # nonlinear facts that define a fresh symbol (Query.definitions)
         super().__init__(program, params, n_objects)
         self.generic = generic
         self._quantified: list[tuple[ir.Aggregate, dict, z3.ExprRef]] = []  # facts for every member
         self._done: set[tuple[int, int]] = set()
         self._nonnegative_sums: set[int] = set()
+        for name in carried(program.ego, EGO_MOVING):
+            self.ego[ir.NEXT + name] = self.ego[name]
+
+    def encode(self, node: ir.Node, env: Mapping[str, int] | None = None) -> z3.ExprRef:
+        """Z3Encoder.encode, memoized first by the node's identity: its memo hashes whole IR trees, and the
+        same nodes are encoded again and again (every rule, definition and lemma reuses them)."""
+        key = (id(node), tuple(sorted(env.items())) if env else ())
+        hit = self._by_id.get(key)
+        if hit is None or hit[0] is not node:
+            hit = self._by_id[key] = (node, super().encode(node, env))  # node kept: its id stays its own
+        return hit[1]
+
+    def add_object(self) -> int:
+        """A symbolic object whose carried fields (class, lane, a_brake...) are one symbol at t and t+dt:
+        the step keeps them, and one symbol instead of two equal ones spares z3 the equations."""
+        j = super().add_object()
+        obj = self.objects[j]
+        for name in (*carried(self.program.objects, STEP_FIELDS), "valid"):
+            obj[ir.NEXT + name] = obj[name]
+        return j
+
+    def divide(self, a, b) -> z3.ArithRef:
+        """Equal quotients are one symbol: `v^2 / (2 a_brake)` in a rule and in a cited lemma are then the
+        same term, so facts about one are facts about the other without nonlinear reasoning."""
+        return self._share("quot", (a, b), lambda: self._quotient(a, b))
+
+    def sqrt(self, e) -> z3.ArithRef:
+        return self._share("sqrt", (e,), lambda: self._root(e))
+
+    def _quotient(self, a, b) -> z3.ArithRef:
+        q = self.fresh("quot")
+        fact = z3.Implies(b != 0, q * b == a)
+        (self.side if z3.is_rational_value(z3.simplify(b)) else self.definitions).append(fact)  # q*3 = a is linear
+        return q
+
+    def _root(self, e) -> z3.ArithRef:
+        y = self.fresh("sqrt")
+        self.side.append(y >= 0)
+        self.definitions += [z3.Implies(e >= 0, y * y == e), z3.Implies(e < 0, y == 0)]
+        return y
+
+    def _share(self, op: str, args: tuple, make) -> z3.ArithRef:
+        simple = [z3.simplify(x) for x in args]
+        key = (op, *(x.get_id() for x in simple))  # z3 hash-conses terms: equal terms, equal ids ...
+        if key not in self._shared:
+            self._shared[key] = make()
+            self._alive.append(simple)  # ... while they live: a freed term's id can be reused
+        return self._shared[key]
 
     def member(self, node: ir.Aggregate, env, j: int) -> z3.BoolRef:
         inner = {**env, node.var: j}
@@ -125,6 +197,13 @@ class LemmaEncoder(Z3Encoder):
                         self.side.append(z3.Implies(member, value >= body))
 
 
+def carried(fields: tuple[ir.FieldInfo, ...], moving: tuple[str, ...]) -> list[str]:
+    """The fields a one-step model carries over unchanged: all but the `moving` ones and the step's own."""
+    names = {f.name for f in fields}
+    return [f.name for f in fields if not f.name.startswith(ir.NEXT) and ir.NEXT + f.name in names
+            and f.name not in moving]
+
+
 def _terms_nonnegative(program: ir.Program, node: ir.Aggregate) -> bool:
     from rulebook.nonneg import _AbstractEncoder, _check, _param_symbols
 
@@ -175,8 +254,13 @@ def _branch_cases(body: ir.Node, encode) -> list[tuple[str, z3.BoolRef]]:
 
 
 def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], step: StepModel,
-          params: Mapping[str, object] | None, part: str = "step") -> tuple[LemmaEncoder, Query]:
-    """Encode one lemma (or one obligation of an invariant: part = init | step | rules)."""
+          params: Mapping[str, object] | None, part: str = "step",
+          usable: Collection[str] | None = None) -> tuple[LemmaEncoder, Query]:
+    """Encode one lemma (or one obligation of an invariant: part = init | step | rules).
+
+    `usable`: the cited lemmas proved under this model (None: all). A cite that is not proved is left
+    out: a proof from an unproved hypothesis is no proof, while a counterexample found without it still
+    is one."""
     generic = lemma.for_var is not None
     symbols = {p.name: z3.Real(f"param.{p.name}") for p in program.params}
     if params is not None:
@@ -190,11 +274,8 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     dt = enc.encode(ir.Param(ir.FloatT(None), "dt"))
     facts.append(enc.ego["v"] >= 0)
     if stepping:
-        ego_v_next, ego_s = step.z3_step(enc.ego["v"], enc.ego["a"], dt, enc.fresh, facts)
-        facts.append(enc.ego["next:v"] == ego_v_next)
-        for f in program.ego:
-            if not f.name.startswith(ir.NEXT) and f.name not in ("v", "a"):
-                facts.append(enc.ego[ir.NEXT + f.name] == enc.ego[f.name])
+        ego_v_next, ego_s = step.z3_step(enc.ego["v"], enc.ego["a"], dt, enc.fresh, enc.definitions)
+        facts += [enc.ego["next:v"] == ego_v_next, enc.ego["travel"] == ego_s]
         described.append(f"one step of the `{step.name}` model; ego.v >= 0; the objects and their lanes stay "
                          "the same")
     else:
@@ -216,6 +297,9 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         described.append(f"up to {BOUNDED_OBJECTS} objects")
     # ---- cited lemmas
     for name in lemma.cites:
+        if usable is not None and name not in usable:
+            described.append(f"`{name}` is not proved under this model: not cited")
+            continue
         cited = lemmas[name]
         premise = [enc.encode(a, env) for _, a in cited.assumptions]
         conclusion = enc.encode(decompose(cited.show, cited, program), env)
@@ -252,12 +336,11 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
              for (a, ca), (b, cb), (c, cc) in itertools.product(now, later, stops)]
     enc.close()
     for obj in enc.objects if stepping else ():  # every symbolic object, witnesses included, takes the step
-        v_next, s = step.z3_step(obj["v"], obj["acc"], dt, enc.fresh, facts)
-        facts += [obj["next:v"] == v_next, obj["next:d"] == obj["d"] + s - ego_s, obj["next:valid"] == obj["valid"]]
-        for f in program.objects:
-            if not f.name.startswith(ir.NEXT) and f.name not in (*STEP_FIELDS, "acc"):
-                facts.append(obj[ir.NEXT + f.name] == obj[f.name])
-    return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described)
+        v_next, s = step.z3_step(obj["v"], obj["acc"], dt, enc.fresh, enc.definitions)
+        facts += [obj["next:v"] == v_next, obj["travel"] == s,
+                  obj["next:d"] == obj["d"] + obj["travel"] - enc.ego["travel"]]
+    cited = sum(usable is None or name in usable for name in lemma.cites)
+    return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, cited)
 
 
 def _fields_read(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> set[str]:
@@ -273,33 +356,47 @@ def _speaks_of_next(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program
     for node in nodes:
         for n in ir.walk(node):
             if isinstance(n, ir.EgoField | ir.ObjField | ir.DefRef) and (
-                    n.name.startswith(ir.NEXT) or getattr(n, "name", "") == "acc"):
+                    n.name.startswith(ir.NEXT) or getattr(n, "name", "") in ir.STEP_QUANTITIES):
                 return True
     return False
 
 
+LEAN_TIMEOUT_S = 1.0  # the lean query of a citing lemma: either fast or not the way to prove it
+
+
+def _decide(session: Session, q: Query, i: int, timeout_s: float, lean_first: bool) -> tuple[Answer, int]:
+    """Case i: the lean query first (a citing lemma), then the whole one. Returns (answer, queries run)."""
+    if lean_first and q.definitions:
+        lean = session.ask((i, True), min(timeout_s, LEAN_TIMEOUT_S))
+        if lean.status == "unsat":  # a sat here may hinge on a left-out definition: only the whole query says
+            return lean, 1
+        return session.ask((i, False), timeout_s), 2
+    return session.ask((i, False), timeout_s), 1
+
+
 def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], step: StepModel,
-          timeout_s: float, params: Mapping[str, object] | None = None) -> EngineResult:
+          timeout_s: float, params: Mapping[str, object] | None = None,
+          usable: Collection[str] | None = None) -> EngineResult:
+    """Decide one lemma case by case; `usable` as in `build` (the cited lemmas proved under this model)."""
     parts = ("init", "step", "rules") if lemma.kind == "invariant" else ("step",)
     queries = 0
     described: list[str] = []
     unknown: list[str] = []
     for part in parts:
-        enc, q = build(program, lemma, lemmas, step, params, part)
+        enc, q = build(program, lemma, lemmas, step, params, part, usable)
         described = q.assumptions
-        for label, case in q.cases:
-            s = z3.Solver()
-            s.add(*q.solver_facts, case, z3.Not(q.goal))
-            started = time.perf_counter()
-            answer: Answer = solve(s, timeout_s)
-            queries += 1
-            if answer.status == "sat":
-                where = label if lemma.kind == "lemma" else f"{part}: {label}"
-                return EngineResult("counterexample", model=answer.model, case=where, queries=queries,
-                                    assumptions=described)
-            if answer.status == "unknown":
-                unknown.append(f"{part}/{label}: {answer.reason or 'z3 gave up'} "
-                               f"({time.perf_counter() - started:.2f} s)")
+        with Session(q.assertions) as session:
+            for i, (label, _) in enumerate(q.cases):
+                started = time.perf_counter()
+                answer, n = _decide(session, q, i, timeout_s, lean_first=q.cites > 0)
+                queries += n
+                if answer.status == "sat":
+                    where = label if lemma.kind == "lemma" else f"{part}: {label}"
+                    return EngineResult("counterexample", model=answer.model, case=where, queries=queries,
+                                        assumptions=described)
+                if answer.status == "unknown":
+                    unknown.append(f"{part}/{label}: {answer.reason or 'z3 gave up'} "
+                                   f"({time.perf_counter() - started:.2f} s)")
     if unknown:
         return EngineResult("unknown", reason="; ".join(unknown), queries=queries, assumptions=described)
     return EngineResult("proved", queries=queries, assumptions=described)

@@ -67,7 +67,7 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
         if "obj.vehicle" in x:
             acc = np.where(x["obj.vehicle"], acc, 0.0)
         nxt = step_world(book, x, acc, step, lemma.controller)
-        held, fine = statement_holds(step_prog, lemma, book.params, x, nxt, acc)
+        held, fine = statement_holds(step_prog, lemma, book.params, x, nxt, acc, step)
         checked += int(held[0])
         if held[0] and not fine[0]:
             return checked, {"step": t, "x_t": _plain(x), "x_t+dt": _plain(nxt), "acc": acc[0].tolist()}

@@ -59,12 +59,16 @@ def world_pair(program: ir.Program, values: Mapping[str, float], step: StepModel
 
 def _step_world(x: dict, acc: np.ndarray, step: StepModel, dt: float) -> dict:
     nxt = {k: v.copy() for k, v in x.items()}
-    v_next, s_ego = step.np_step(x["ego.v"], x["ego.a"], dt)
-    nxt["ego.v"] = v_next
-    ov, so = step.np_step(x["obj.v"], acc, dt)
-    nxt["obj.v"] = ov
-    nxt["obj.d"] = x["obj.d"] + so - s_ego[:, None]
+    nxt["ego.v"], _ = step.np_step(x["ego.v"], x["ego.a"], dt)
+    nxt["obj.v"], _ = step.np_step(x["obj.v"], acc, dt)
+    s_ego, s_obj = travel(x, acc, step, dt)
+    nxt["obj.d"] = x["obj.d"] + s_obj - s_ego[:, None]
     return nxt
+
+
+def travel(x: dict, acc: np.ndarray, step: StepModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The distances the ego and each object cover during the step (a lemma's `ego.travel`, `o.travel`)."""
+    return step.np_step(x["ego.v"], x["ego.a"], dt)[1], step.np_step(x["obj.v"], acc, dt)[1]
 
 
 def step_world(book: Rulebook, x: dict, acc: np.ndarray, step: StepModel, controller: str) -> dict:
@@ -75,13 +79,14 @@ def step_world(book: Rulebook, x: dict, acc: np.ndarray, step: StepModel, contro
 
 
 def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[str, float], x: dict, nxt: dict,
-                    acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    acc: np.ndarray, step: StepModel) -> tuple[np.ndarray, np.ndarray]:
     """Per state: do the assumptions hold, and does the conclusion (for every member) hold?"""
     world = dict(x)
     world.update({f"ego.next:{k[4:]}": v for k, v in nxt.items() if k.startswith("ego.")})
     world.update({f"obj.next:{k[4:]}": v for k, v in nxt.items() if k.startswith("obj.") and k != "obj.valid"})
     world["obj.next:valid"] = nxt["obj.valid"]
     world["obj.acc"] = acc
+    world["ego.travel"], world["obj.travel"] = travel(x, acc, step, params["dt"])
     ev, roots = _compiled_statement(step_prog, lemma, params)
     held, fine = (v.astype(bool) for v in numpy_backend.evaluate(ev, roots, world).T)
     return held, fine
@@ -159,17 +164,30 @@ def obligation(lemma: ir.LemmaIR, part: str, program: ir.Program) -> ir.LemmaIR:
     return replace(lemma, kind="lemma", assumptions=carried, show=show)
 
 
+_BOOKS: dict[tuple, Rulebook] = {}
+
+
+def _book(program: ir.Program, params: Mapping[str, float]) -> Rulebook:
+    """One compiled Rulebook per program and parameters: a run replays many counterexamples of one file."""
+    key = (id(program), tuple(sorted(params.items())))
+    if key not in _BOOKS or _BOOKS[key].program is not program:
+        if len(_BOOKS) > 16:
+            _BOOKS.clear()
+        _BOOKS[key] = Rulebook(program, params)
+    return _BOOKS[key]
+
+
 def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values: Mapping[str, float],
            step: StepModel, params: Mapping[str, float], part: str = "step") -> Replay:
     lemma = obligation(lemma, part, program)
     params = {**params, **{k[6:]: v for k, v in values.items() if k.startswith("param.")}}
-    book = Rulebook(program, params)
+    book = _book(program, params)
     x, _, acc = world_pair(program, values, step, params)
     x["ego.a"] = book.control(x, lemma.controller)
     nxt = step_world(book, x, acc, step, lemma.controller)
     before = dict(zip(book.rule_names, book.score(x)[0].tolist()))
     after = dict(zip(book.rule_names, book.score(nxt)[0].tolist()))
-    held, fine = statement_holds(step_prog, lemma, params, x, nxt, acc)
+    held, fine = statement_holds(step_prog, lemma, params, x, nxt, acc, step)
     confirmed = bool(held[0] and not fine[0])
     note = "the replay violates the conclusion" if confirmed else (
         "the replay does not meet the assumptions" if not held[0] else "the replay satisfies the conclusion")

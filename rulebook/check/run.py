@@ -27,9 +27,12 @@ def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
     sp = step_program(program)
     lemmas = {lemma.name: lemma for lemma in sp.lemmas}
     rows = []
+    proved: set[str] = set()  # a lemma may cite only what is proved under this model
     for lemma in sp.lemmas:
         started = time.perf_counter()
-        result = prove(sp, lemma, lemmas, step, timeout_s, params=values)
+        result = prove(sp, lemma, lemmas, step, timeout_s, params=values, usable=proved)
+        if result.status == "proved":
+            proved.add(lemma.name)
         row = {
             "lemma": lemma.name, "model": model_name, "status": result.status,
             "expected": ir.expected_verdict(lemma, model_name), "time_s": 0.0,

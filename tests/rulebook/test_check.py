@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
+import z3
 
 import rulebook
+from rulebook.api import resolve_params
+from rulebook.check.engine import LemmaEncoder
+from rulebook.check.models import MODELS
+from rulebook.check.program import step_program
 from rulebook.check.run import check_file, verdict_ok
+from rulebook.check.solver import solve
 from rulebook.cli import main
 
 # A one-object world and a controller that brakes hard whenever something is within 30 m.
@@ -62,13 +69,131 @@ lemma short_travel {
     assert check_file(path, "euler")[0]["status"] == "proved"
 
 
-def test_too_hard_is_unknown_within_its_timeout():
-    """The paper's Lemma 1 under the exact model is beyond z3 in 1 s per case: UNKNOWN, never a pass."""
-    rows = check_file("proofs/paper.rb", "exact", timeout_s=1.0)
-    row = next(r for r in rows if r["lemma"] == "lemma1")
+def _paper_lemma1_without_its_steps(tmp_path) -> str:
+    """The paper's Lemma 1 as one obligation: proofs/paper.rb's statement without its `cite` line."""
+    rules = Path("rules/paper.rb").resolve()
+    path = tmp_path / "lemma1_alone.rb"
+    path.write_text(f"""include "{rules}"
+lemma lemma1 {{
+  for o in O
+  assume collision == 0 and clearance == 0
+  assume all(p.acc >= -p.a_brake for p in O)
+  assume all(p.a_brake >= a_brake for p in O)
+  assume all(p.v >= 0 for p in O)
+  show next(collision) == 0 and next(clearance) == 0
+}}
+""")
+    return str(path)
+
+
+def test_too_hard_is_unknown_within_its_timeout(tmp_path):
+    """Lemma 1 as one obligation under the exact model is beyond z3 in 1 s per case: UNKNOWN, never a pass;
+    and a timed-out solver process is replaced, so the next query is answered."""
+    row = check_file(_paper_lemma1_without_its_steps(tmp_path), "exact", timeout_s=1.0)[0]
     assert row["status"] == "unknown" and "timeout" in row["reason"]
     assert row["time_s"] < 1.6 * row["queries"] + 2
     assert not verdict_ok(row)
+    s = z3.Solver()
+    x = z3.Real("x")
+    s.add(x * x < 0)
+    assert solve(s, 5.0).status == "unsat"
+
+
+def test_a_session_outlives_a_query_past_its_limit():
+    """A query past its limit kills the solver process; the next query of the lemma forks a fresh one."""
+    import time
+
+    from rulebook.check.solver import Session
+
+    x = z3.Real("x")
+
+    def make(key):  # runs in the forked process: the slow query blocks it past any z3 timeout
+        if key == "slow":
+            time.sleep(30)
+        return [x * x < 0]
+
+    with Session(make) as session:
+        slow = session.ask("slow", 0.2)
+        assert slow.status == "unknown" and "timeout" in slow.reason
+        assert session.ask("fast", 5.0).status == "unsat"
+
+
+def test_paper_lemmas_have_their_expected_verdicts_under_every_model():
+    """proofs/paper.rb: Lemma 1 is proved under the exact model from its cited steps, refuted (with a replayed
+    counterexample) under the others; every row has its expected verdict."""
+    rows = [r for m in MODELS for r in check_file("proofs/paper.rb", m, timeout_s=5.0)]
+    assert [r["lemma"] for r in rows if not verdict_ok(r)] == []
+    lemma1 = {r["model"]: r for r in rows if r["lemma"] == "lemma1"}
+    assert lemma1["exact"]["status"] == "proved"
+    assert lemma1["semi-implicit"]["status"] == lemma1["euler"]["status"] == "counterexample"
+    # under semi-implicit Euler, lead_stop_point is refuted, so lemma1 does not cite it there
+    assert any("lead_stop_point` is not proved" in a for a in lemma1["semi-implicit"]["assumptions"])
+
+
+def test_a_lemma_cites_only_what_is_proved_under_the_model(tmp_path):
+    """Citing a refuted lemma would prove anything that follows from it: such a cite is left out."""
+    path = _write(tmp_path, """
+lemma wrong "refuted: it brakes only near objects" expect counterexample { show ego.a <= -1 [m/s^2] }
+lemma from_wrong "follows from `wrong` alone" expect counterexample { cite wrong show ego.a <= -1 [m/s^2] }
+""")
+    rows = {r["lemma"]: r for r in check_file(path, "exact")}
+    assert rows["from_wrong"]["status"] == "counterexample" and rows["from_wrong"]["replay"]["confirmed"]
+    assert any("not cited" in a for a in rows["from_wrong"]["assumptions"])
+
+
+def test_travel_is_each_body_s_distance_over_the_step(tmp_path):
+    """`ego.travel` / `o.travel` follow the model: v*dt is the travel under Euler only, and a counterexample
+    about travel replays through the numpy model."""
+    path = _write(tmp_path, """
+lemma gap_moves_with_travel { for o in O  show next(o.d) == o.d + o.travel - ego.travel }
+lemma euler_travel expect counterexample "exact" "semi-implicit" { show ego.travel == ego.v * dt }
+""")
+    for m in MODELS:
+        rows = {r["lemma"]: r for r in check_file(path, m)}
+        assert rows["gap_moves_with_travel"]["status"] == "proved"
+        euler = rows["euler_travel"]
+        assert euler["status"] == ("proved" if m == "euler" else "counterexample"), m
+        assert verdict_ok(euler)
+
+
+def test_a_citing_lemma_is_proved_by_the_lean_query(tmp_path, monkeypatch):
+    """With a cite, each case is first tried without the nonlinear definitions (here: the stopping
+    distances); the cite suffices, so every case takes one query, and none of them holds a definition."""
+    from rulebook.check.solver import Session
+
+    asked: list[tuple[tuple, str]] = []
+    ask = Session.ask
+
+    def recording(self, key, timeout_s):
+        asked.append((key, z3.And(*self.make(key)).sexpr()))
+        return ask(self, key, timeout_s)
+
+    monkeypatch.setattr(Session, "ask", recording)
+    path = _write(tmp_path, """
+lemma static_gap { for o in O  assume o.v == 0 and o.acc == 0  show next(o.d) <= o.d }
+lemma static_gap_cited { for o in O  cite static_gap  assume o.v == 0 and o.acc == 0  show next(o.d) <= o.d + 1 [m] }
+""")
+    rows = {r["lemma"]: r for r in check_file(path, "exact")}
+    assert rows["static_gap"]["status"] == rows["static_gap_cited"]["status"] == "proved"
+    n = rows["static_gap"]["queries"]
+    assert rows["static_gap_cited"]["queries"] == n and len(asked) == 2 * n
+    assert [lean for (_, lean), _ in asked] == [False] * n + [True] * n
+    definition = "(* stop!"  # stop * (-2 a) = v^2, the stopping distance's definition
+    assert all(definition in text for _, text in asked[:n]) and not any(definition in text for _, text in asked[n:])
+
+
+def test_equal_quotients_and_carried_fields_are_one_symbol():
+    """The encoder shares a quotient that occurs twice (rule and lemma) and the fields a step carries over."""
+    program = step_program(rulebook.compile_file("proofs/paper.rb"))
+    enc = LemmaEncoder(program, resolve_params(program, {}), 1, generic=True)
+    obj = enc.objects[0]
+    assert obj["next:a_brake"] is obj["a_brake"] and obj["next:vehicle"] is obj["vehicle"]
+    q1 = enc.divide(obj["v"] * obj["v"], 2 * obj["a_brake"])
+    q2 = enc.divide(obj["v"] * obj["v"], 2 * obj["a_brake"])
+    assert q1.eq(q2) and not q1.eq(enc.divide(obj["next:v"] * obj["next:v"], 2 * obj["a_brake"]))
+    assert len(enc.definitions) == 2  # quotients by a variable are nonlinear definitions; by a constant, not
+    enc.divide(obj["v"], z3.RealVal(2))
+    assert len(enc.definitions) == 2
 
 
 def test_falsification_finds_no_failure_where_z3_proves(tmp_path):
@@ -101,6 +226,7 @@ def test_falsification_refutes_a_false_lemma(tmp_path):
         ('lemma l expect counterexample "rk4" { show ego.a <= 0 }', "unknown model"),
         ("lemma l { assume next(next(ego.v)) > 0 show ego.a <= 0 }", "one step"),
         ("lemma l { show ego.a <= 0 ", "expected"),
+        ("rule moved = ego.travel", "no field `travel`"),  # a step's quantity: lemmas only
     ],
 )
 def test_malformed_lemma_files_are_rejected_with_a_position(tmp_path, body, fragment, capsys):

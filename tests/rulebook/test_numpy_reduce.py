@@ -20,12 +20,22 @@ def same(a, b) -> bool:
     return a.shape == b.shape and np.allclose(a, b, rtol=1e-12, atol=0, equal_nan=True)
 
 
+def same_sum(a, b, values, mask) -> bool:
+    """Equal up to the order of summation: the two forms add the same members in different orders, so
+    finite results may differ by the rounding bound m * eps * sum|x| (1e300 - 1e300 + 1 is 0 or 1)."""
+    bound = mask.shape[-1] * np.finfo(np.float64).eps * np.where(mask, np.abs(values), 0).sum(-1)
+    finite = np.isfinite(a) & np.isfinite(b)
+    return (a.shape == b.shape and bool(np.all(np.abs(a - b)[finite] <= bound[finite]))
+            and np.array_equal(a[~finite], b[~finite], equal_nan=True))
+
+
 @settings(max_examples=400, deadline=None)
 @given(data=st.data(), n=st.integers(1, 6), m=st.integers(0, 9), op=st.sampled_from(["sum", "min", "max"]))
 def test_float_reductions_match_where_form(data, n, m, op):
     values = data.draw(arrays(np.float64, (n, m), elements=FLOATS))
     mask = data.draw(arrays(np.bool_, (n, m)))
-    assert same(_reduce(op, values, mask), _reduce_with_where(op, values, mask))
+    fast, plain = _reduce(op, values, mask), _reduce_with_where(op, values, mask)
+    assert same_sum(fast, plain, values, mask) if op == "sum" else same(fast, plain)
 
 
 @settings(max_examples=200, deadline=None)
