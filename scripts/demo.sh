@@ -14,8 +14,8 @@ from benchmarks.bench_scorer import random_world
 np.savez("runs/demo_world.npz", **random_world(1000, 8, seed=0))
 PY
 $RB score rules/paper.rb runs/demo_world.npz
-echo "== prove the paper's lemmas (Lemma 1 for a vehicle is still undecided under the exact model: see docs/check.md)"
-$RB check proofs/paper.rb --timeout 5 --save runs/counterexamples || echo "(some lemma lacks its expected verdict; see the table)"
+echo "== prove the paper's lemmas under every one-step model (docs/paper.md reads the verdicts)"
+$RB check proofs/paper.rb --save runs/counterexamples || echo "(a lemma lacks its expected verdict: see the table)"
 echo "== one closed-loop episode with ground-truth perception, as a GIF"
 $RB sim --map train --scenario lead_brake --seed 3 --fog 40 --out runs/demo_lead_brake.gif
 echo "== the shipped detector, per fog level"
