@@ -27,17 +27,14 @@ def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     to the obvious form for a chunk whose result holds a NaN (a masked-out inf or NaN can cause one,
     and only the obvious form gives the reference's answer then). bench_scorer.py measures the gain.
     """
-    if values is mask and op in ("any", "count"):  # empty(S), count(S)
-        hit = mask
-    else:
+    members_only = values is mask and op in ("any", "count")  # empty(S), count(S)
+    if values is not mask:
         shape = np.broadcast_shapes(np.shape(values), mask.shape)
         values, mask = np.broadcast_to(values, shape), np.broadcast_to(mask, shape)
-        hit = None
     if mask.shape[-1] == 0:
         return _reduce_with_where(op, values, mask)
     if op in ("all", "any", "count"):
-        if hit is None:
-            hit = np.logical_and(mask, np.logical_not(values) if op == "all" else values)
+        hit = mask if members_only else np.logical_and(mask, np.logical_not(values) if op == "all" else values)
         if op == "count":
             return np.einsum("...j->...", hit, dtype=np.float64, casting="safe")
         found = _fold_columns(np.logical_or, hit)

@@ -76,12 +76,21 @@ class Z3Encoder:
     # ------------------------------------------------------------ the op tables
     def encode(self, node: ir.Node, env: Mapping[str, int] | None = None) -> z3.ExprRef:
         """The term of `node` with bound variables mapped to object indices; equal subtrees share terms
-        (and their fresh sqrt / quotient symbols)."""
+        (and their fresh sqrt / quotient symbols).
+
+        Looked up by the node's identity first: the structural key hashes a whole IR tree, and the same
+        node objects are encoded again and again (every rule, definition and lemma reuses them)."""
         env = env or {}
-        key = (node, tuple(sorted(env.items())))
+        bound = tuple(sorted(env.items()))
+        by_id = self.__dict__.setdefault("_memo_by_id", {})
+        hit = by_id.get((id(node), bound))
+        if hit is not None and hit[0] is node:
+            return hit[1]
         cache = self.__dict__.setdefault("_memo", {})
+        key = (node, bound)
         if key not in cache:
             cache[key] = self._encode(node, env)
+        by_id[(id(node), bound)] = (node, cache[key])  # the node is kept, so its id stays its own
         return cache[key]
 
     def _encode(self, node: ir.Node, env: Mapping[str, int]) -> z3.ExprRef:

@@ -83,7 +83,6 @@ class LemmaEncoder(Z3Encoder):
     def __init__(self, program: ir.Program, params: Mapping, n_objects: int, generic: bool):
         self._shared: dict[tuple, z3.ArithRef] = {}
         self._alive: list = []
-        self._by_id: dict[tuple, tuple[ir.Node, z3.ExprRef]] = {}
         self.definitions: list[z3.BoolRef] = []  # nonlinear facts that define a fresh symbol (Query.definitions)
         super().__init__(program, params, n_objects)
         self.generic = generic
@@ -92,15 +91,6 @@ class LemmaEncoder(Z3Encoder):
         self._nonnegative_sums: set[int] = set()
         for name in carried(program.ego, EGO_MOVING):
             self.ego[ir.NEXT + name] = self.ego[name]
-
-    def encode(self, node: ir.Node, env: Mapping[str, int] | None = None) -> z3.ExprRef:
-        """Z3Encoder.encode, memoized first by the node's identity: its memo hashes whole IR trees, and the
-        same nodes are encoded again and again (every rule, definition and lemma reuses them)."""
-        key = (id(node), tuple(sorted(env.items())) if env else ())
-        hit = self._by_id.get(key)
-        if hit is None or hit[0] is not node:
-            hit = self._by_id[key] = (node, super().encode(node, env))  # node kept: its id stays its own
-        return hit[1]
 
     def add_object(self) -> int:
         """A symbolic object whose carried fields (class, lane, a_brake...) are one symbol at t and t+dt:
@@ -343,17 +333,19 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, cited)
 
 
+def _statements(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR]) -> list[ir.Node]:
+    """The lemma's assumptions and conclusion, and those of the lemmas it cites."""
+    return [a for _, a in lemma.assumptions] + [lemma.show] + [
+        x for name in lemma.cites for x in (lemmas[name].show, *(a for _, a in lemmas[name].assumptions))]
+
+
 def _fields_read(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> set[str]:
     """Every world field the lemma's statements read, through definitions (`ego.next:a`, `obj.d`...)."""
-    nodes = [a for _, a in lemma.assumptions] + [lemma.show] + [
-        x for name in lemma.cites for x in (lemmas[name].show, *(a for _, a in lemmas[name].assumptions))]
-    return ir.fields_read(nodes, dict(program.defs))
+    return ir.fields_read(_statements(lemma, lemmas), dict(program.defs))
 
 
 def _speaks_of_next(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> bool:
-    nodes = [a for _, a in lemma.assumptions] + [lemma.show]
-    nodes += [x for name in lemma.cites for x in (lemmas[name].show, *(a for _, a in lemmas[name].assumptions))]
-    for node in nodes:
+    for node in _statements(lemma, lemmas):
         for n in ir.walk(node):
             if isinstance(n, ir.EgoField | ir.ObjField | ir.DefRef) and (
                     n.name.startswith(ir.NEXT) or getattr(n, "name", "") in ir.STEP_QUANTITIES):

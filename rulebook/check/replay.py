@@ -59,9 +59,8 @@ def world_pair(program: ir.Program, values: Mapping[str, float], step: StepModel
 
 def _step_world(x: dict, acc: np.ndarray, step: StepModel, dt: float) -> dict:
     nxt = {k: v.copy() for k, v in x.items()}
-    nxt["ego.v"], _ = step.np_step(x["ego.v"], x["ego.a"], dt)
-    nxt["obj.v"], _ = step.np_step(x["obj.v"], acc, dt)
-    s_ego, s_obj = travel(x, acc, step, dt)
+    nxt["ego.v"], s_ego = step.np_step(x["ego.v"], x["ego.a"], dt)
+    nxt["obj.v"], s_obj = step.np_step(x["obj.v"], acc, dt)
     nxt["obj.d"] = x["obj.d"] + s_obj - s_ego[:, None]
     return nxt
 

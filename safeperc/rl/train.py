@@ -238,8 +238,9 @@ def _log_probs(policy: DetectorPolicy, targets: EpochTargets, index: torch.Tenso
     images, tokens = targets.images[index.numpy()], targets.tokens[index]
     if bool(weighted.all()):
         return policy.log_prob(images, tokens)
+    rest = torch.nonzero(~weighted).squeeze(1)
     with torch.no_grad():
-        lp = policy.log_prob(images, tokens)
+        lp = torch.zeros(tokens.shape).index_put((rest,), policy.log_prob(images[rest.numpy()], tokens[rest]))
     if bool(weighted.any()):
         rows = torch.nonzero(weighted).squeeze(1)
         lp = lp.index_put((rows,), policy.log_prob(images[rows.numpy()], tokens[rows]))

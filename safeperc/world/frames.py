@@ -114,11 +114,15 @@ def sample_frames(map_name: str, n: int, seed: int, fog: float = 0.0, resolution
     """
     if n < 0:
         raise ValueError(f"n must be >= 0, got {n}")
-    if map_name == RANDOM_MAPS:
-        yield from _randomized_frames(n, seed, fog, resolution, camera)
-        return
-    spec = get_map(map_name)
     cam = camera or CameraSpec(resolution=resolution)
+    if map_name == RANDOM_MAPS:
+        yield from _randomized_frames(n, seed, fog, cam)
+    else:
+        yield from _frames_of(get_map(map_name), n, seed, fog, cam)
+
+
+def _frames_of(spec: MapSpec, n: int, seed: int, fog: float, cam: CameraSpec) -> Iterator[Frame]:
+    """`n` random scenes of one map (see sample_frames)."""
     lane = LaneFrame(spec.lane_width, EGO_LENGTH)
     rng = np.random.default_rng(seed)
     with Scene(spec) as scene:
@@ -143,8 +147,7 @@ def sample_frames(map_name: str, n: int, seed: int, fog: float = 0.0, resolution
             yield make_frame(rgb, depth, seg, truths, cam, fog, spec.sky_color)
 
 
-def _randomized_frames(n: int, seed: int, fog: float, resolution: int,
-                       camera: CameraSpec | None) -> Iterator[Frame]:
+def _randomized_frames(n: int, seed: int, fog: float, cam: CameraSpec) -> Iterator[Frame]:
     """Frames of many procedural maps, FRAMES_PER_RANDOM_MAP each; maps and scenes both from `seed`."""
     n_maps = -(-n // FRAMES_PER_RANDOM_MAP)
     rng = np.random.default_rng([seed, 0x52414E44])
@@ -152,5 +155,4 @@ def _randomized_frames(n: int, seed: int, fog: float, resolution: int,
     frame_seeds = rng.integers(2**31, size=n_maps)
     for k in range(n_maps):
         count = min(FRAMES_PER_RANDOM_MAP, n - k * FRAMES_PER_RANDOM_MAP)
-        yield from sample_frames(random_map(int(map_seeds[k])).name, count, int(frame_seeds[k]), fog,
-                                 resolution, camera)
+        yield from _frames_of(random_map(int(map_seeds[k])), count, int(frame_seeds[k]), fog, cam)
