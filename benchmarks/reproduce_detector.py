@@ -1,8 +1,9 @@
 """Re-run the command recorded in the shipped checkpoint and check the new model's quality matches.
 
 Usage: .venv/bin/python benchmarks/reproduce_detector.py [--images 200] [--tolerance 0.1]
-Takes as long as the recorded pretraining (about 15 minutes on 2 cores) plus evaluation. Exits 1
-when the reproduced AP50 at fog 0 falls more than `tolerance` below the shipped checkpoint's.
+Takes as long as the recorded pretraining (about 13 minutes on 2 idle cores) plus evaluation; says
+whether the new weights are bit-identical to the shipped ones. Exits 1 when the reproduced AP50 at
+fog 0 falls more than `tolerance` below the shipped checkpoint's.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ def main() -> int:
         words[words.index("--out") + 1] = str(out)
     else:
         words += ["--out", str(out)]
+    # The step budget defines the model; lift the time budget so a loaded machine still reaches it.
+    words += ["--minutes", "600"]
     print("running:", "rulebook", shlex.join(words))
     subprocess.run([sys.executable, "-m", "safeperc.detector.cli", *words, "--quiet"], check=True)
     results = {}
@@ -42,6 +45,10 @@ def main() -> int:
         results[name] = metrics
         print(f"{name:>10}: AP {metrics.AP:.3f}  AP50 {metrics.AP50:.3f}  recall {metrics.recall:.3f}  "
               f"nearest in-path recall {metrics.nearest_in_path_recall:.3f}")
+    shipped, reproduced = (read_checkpoint(p)["state_dict"] for p in (SHIPPED_CHECKPOINT, out / "detector.pt"))
+    identical = shipped.keys() == reproduced.keys() and all(torch.equal(shipped[k], reproduced[k]) for k in shipped)
+    # bit-identical needs the recorded thread count and the same CPU kind; the quality must match anyway
+    print("weights: bit-identical to the shipped ones" if identical else "weights: differ from the shipped ones")
     shortfall = results["shipped"].AP50 - results["reproduced"].AP50
     ok = shortfall <= args.tolerance
     print("reproduced within tolerance" if ok else "REPRODUCTION FELL SHORT")

@@ -37,6 +37,7 @@ def _usage_error(message: str) -> int:
 def run_pretrain(args: argparse.Namespace) -> int:
     import torch
 
+    from safeperc.detector.checkpoint import read_checkpoint
     from safeperc.detector.dataset import render_frames
     from safeperc.detector.pretrain import PretrainConfig, pretrain
     from safeperc.world.actors import CLASSES
@@ -63,6 +64,11 @@ def run_pretrain(args: argparse.Namespace) -> int:
     except ValueError as err:  # e.g. resuming a folder trained with other settings
         return _usage_error(str(err))
     print(f"detector written to {path}")
+    steps = read_checkpoint(path)["meta"]["steps"]
+    if config.max_steps > 0 and steps < config.max_steps:
+        # the cosine schedule has not reached its end: this is not the model the step budget describes
+        print(f"note: the {config.minutes:g}-minute budget ran out after {steps} of {config.max_steps} steps; "
+              f"rerun the same command with a larger --minutes to finish (it resumes)")
     return 0
 
 
@@ -119,8 +125,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="world map to render: random (a new procedural map every 50 frames; default), "
                         "train, eval or random-<seed>")
     p.add_argument("--batch-size", type=int, default=16)
-    p.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate (default 3e-4)")
-    p.add_argument("--max-steps", type=int, default=0, help="stop after this many steps (0: no limit)")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 1e-3)")
+    p.add_argument("--max-steps", type=int, default=8000,
+                   help="stop after this many steps (default 8000, the shipped checkpoint's; 0: no limit)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run_pretrain)

@@ -1,9 +1,10 @@
 """Pretraining the detector on rendered frames: the paper's COCO step, done on simulator data.
 
 Data flow: `FrameSet` (dataset.py) -> batches of (image, Pix2Seq training sequence) -> cross-entropy
-on the decoder's logits -> Adam (lr 1e-4, gradient clipping 1.0, as in the paper) -> `last.pt` (the
-resumable training state, written atomically each epoch and when the time budget runs out) and
-`detector.pt` (the exported detector that `load_policy` reads). Reads top to bottom, CleanRL-style.
+on the decoder's logits -> Adam (lr 1e-3, not the paper's 1e-4: see `PretrainConfig.lr`; gradient
+clipping 1.0) -> `last.pt` (the resumable training state, written atomically each epoch and when the
+budget runs out) and `detector.pt` (the exported detector that `load_policy` reads). Reads top to
+bottom, CleanRL-style.
 
 Determinism: the model's initial weights come from `seed`; epoch e's frame order from (seed, e) and
 batch b's augmentation from (seed, e, b). A run killed and resumed therefore trains on exactly the
@@ -37,8 +38,10 @@ class PretrainConfig:
     """Seeds the rendered frames, the initial weights, the frame order and the augmentation."""
     minutes: float = 15.0
     """Training time budget in minutes (wall clock, summed over resumes; rendering not included)."""
-    max_steps: int = 0
-    """Stop after this many optimizer steps in total (0: no limit; the time budget still applies)."""
+    max_steps: int = 8_000
+    """Stop after this many optimizer steps in total (0: no limit; the time budget still applies). The
+    default is the shipped checkpoint's budget (12.8 minutes on 2 idle cores); the cosine schedule
+    is set by steps, not time, so the result does not depend on the machine's speed."""
     map_name: str = "random"
     """World map of the training frames; "random" draws them from many procedural maps (the stand-in for
     the paper's COCO pretraining: never the evaluation map)."""
@@ -50,9 +53,9 @@ class PretrainConfig:
     """Objects per sequence; real objects beyond this many (the farthest) are dropped."""
     batch_size: int = 16
     """Frames per optimizer step."""
-    lr: float = 3e-4
+    lr: float = 1e-3
     """Adam learning rate. The paper's 1e-4 fine-tunes a pretrained ViT; from scratch within 15 minutes
-    on 2 cores 3e-4 learned faster (docs/detector.md)."""
+    on 2 cores 1e-3 learned faster (docs/detector.md)."""
     grad_clip: float = 1.0
     """Gradient-norm clipping (the paper's)."""
     eos_weight: float = 0.1
@@ -125,8 +128,8 @@ def pretrain(config: PretrainConfig, frames: FrameSet, classes: tuple[str, ...],
     if frames.images.shape[1:] != (config.resolution, config.resolution, 3):
         raise ValueError(f"frames are {frames.images.shape[1:]}, the config wants {config.resolution} px")
     torch.manual_seed(config.seed)
-    model_config = DetectorConfig(vocab_size=tokenizer.vocab_size,
-                                  max_len=sequence_length(config.max_objects), image_size=config.resolution)
+    model_config = DetectorConfig(vocab_size=tokenizer.vocab_size, max_len=sequence_length(config.max_objects),
+                                  image_size=config.resolution, coordinate_bins=tokenizer.n_bins)
     model = Pix2SeqDetector(model_config)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     epoch, batch, step, elapsed, history = 0, 0, 0, 0.0, []

@@ -3,6 +3,7 @@
 import numpy as np
 
 from safeperc.detector.checkpoint import SHIPPED_CHECKPOINT, load_policy, read_checkpoint
+from safeperc.detector.cli import EVAL_SEED
 from safeperc.detector.dataset import render_frames
 from safeperc.detector.evaluate import evaluate
 from safeperc.world.actors import CLASSES
@@ -12,18 +13,27 @@ def test_shipped_checkpoint_records_its_command_and_seed():
     meta = read_checkpoint(SHIPPED_CHECKPOINT)["meta"]
     assert meta["command"].startswith("rulebook pretrain") and "--seed" in meta["command"]
     assert meta["seed"] == meta["config"]["seed"]
-    # a step budget makes the checkpoint reproducible whatever the load: 8000 steps ~ 14 min on quiet cores
+    # a step budget makes the checkpoint reproducible whatever the load; 8000 steps took 12.8 min on 2 cores
     assert meta["steps"] == meta["config"]["max_steps"] == 8000 and "--max-steps 8000" in meta["command"]
+    assert meta["config"]["threads"] == 2 and meta["train_seconds"] <= 15 * 60  # the issue's budget
     assert SHIPPED_CHECKPOINT.stat().st_size < 6_000_000
 
 
-def test_shipped_checkpoint_detects_on_the_held_out_map(tmp_path):
-    """Pretrained on procedural maps only, it detects on map eval: 200 frames of seed 90001 measured
-    AP50 0.43, recall 0.65, nearest in-path recall 0.79 (docs/detector.md); these 40 frames
-    (seed 4242) get floors well below that so that only a real regression fails."""
+def test_shipped_checkpoint_meets_the_target_on_the_held_out_map(tmp_path):
+    """The issue's "done when": pretrained on procedural maps only (12.8 minutes on 2 cores), AP50 >= 0.6
+    on the 200 held-out fog-0 frames of map eval that `rulebook detect` scores (measured 0.739, recall
+    0.852, nearest in-path recall 0.868; docs/detector.md), and worse in fog."""
     policy = load_policy()
     assert policy.tokenizer.classes == CLASSES
-    frames = render_frames("eval", 40, seed=4242, cache_dir=tmp_path, progress=False)
-    metrics = evaluate(policy, frames)
-    assert metrics.AP50 >= 0.25 and metrics.recall >= 0.45 and metrics.nearest_in_path_recall >= 0.55
-    assert np.isfinite(metrics.AP) and metrics.AP50_all <= metrics.AP50 + 0.05
+    clear = evaluate(policy, render_frames("eval", 200, seed=EVAL_SEED, cache_dir=tmp_path, progress=False))
+    assert clear.AP50 >= 0.6 and clear.recall >= 0.75 and clear.nearest_in_path_recall >= 0.75
+    assert np.isfinite(clear.AP) and clear.AP50_all <= clear.AP50 + 0.05
+    foggy = evaluate(policy, render_frames("eval", 200, seed=EVAL_SEED, fog=60, cache_dir=tmp_path, progress=False))
+    assert foggy.AP50 < clear.AP50 - 0.3 and foggy.recall < clear.recall
+
+
+def test_shipped_checkpoint_detects_on_other_scenes_of_the_held_out_map(tmp_path):
+    """Other scenes than the documented ones (seed 4242, 40 frames: AP50 0.79 measured), a floor well
+    below that so that only a real regression fails."""
+    metrics = evaluate(load_policy(), render_frames("eval", 40, seed=4242, cache_dir=tmp_path, progress=False))
+    assert metrics.AP50 >= 0.6 and metrics.recall >= 0.7 and metrics.nearest_in_path_recall >= 0.75

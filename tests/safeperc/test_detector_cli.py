@@ -47,3 +47,14 @@ def test_detect_json_contract(tmp_path, monkeypatch, capsys):
     assert set(out["fog"]["0"]) == {"AP", "AP50", "recall", "nearest_in_path_recall", "AP50_all", "recall_all"}
     assert set(FogMetrics.__dataclass_fields__) >= set(out["fog"]["0"])
     assert all(np.isfinite(v) for v in out["fog"]["40"].values() if v is not None)
+
+
+def test_pretrain_says_when_the_time_budget_cut_the_step_budget(tmp_path, monkeypatch, capsys):
+    """A run stopped by --minutes before --max-steps is not the model the step budget describes."""
+    small = synthetic_frames(16, 0, 5, resolution=96)
+    monkeypatch.setattr("safeperc.detector.dataset.render_frames", lambda *a, **k: small)
+    argv = ["pretrain", "--out", str(tmp_path / "run"), "--minutes", "0.0001", "--frames", "16", "--quiet",
+            "--threads", "1"]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "detector written to" in out and "ran out after 1 of 8000 steps" in out

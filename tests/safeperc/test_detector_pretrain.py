@@ -62,7 +62,7 @@ def test_learning_rate_warms_up_then_decays_to_zero_on_a_step_budget():
     assert learning_rate(c, 0) == pytest.approx(1e-4) and learning_rate(c, 9) == pytest.approx(1e-3)
     assert learning_rate(c, 60) == pytest.approx(0.5e-3)  # half way through the cosine
     assert learning_rate(c, 110) == pytest.approx(0.0, abs=1e-12)
-    assert learning_rate(PretrainConfig(lr=1e-3, warmup_steps=10), 10_000) == 1e-3  # time budget only
+    assert learning_rate(PretrainConfig(lr=1e-3, warmup_steps=10, max_steps=0), 10_000) == 1e-3  # time budget only
 
 
 def test_color_jitter_is_seeded_bounded_and_off_at_zero():
