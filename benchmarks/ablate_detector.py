@@ -8,8 +8,8 @@ frames of map train (seed 777). A variant whose result is already in OUT/results
 a killed run resumes from its last.pt, so rerunning the same command finishes the table. About
 7 minutes a variant with 1 thread; two at once fit the 2 cores (`--variants` splits the work).
 
-The variants swap the model class or the loss inside `safeperc.detector.pretrain` for the run: they
-are experiments, not options of the shipped code.
+The variants swap the model class or the loss inside `safeperc.detector.pretrain` (and the class
+`load_policy` builds) for the run: they are experiments, not options of the shipped code.
 """
 
 from __future__ import annotations
@@ -27,14 +27,12 @@ import torch.nn.functional as F
 from rich.console import Console
 from rich.table import Table
 
+import safeperc.detector.checkpoint as checkpoint
 import safeperc.detector.pretrain as pretraining
-from safeperc.detector.checkpoint import read_checkpoint
 from safeperc.detector.dataset import render_frames
 from safeperc.detector.evaluate import evaluate
 from safeperc.detector.model import DetectorConfig, Pix2SeqDetector, conv_block, grid_sinusoids
-from safeperc.detector.policy import DecodingRules, DetectorPolicy
 from safeperc.detector.pretrain import PretrainConfig
-from safeperc.detector.tokenizer import Tokenizer
 from safeperc.world.actors import CLASSES
 
 
@@ -117,15 +115,15 @@ VARIANTS = {v.name: v for v in [
 
 @contextlib.contextmanager
 def swapped(variant: Variant) -> Iterator[None]:
-    """Swap the model class / loss that `pretrain` uses, for one run."""
-    saved = pretraining.Pix2SeqDetector, pretraining.sequence_loss
-    pretraining.Pix2SeqDetector = variant.model
+    """Swap the model class that `pretrain` builds and `load_policy` loads, and the loss, for one run."""
+    saved = pretraining.Pix2SeqDetector, checkpoint.Pix2SeqDetector, pretraining.sequence_loss
+    pretraining.Pix2SeqDetector = checkpoint.Pix2SeqDetector = variant.model
     if variant.loss is not None:
         pretraining.sequence_loss = variant.loss
     try:
         yield
     finally:
-        pretraining.Pix2SeqDetector, pretraining.sequence_loss = saved
+        pretraining.Pix2SeqDetector, checkpoint.Pix2SeqDetector, pretraining.sequence_loss = saved
 
 
 def run_variant(variant: Variant, steps: int, threads: int, out: Path) -> dict:
@@ -135,13 +133,10 @@ def run_variant(variant: Variant, steps: int, threads: int, out: Path) -> dict:
                            progress=False)
     with swapped(variant):
         path = pretraining.pretrain(config, frames, CLASSES, progress=True)
-    data = read_checkpoint(path)
-    model = variant.model(DetectorConfig.from_dict(data["model_config"]))
-    model.load_state_dict(data["state_dict"])
-    model.eval()
-    policy = DetectorPolicy(model, DecodingRules(Tokenizer.from_dict(data["tokenizer"]), int(data["max_objects"])))
+        policy = checkpoint.load_policy(path)
+    meta = checkpoint.read_checkpoint(path)["meta"]
     result = {"variant": variant.name, "steps": steps, "threads": threads,
-              "train_seconds": data["meta"]["train_seconds"], "final_loss": data["meta"]["final_loss"]}
+              "train_seconds": meta["train_seconds"], "final_loss": meta["final_loss"]}
     for map_name, n, seed in (("eval", 200, 90_001), ("train", 100, 777)):
         metrics = evaluate(policy, render_frames(map_name, n, seed, fog=0.0, resolution=config.resolution,
                                                  progress=False))

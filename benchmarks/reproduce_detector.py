@@ -39,13 +39,15 @@ def main() -> int:
     words += ["--minutes", "600"]
     print("running:", "rulebook", shlex.join(words))
     subprocess.run([sys.executable, "-m", "safeperc.detector.cli", *words, "--quiet"], check=True)
-    results = {}
+    results, weights = {}, {}
     for name, path in (("shipped", SHIPPED_CHECKPOINT), ("reproduced", out / "detector.pt")):
-        metrics = evaluate_fogs(load_policy(path), "eval", [0.0], args.images, EVAL_SEED)[0.0]
+        policy = load_policy(path)
+        weights[name] = policy.model.state_dict()
+        metrics = evaluate_fogs(policy, "eval", [0.0], args.images, EVAL_SEED)[0.0]
         results[name] = metrics
         print(f"{name:>10}: AP {metrics.AP:.3f}  AP50 {metrics.AP50:.3f}  recall {metrics.recall:.3f}  "
               f"nearest in-path recall {metrics.nearest_in_path_recall:.3f}")
-    shipped, reproduced = (read_checkpoint(p)["state_dict"] for p in (SHIPPED_CHECKPOINT, out / "detector.pt"))
+    shipped, reproduced = weights["shipped"], weights["reproduced"]
     identical = shipped.keys() == reproduced.keys() and all(torch.equal(shipped[k], reproduced[k]) for k in shipped)
     # bit-identical needs the recorded thread count and the same CPU kind; the quality must match anyway
     print("weights: bit-identical to the shipped ones" if identical else "weights: differ from the shipped ones")
