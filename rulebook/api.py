@@ -94,12 +94,17 @@ class Rulebook:
         if not self.program.controllers:
             raise RulebookError(f"{self.program.source} declares no controller")
         if name is None:
-            if len(self.program.controllers) > 1:
+            # The default is the only controller there is, else the only one the root file declares
+            # (rules/repaired.rb's over the paper's CTRL it includes).
+            candidates = self.program.controllers
+            if len(candidates) > 1:
+                candidates = tuple(c for c in candidates if c.span.file == self.program.source)
+            if len(candidates) != 1:
                 raise RulebookError(
                     f"{self.program.source} declares several controllers ({', '.join(self.controller_names)});"
                     " name one"
                 )
-            return self.program.controllers[0]
+            return candidates[0]
         for c in self.program.controllers:
             if c.name == name:
                 return c

@@ -119,9 +119,12 @@ class _Checker:
                     raise RuleNameError(f"lemma `{d.name}` is already defined", d.span)
                 self.lemma_decls.append(d)
             elif isinstance(d, syntax.RulebookDecl):
-                if self.rulebooks:
+                # An including file may declare its own rulebook over the included rules (rules/repaired.rb
+                # over rules/paper.rb); two in one file is an error. `priority` picks the root file's.
+                same_file = [r for r in self.rulebooks if r.span.file == d.span.file]
+                if same_file:
                     raise RuleNameError(
-                        f"only one rulebook per program; the first is at {self.rulebooks[0].span}", d.span
+                        f"only one rulebook per file; the first is at {same_file[0].span}", d.span
                     )
                 self.rulebooks.append(d)
         for f in self.objects.values():
@@ -548,10 +551,24 @@ class _Checker:
         self.lemma_mode = False
         return tuple(out)
 
+    def _root_rulebook(self) -> syntax.RulebookDecl:
+        """The program's rulebook: the root file's, else the only one its includes declare."""
+        if len(self.rulebooks) == 1:
+            return self.rulebooks[0]
+        root = [r for r in self.rulebooks if r.span.file == self.source]
+        if not root:
+            raise PriorityError(
+                "the included files declare several rulebooks ("
+                + ", ".join(f"`{r.name}` at {r.span}" for r in self.rulebooks)
+                + f"); declare the one to use in {self.source}",
+                self.rulebooks[-1].span,
+            )
+        return root[0]
+
     def priority(self) -> ir.Priority:
         if not self.rulebooks:
             return ir.Priority(None, {r: frozenset() for r in self.rules}, ())
-        rb = self.rulebooks[0]
+        rb = self._root_rulebook()
         edges: dict[str, set[str]] = {r: set() for r in self.rules}  # rule -> rules directly above it
         spans: dict[str, Span] = {}
         levels = []
