@@ -1,0 +1,183 @@
+"""Vectorized temporal kernels (numpy) over a batch of ragged episodes: the engine under stl.py.
+
+Every kernel takes `values` of shape (N, *rest) (rest = objects, ...), the episodes' `offsets` (E+1,)
+from timeline.py, and window offsets in samples. Window [lo, hi] of a *past* kernel at row i covers
+rows i-hi .. i-lo, of a *future* kernel rows i+lo .. i+hi, always clipped to row i's episode (a window
+never reads another realization). A window with no row in the episode gives the operator's identity:
+-inf for max, +inf for min, 0 for sum. `hi=None` means unbounded (back to the episode's start).
+
+Cost: no Python loop over rows, episodes or window offsets. Running max/min is van Herk / Gil-Werman
+(prefix and suffix maxima in blocks of the window length, aligned at each episode's start: three
+passes, whatever the window); sums are block-local prefix sums (same layout); `since`/`until` reduce
+to running windows plus one unbounded since, a segmented scan of log2(longest episode) passes.
+Future kernels are the past ones on the time-reversed batch.
+
+Sums: every output is the sum of at most two block-local running sums of at most w = hi-lo+1 terms
+(float64, sequential), so |computed - exact| <= gamma_w * sum(|v_j| over the window), with
+gamma_w = w*u/(1-w*u), u = 2**-53 -- independent of the episode's length and of the row's position
+(a global cumsum difference would instead lose precision with the size of the running total).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_INF = np.inf
+
+
+def _episode_layout(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lengths (E,), episode of each row (N,), position in episode (N,))."""
+    lengths = np.diff(offsets)
+    episode = np.repeat(np.arange(len(lengths)), lengths)
+    position = np.arange(int(offsets[-1])) - offsets[:-1][episode]
+    return lengths, episode, position
+
+
+def _reverse_offsets(offsets: np.ndarray) -> np.ndarray:
+    return (offsets[-1] - offsets[::-1]).astype(np.int64)
+
+
+def _blocks(values: np.ndarray, offsets: np.ndarray, w: int, pad: float):
+    """Scatter each episode into blocks of w rows aligned at its start; (Z (B, w, *rest), slot (N,), position)."""
+    lengths, episode, position = _episode_layout(offsets)
+    blocks_per_episode = -(-lengths // w)
+    base = (np.cumsum(blocks_per_episode) - blocks_per_episode) * w
+    slot = base[episode] + position  # each row's place in the padded, blocked layout
+    rest = values.shape[1:]
+    padded = np.full((int(blocks_per_episode.sum()) * w, *rest), pad, dtype=values.dtype)
+    padded[slot] = values
+    return padded.reshape(-1, w, *rest), slot, position
+
+
+def _trailing(values: np.ndarray, offsets: np.ndarray, w: int, op: str) -> np.ndarray:
+    """out[k] = op over rows max(episode start, k-w+1) .. k (op: max, min, sum)."""
+    n = values.shape[0]
+    if n == 0 or w == 1:
+        return values.copy()
+    longest = int(np.diff(offsets).max())
+    w = min(w, longest)  # a window longer than every episode reaches each episode's start
+    if w == 1:
+        return values.copy()
+    ufunc = {"max": np.maximum, "min": np.minimum, "sum": np.add}[op]
+    pad = {"max": -_INF, "min": _INF, "sum": 0.0}[op]
+    blocks, slot, position = _blocks(values, offsets, w, pad)
+    rest = values.shape[1:]
+    prefix = ufunc.accumulate(blocks, axis=1).reshape(-1, *rest)
+    suffix = ufunc.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].reshape(-1, *rest)
+    out = prefix[slot]
+    # the window [k-w+1, k] starts in the previous block unless k ends its block (then it is the block)
+    two = (position >= w - 1) & (position % w != w - 1)
+    out[two] = ufunc(suffix[slot[two] - w + 1], prefix[slot[two]])
+    return out
+
+
+def _past_window(values: np.ndarray, offsets: np.ndarray, lo: int, hi: int | None, op: str) -> np.ndarray:
+    values = np.asarray(values, dtype=np.float64)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    if lo < 0 or (hi is not None and hi < lo):
+        raise ValueError(f"window [{lo}, {hi}] must satisfy 0 <= lo <= hi")
+    n = values.shape[0]
+    identity = {"max": -_INF, "min": _INF, "sum": 0.0}[op]
+    longest = int(np.diff(offsets).max()) if n else 1
+    width = longest if hi is None else min(hi - lo + 1, longest)
+    trailing = _trailing(values, offsets, width, op)
+    if lo == 0:
+        return trailing
+    _, episode, position = _episode_layout(offsets)
+    out = np.full_like(values, identity)
+    has = position >= lo  # row i-lo is still in the episode
+    out[has] = trailing[np.flatnonzero(has) - lo]
+    return out
+
+
+def _future_window(values, offsets, lo, hi, op):
+    values = np.asarray(values, dtype=np.float64)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    return _past_window(values[::-1], _reverse_offsets(offsets), lo, hi, op)[::-1]
+
+
+def window_max(values, offsets, lo: int, hi: int | None, future: bool = False) -> np.ndarray:
+    """max over the past rows i-hi..i-lo (or future rows i+lo..i+hi) in row i's episode; -inf if none."""
+    return (_future_window if future else _past_window)(values, offsets, lo, hi, "max")
+
+
+def window_min(values, offsets, lo: int, hi: int | None, future: bool = False) -> np.ndarray:
+    """min over the window (see window_max); +inf if the window holds no row."""
+    return (_future_window if future else _past_window)(values, offsets, lo, hi, "min")
+
+
+def window_sum(values, offsets, lo: int, hi: int | None, future: bool = False) -> np.ndarray:
+    """sum over the window (see window_max); 0 if the window holds no row. Error bound: module docstring."""
+    return (_future_window if future else _past_window)(values, offsets, lo, hi, "sum")
+
+
+def shift(values, offsets, k: int, fill) -> np.ndarray:
+    """out[i] = values[i-k] (k > 0: the k-th previous row; k < 0: the |k|-th next row) in row i's episode,
+    else `fill` (a scalar, or an array shaped like values whose row i is taken)."""
+    values = np.asarray(values)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    out = np.array(np.broadcast_to(np.asarray(fill, dtype=np.result_type(values, np.asarray(fill))),
+                                   values.shape))
+    if k == 0:
+        return values.copy()
+    lengths, episode, position = _episode_layout(offsets)
+    has = position >= k if k > 0 else position < lengths[episode] + k
+    rows = np.flatnonzero(has)
+    out[rows] = values[rows - k]
+    return out
+
+
+def unbounded_since(phi1, phi2, offsets) -> np.ndarray:
+    """y[i] = max over rows j <= i of the episode of min(phi2[j], min(phi1[j+1..i])), i.e. the scan
+    y[i] = max(phi2[i], min(phi1[i], y[i-1])), y[start-1] = -inf.
+
+    Each step is the clamp f_i(y) = max(B_i, min(A_i, y)); clamps compose into clamps
+    (g o f: A = min(A_f, A_g), B = max(B_g, min(A_g, B_f))), so a Hillis-Steele scan does it in
+    ceil(log2(longest episode)) vectorized passes; y[i] = B_i of the composed clamp.
+    """
+    a = np.asarray(phi1, dtype=np.float64).copy()
+    b = np.asarray(phi2, dtype=np.float64).copy()
+    offsets = np.asarray(offsets, dtype=np.int64)
+    if a.shape[0] == 0:
+        return b
+    _, _, position = _episode_layout(offsets)
+    longest = int(np.diff(offsets).max())
+    tail = (slice(None),) + (None,) * (a.ndim - 1)
+    s = 1
+    while s < longest:
+        inner = position[tail] >= s  # the earlier clamp (covering rows up to i-s) is in the episode
+        a_prev = np.concatenate([np.full((s, *a.shape[1:]), _INF), a[:-s]])
+        b_prev = np.concatenate([np.full((s, *b.shape[1:]), -_INF), b[:-s]])
+        b = np.where(inner, np.maximum(b, np.minimum(a, b_prev)), b)
+        a = np.where(inner, np.minimum(a, a_prev), a)
+        s *= 2
+    return b
+
+
+def since(phi1, phi2, offsets, lo: int, hi: int | None) -> np.ndarray:
+    """(phi1 S[lo,hi] phi2)[i] = max over d in [lo, hi] (row i-d in the episode) of
+    min(phi2[i-d], min(phi1[i-d+1 .. i])); -inf if no such d.
+
+    = min(min phi1 over rows i-lo+1..i, shift_lo(min(once[0, hi-lo] phi2, phi1 S phi2))): the bounded
+    since at i-lo equals the unbounded one capped by `once` (an identity of max/min lattice
+    expressions, exact in floating point because max and min only select).
+    """
+    phi1 = np.asarray(phi1, dtype=np.float64)
+    phi2 = np.asarray(phi2, dtype=np.float64)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    core = unbounded_since(phi1, phi2, offsets)
+    if hi is not None:
+        core = np.minimum(core, window_max(phi2, offsets, 0, hi - lo))
+    if lo == 0:
+        return core
+    held = window_min(phi1, offsets, 0, lo - 1)
+    return np.minimum(held, shift(core, offsets, lo, -_INF))
+
+
+def until(phi1, phi2, offsets, lo: int, hi: int | None) -> np.ndarray:
+    """(phi1 U[lo,hi] phi2)[i] = max over d in [lo, hi] (row i+d in the episode) of
+    min(phi2[i+d], min(phi1[i .. i+d-1])); -inf if no such d. The since of the time-reversed batch."""
+    phi1 = np.asarray(phi1, dtype=np.float64)
+    phi2 = np.asarray(phi2, dtype=np.float64)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    return since(phi1[::-1], phi2[::-1], _reverse_offsets(offsets), lo, hi)[::-1]
