@@ -9,7 +9,8 @@ Semantics (docs/temporal.md has the tables). Sample i lies in episode [s, f) of 
 Intervals are in seconds and become sample offsets lo..hi with lo*dt >= a, hi*dt <= b.
 
 - Compare(l, op, r): robustness r - l for `<`/`<=`, l - r for `>`/`>=` (strictness does not change
-  the number; the boolean semantics is the exact comparison).
+  the number; the boolean semantics is the exact comparison); 0 where l == r, which also defines
+  the case of two equal infinities (an empty max window compared with another).
 - Not: -rho. And: min. Or: max. Implies(p, q): max(-rho_p, rho_q).
 - Prev(phi): rho(phi, i-1); at the episode's first sample +inf (weak previous: "no previous state"
   is not a violation). Next(phi): rho(phi, i+1); at the last sample +inf (weak next).
@@ -308,8 +309,9 @@ def _check_finite(values: dict[str, np.ndarray], present: np.ndarray | None) -> 
 class _Vectorized:
     """One method per node kind; `K` is the kernel module (windows or windows_torch)."""
 
-    def __init__(self, kernels: Any, signals: dict, timeline: Timeline, present: Any, sign: bool):
+    def __init__(self, kernels: Any, signals: dict, timeline: Timeline, present: Any, sign: bool, two_d: bool):
         self.K = kernels
+        self.const_shape = (timeline.n_states, 1) if two_d else (timeline.n_states,)
         self.signals = signals
         self.timeline = timeline
         self.offsets = timeline.offsets
@@ -335,7 +337,7 @@ class _Vectorized:
         return self.signals[node.name]
 
     def _Const(self, node: Const) -> Any:
-        return self.K.full(self.timeline.n_states, float(node.value))
+        return self.K.full(self.const_shape, float(node.value))
 
     def _PrevValue(self, node: PrevValue) -> Any:
         x = self.eval(node.expr)
@@ -362,7 +364,10 @@ class _Vectorized:
         if self.sign:
             holds = {"<": lhs < rhs, "<=": lhs <= rhs, ">": lhs > rhs, ">=": lhs >= rhs}[node.op]
             return self.K.where(holds, 1.0, -1.0)
-        return rhs - lhs if node.op in ("<", "<=") else lhs - rhs
+        if node.op in (">", ">="):
+            lhs, rhs = rhs, lhs
+        with np.errstate(invalid="ignore"):  # inf - inf where both sides are the same infinity: 0 below
+            return self.K.where(lhs == rhs, 0.0, rhs - lhs)
 
     def _Not(self, node: Not) -> Any:
         return -self.eval(node.phi)
@@ -453,21 +458,21 @@ def _prepare(node: Any, signals: Mapping[str, Any], timeline: Timeline, present:
         values = {k: (v[:, None] if v.ndim == 1 else v) for k, v in values.items()}
         if mask is not None and mask.ndim == 1:
             mask = mask[:, None]
-    return kernels, values, mask
+    return kernels, values, mask, two_d
 
 
 def robustness(phi: Formula, signals: Mapping[str, Any], timeline: Timeline, present: Any = None,
                backend: str = "numpy") -> Any:
     """Signed STL robustness at every sample: (N,) or (N, M) float64 (torch: differentiable)."""
-    kernels, values, mask = _prepare(phi, signals, timeline, present, backend)
-    return _Vectorized(kernels, values, timeline, mask, sign=False).eval(phi)
+    kernels, values, mask, two_d = _prepare(phi, signals, timeline, present, backend)
+    return _Vectorized(kernels, values, timeline, mask, False, two_d).eval(phi)
 
 
 def satisfied(phi: Formula, signals: Mapping[str, Any], timeline: Timeline, present: Any = None,
               backend: str = "numpy") -> Any:
     """Boolean semantics at every sample (exact comparisons): True where phi holds."""
-    kernels, values, mask = _prepare(phi, signals, timeline, present, backend)
-    return _Vectorized(kernels, values, timeline, mask, sign=True).eval(phi) > 0
+    kernels, values, mask, two_d = _prepare(phi, signals, timeline, present, backend)
+    return _Vectorized(kernels, values, timeline, mask, True, two_d).eval(phi) > 0
 
 
 def violated(phi: Formula, signals: Mapping[str, Any], timeline: Timeline, present: Any = None,
@@ -532,7 +537,9 @@ class _Reference:
         if self.sign:
             holds = {"<": lhs < rhs, "<=": lhs <= rhs, ">": lhs > rhs, ">=": lhs >= rhs}[node.op]
             return 1.0 if holds else -1.0
-        return rhs - lhs if node.op in ("<", "<=") else lhs - rhs
+        if node.op in (">", ">="):
+            lhs, rhs = rhs, lhs
+        return 0.0 if lhs == rhs else rhs - lhs
 
     def _Not(self, node, i):
         return -self.at(node.phi, i)

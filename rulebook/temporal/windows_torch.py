@@ -158,8 +158,8 @@ minimum = torch.minimum
 maximum = torch.maximum
 
 
-def full(n, value):
-    return torch.full((n,), float(value), dtype=torch.float64)
+def full(shape, value):
+    return torch.full(shape, float(value), dtype=torch.float64)
 
 
 def full_like(x, value):
