@@ -1,4 +1,4 @@
-"""hypothesis strategies shared by the temporal tests: random formulas and random ragged batches."""
+"""hypothesis strategies shared by the temporal tests (no tests here): random formulas, random ragged batches."""
 
 from __future__ import annotations
 
