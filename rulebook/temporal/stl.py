@@ -354,7 +354,8 @@ class _Vectorized:
         if identity is None:
             raise BackendError(f"aggregate `{node.op}` over a window is not supported (max, min, sum are)")
         kernel = getattr(self.K, "window_" + node.op)
-        return kernel(self.masked(self.eval(node.expr), identity), self.offsets, lo, hi, future=node.future)
+        return kernel(self.masked(self.eval(node.expr), identity), self.offsets, lo, hi, future=node.future,
+                      phase=self.timeline.first_position)
 
     # formulas
     def _Compare(self, node: Compare) -> Any:
@@ -389,7 +390,8 @@ class _Vectorized:
 
     def _window(self, node: Any, kernel: Callable, identity: float, future: bool) -> Any:
         lo, hi = _window_samples(node, self.timeline)
-        return kernel(self.masked(self.eval(node.phi), identity), self.offsets, lo, hi, future=future)
+        return kernel(self.masked(self.eval(node.phi), identity), self.offsets, lo, hi, future=future,
+                      phase=self.timeline.first_position)
 
     def _Once(self, node: Once) -> Any:
         return self._window(node, self.K.window_max, -INF, False)

@@ -38,11 +38,15 @@ class Timeline:
     offsets: (E+1,) int64, strictly increasing, offsets[0] = 0, offsets[-1] = N.
     dt: the step in seconds, or None where no episode has two states (or the world has no time).
     t: (N,) float64 time stamps, or None for an untimed world.
+    first_position: (E,) int, the position in its run of each episode's first row; None = 0 (every
+      episode is a whole run). The online monitor evaluates the suffix of a run that it holds: window
+      sums then use the same blocks, hence the same rounding, as offline.
     """
 
     offsets: np.ndarray
     dt: float | None
     t: np.ndarray | None = None
+    first_position: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:

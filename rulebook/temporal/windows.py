@@ -10,7 +10,8 @@ Cost: no Python loop over rows, episodes or window offsets. Running max/min is v
 (prefix and suffix maxima in blocks of the window length, aligned at each episode's start: three
 passes, whatever the window); sums are block-local prefix sums (same layout); `since`/`until` reduce
 to running windows plus one unbounded since, a segmented scan of log2(longest episode) passes.
-Future kernels are the past ones on the time-reversed batch.
+Future windows use the same blocks (suffix of one block, prefix of the next); `until` is `since` on
+the time-reversed batch (max/min only select, so reversal changes no bit).
 
 Sums: every output is the sum of at most two block-local running sums of at most w = hi-lo+1 terms
 (float64, sequential), so |computed - exact| <= gamma_w * sum(|v_j| over the window), with
@@ -37,78 +38,98 @@ def _reverse_offsets(offsets: np.ndarray) -> np.ndarray:
     return (offsets[-1] - offsets[::-1]).astype(np.int64)
 
 
-def _blocks(values: np.ndarray, offsets: np.ndarray, w: int, pad: float):
-    """Scatter each episode into blocks of w rows aligned at its start; (Z (B, w, *rest), slot (N,), position)."""
+def _blocks(values: np.ndarray, offsets: np.ndarray, w: int, pad: float, phase: np.ndarray):
+    """Scatter each episode into blocks of w rows whose boundaries sit at run positions that are
+    multiples of w (position + phase); (blocks (B, w, *rest), slot (N,), q = run position (N,),
+    blocks of each row's episode (N,))."""
     lengths, episode, position = _episode_layout(offsets)
-    blocks_per_episode = -(-lengths // w)
+    lead = phase % w  # identity pads before the episode's first row, so blocks align with the run
+    blocks_per_episode = -(-(lengths + lead) // w)
     base = (np.cumsum(blocks_per_episode) - blocks_per_episode) * w
-    slot = base[episode] + position  # each row's place in the padded, blocked layout
+    slot = base[episode] + lead[episode] + position  # each row's place in the padded, blocked layout
     rest = values.shape[1:]
     padded = np.full((int(blocks_per_episode.sum()) * w, *rest), pad, dtype=values.dtype)
     padded[slot] = values
-    return padded.reshape(-1, w, *rest), slot, position
+    return padded.reshape(-1, w, *rest), slot, lead[episode] + position, blocks_per_episode[episode]
 
 
-def _trailing(values: np.ndarray, offsets: np.ndarray, w: int, op: str) -> np.ndarray:
-    """out[k] = op over rows max(episode start, k-w+1) .. k (op: max, min, sum)."""
+def _running(values: np.ndarray, offsets: np.ndarray, w: int, op: str, future: bool,
+             phase: np.ndarray | None) -> np.ndarray:
+    """Past: out[k] = op over rows k-w+1 .. k; future: rows k .. k+w-1; clipped to k's episode.
+
+    van Herk / Gil-Werman: with blocks of w rows, a window of w rows is a suffix of one block and a
+    prefix of the next (or exactly one block), so out = suffix (+) prefix, whatever w is.
+    """
     n = values.shape[0]
     if n == 0 or w == 1:
         return values.copy()
-    longest = int(np.diff(offsets).max())
-    w = min(w, longest)  # a window longer than every episode reaches each episode's start
-    if w == 1:
-        return values.copy()
+    if phase is None:
+        # a window longer than every episode reaches each episode's start (or end) from every row, so
+        # clipping it changes no value and bounds the padding by the longest episode
+        w = min(w, int(np.diff(offsets).max()))
+        phase = np.zeros(len(offsets) - 1, dtype=np.int64)
+        if w == 1:
+            return values.copy()
     ufunc = {"max": np.maximum, "min": np.minimum, "sum": np.add}[op]
     pad = {"max": -_INF, "min": _INF, "sum": 0.0}[op]
-    blocks, slot, position = _blocks(values, offsets, w, pad)
+    blocks, slot, q, n_blocks = _blocks(values, offsets, w, pad, np.asarray(phase, dtype=np.int64))
     rest = values.shape[1:]
     prefix = ufunc.accumulate(blocks, axis=1).reshape(-1, *rest)
     suffix = ufunc.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].reshape(-1, *rest)
-    out = prefix[slot]
-    # the window [k-w+1, k] starts in the previous block unless k ends its block (then it is the block)
-    two = (position >= w - 1) & (position % w != w - 1)
-    out[two] = ufunc(suffix[slot[two] - w + 1], prefix[slot[two]])
+    if future:
+        out = suffix[slot]
+        # [k, k+w-1] ends in the next block unless k starts its block; past the last block: pads only
+        two = (q % w != 0) & (q // w + 1 < n_blocks)
+        out[two] = ufunc(suffix[slot[two]], prefix[slot[two] + w - 1])
+    else:
+        out = prefix[slot]
+        # [k-w+1, k] starts in the previous block unless k ends its block; before the first: pads only
+        two = (q >= w - 1) & (q % w != w - 1)
+        out[two] = ufunc(suffix[slot[two] - w + 1], prefix[slot[two]])
     return out
 
 
-def _past_window(values: np.ndarray, offsets: np.ndarray, lo: int, hi: int | None, op: str) -> np.ndarray:
+def _window(values, offsets, lo: int, hi: int | None, op: str, future: bool, phase=None) -> np.ndarray:
     values = np.asarray(values, dtype=np.float64)
     offsets = np.asarray(offsets, dtype=np.int64)
     if lo < 0 or (hi is not None and hi < lo):
         raise ValueError(f"window [{lo}, {hi}] must satisfy 0 <= lo <= hi")
     n = values.shape[0]
+    if n == 0:
+        return values.copy()
     identity = {"max": -_INF, "min": _INF, "sum": 0.0}[op]
-    longest = int(np.diff(offsets).max()) if n else 1
-    width = longest if hi is None else min(hi - lo + 1, longest)
-    trailing = _trailing(values, offsets, width, op)
+    lengths, episode, position = _episode_layout(offsets)
+    longest = int(lengths.max())
+    width = longest if hi is None else hi - lo + 1  # _running clips it to the longest episode offline
+    running = _running(values, offsets, width, op, future, phase)
     if lo == 0:
-        return trailing
-    _, episode, position = _episode_layout(offsets)
+        return running
     out = np.full_like(values, identity)
-    has = position >= lo  # row i-lo is still in the episode
-    out[has] = trailing[np.flatnonzero(has) - lo]
+    # the window of row i is the running window of row i-lo (past) or i+lo (future), if in the episode
+    has = position + lo < lengths[episode] if future else position >= lo
+    rows = np.flatnonzero(has)
+    out[rows] = running[rows + lo if future else rows - lo]
     return out
 
 
-def _future_window(values, offsets, lo, hi, op):
-    values = np.asarray(values, dtype=np.float64)
-    offsets = np.asarray(offsets, dtype=np.int64)
-    return _past_window(values[::-1], _reverse_offsets(offsets), lo, hi, op)[::-1]
+def window_max(values, offsets, lo: int, hi: int | None, future: bool = False, phase=None) -> np.ndarray:
+    """max over the past rows i-hi..i-lo (or future rows i+lo..i+hi) in row i's episode; -inf if none.
+
+    `phase` (E,) is the run position of each episode's first row (the online monitor evaluates a
+    suffix of a run); blocks align with run positions, so a sum is rounded the same way online and
+    offline. None: every episode starts its run.
+    """
+    return _window(values, offsets, lo, hi, "max", future, phase)
 
 
-def window_max(values, offsets, lo: int, hi: int | None, future: bool = False) -> np.ndarray:
-    """max over the past rows i-hi..i-lo (or future rows i+lo..i+hi) in row i's episode; -inf if none."""
-    return (_future_window if future else _past_window)(values, offsets, lo, hi, "max")
-
-
-def window_min(values, offsets, lo: int, hi: int | None, future: bool = False) -> np.ndarray:
+def window_min(values, offsets, lo: int, hi: int | None, future: bool = False, phase=None) -> np.ndarray:
     """min over the window (see window_max); +inf if the window holds no row."""
-    return (_future_window if future else _past_window)(values, offsets, lo, hi, "min")
+    return _window(values, offsets, lo, hi, "min", future, phase)
 
 
-def window_sum(values, offsets, lo: int, hi: int | None, future: bool = False) -> np.ndarray:
+def window_sum(values, offsets, lo: int, hi: int | None, future: bool = False, phase=None) -> np.ndarray:
     """sum over the window (see window_max); 0 if the window holds no row. Error bound: module docstring."""
-    return (_future_window if future else _past_window)(values, offsets, lo, hi, "sum")
+    return _window(values, offsets, lo, hi, "sum", future, phase)
 
 
 def shift(values, offsets, k: int, fill) -> np.ndarray:

@@ -85,15 +85,25 @@ def _future_window(values, offsets, lo, hi, op):
     return torch.flip(_past_window(flipped, _reverse_offsets(offsets), lo, hi, op), dims=[0])
 
 
-def window_max(values, offsets, lo, hi, future=False):
+def _no_phase(phase) -> None:
+    if phase is not None and np.any(np.asarray(phase) != 0):
+        from rulebook.errors import BackendError
+
+        raise BackendError("windows_torch: episodes that start inside a run (`phase`) are numpy-only (the monitor)")
+
+
+def window_max(values, offsets, lo, hi, future=False, phase=None):
+    _no_phase(phase)
     return (_future_window if future else _past_window)(values, offsets, lo, hi, "max")
 
 
-def window_min(values, offsets, lo, hi, future=False):
+def window_min(values, offsets, lo, hi, future=False, phase=None):
+    _no_phase(phase)
     return (_future_window if future else _past_window)(values, offsets, lo, hi, "min")
 
 
-def window_sum(values, offsets, lo, hi, future=False):
+def window_sum(values, offsets, lo, hi, future=False, phase=None):
+    _no_phase(phase)
     return (_future_window if future else _past_window)(values, offsets, lo, hi, "sum")
 
 

@@ -146,6 +146,24 @@ def test_window_kernels_match_brute_force(batch, lo, span, op, future):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
+@settings(max_examples=100)
+@given(ragged(), st.integers(0, 5), st.integers(0, 12), st.booleans(), st.integers(0, 30))
+def test_window_sums_on_a_run_suffix_round_as_offline(batch, lo, span, future, cut):
+    """Evaluating the suffix of a run with `phase` = its start gives the offline sums bit for bit
+    wherever the window lies inside the suffix (what the monitor relies on)."""
+    offsets, v = batch
+    v = v * 1e3 + 0.1
+    length = int(offsets[1])  # the first episode is the run
+    cut = min(cut, length - 1)
+    whole = windows.window_sum(v[:length], offsets[:2], lo, lo + span, future=future)
+    part = windows.window_sum(v[cut:length], np.array([0, length - cut]), lo, lo + span, future=future,
+                              phase=np.array([cut]))
+    rows = np.arange(cut, length)
+    inside = (rows + lo + span < length) if future else (rows - lo - span >= cut)
+    inside &= length - cut >= span + 1
+    np.testing.assert_array_equal(part[inside[:]] if inside.any() else part[:0], whole[rows[inside]])
+
+
 def test_window_kernels_follow_trailing_axes():
     """(N, M) values: each slot is windowed on its own."""
     rng = np.random.default_rng(1)

@@ -1,0 +1,109 @@
+"""Online monitoring equals offline evaluation, with memory bounded by the longest window."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from rulebook.errors import BackendError, WorldError
+from rulebook.temporal import stl
+from rulebook.temporal.monitor import Monitor
+from rulebook.temporal.stl import Always, Compare, Const, Eventually, Interval, Once, Var
+from rulebook.temporal.timeline import Timeline
+from tests.rulebook.test_temporal_strategies import DT, formulas
+
+X = Var("x")
+
+
+def run_online(monitor: Monitor, x: np.ndarray, y: np.ndarray, present=None):
+    """Feed (L, R[, M]) traces step by step; collect every decided value by (formula, sample)."""
+    got: dict[str, dict[int, np.ndarray]] = {name: {} for name in monitor.formulas}
+    decided_at: dict[str, dict[int, int]] = {name: {} for name in monitor.formulas}
+
+    def collect(out, step):
+        for name, d in out.items():
+            for k, sample in enumerate(d.samples):
+                assert int(sample) not in got[name], "a sample decided twice"
+                got[name][int(sample)] = d.values[k]
+                decided_at[name][int(sample)] = step
+
+    for step in range(x.shape[0]):
+        collect(monitor.step({"x": x[step], "y": y[step]}, None if present is None else present[step]), step)
+        assert monitor.buffered_states() <= monitor.capacity
+    collect(monitor.finish(), x.shape[0])
+    return got, decided_at
+
+
+@settings(max_examples=150)
+@given(formulas(), st.integers(1, 20), st.integers(1, 3), st.booleans(), st.integers(0, 2**32 - 1))
+def test_online_equals_offline(phi, length, runs, objects, seed):
+    """Every sample of every run is decided exactly once, at step i + horizon (or at finish), with the
+    offline value bit for bit (window sums included); R parallel runs are one batch of R episodes."""
+    timeline = Timeline.from_lengths([length] * runs, DT)
+    assume(stl.past_depth(phi, timeline) is not None)
+    rng = np.random.default_rng(seed)
+    shape = (length, runs, 2) if objects else (length, runs)
+    x = rng.integers(-4, 5, size=shape) / 4 if seed % 2 else rng.normal(size=shape) * 10.0 ** rng.integers(-3, 4)
+    y = rng.normal(size=(length, runs))
+    present = rng.random(shape) < 0.8 if objects else None
+    monitor = Monitor({"phi": phi}, DT, n_runs=runs)
+    got, decided_at = run_online(monitor, x, y, present)
+    flat = lambda a: np.moveaxis(a, 1, 0).reshape(runs * length, *a.shape[2:])  # noqa: E731
+    offline = stl.robustness(phi, {"x": flat(x), "y": flat(y)}, timeline, None if present is None else flat(present))
+    offline = np.broadcast_to(offline, flat(x).shape if objects else offline.shape)
+    h = monitor.horizon["phi"]
+    assert sorted(got["phi"]) == list(range(length))
+    for i in range(length):
+        online = np.broadcast_to(got["phi"][i], offline[i::length].shape)
+        mask = np.ones(online.shape, bool) if present is None else present[i]
+        np.testing.assert_array_equal(online[mask], offline[i::length][mask])
+        assert decided_at["phi"][i] == (i + h if i + h < length else length)
+
+
+def test_memory_is_bounded_by_the_longest_window():
+    """A 3 s past window and a 2 s future window at dt = 0.1 s: the buffer holds 30 + 20 + 1 states
+    per run, however long the runs are."""
+    phi = Always(Once(Compare(X, ">", Const(0)), Interval(0, 3.0)), Interval(0, 2.0))
+    monitor = Monitor({"phi": phi}, 0.1, n_runs=4)
+    assert monitor.horizon["phi"] == 20 and monitor.depth["phi"] == 30
+    assert monitor.capacity == 51
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        monitor.step({"x": rng.normal(size=4)})
+    assert monitor.buffered_states() == 51
+    assert monitor._buffers["x"].shape == (51, 4)
+
+
+def test_decided_after_the_horizon_only():
+    """eventually[0, 1 s] at dt = 0.5 s: sample i is returned at step i + 2; nothing before."""
+    monitor = Monitor({"e": Eventually(Compare(X, ">", Const(0)), Interval(0, 1.0))}, 0.5)
+    assert monitor.step({"x": [-1.0]}) == {}
+    assert monitor.step({"x": [-1.0]}) == {}
+    out = monitor.step({"x": [2.0]})
+    assert out["e"].samples.tolist() == [0] and out["e"].values.tolist() == [[2.0]]
+    rest = monitor.finish()
+    assert rest["e"].samples.tolist() == [1, 2] and rest["e"].values[:, 0].tolist() == [2.0, 2.0]
+
+
+def test_monitor_refuses_what_it_cannot_do():
+    with pytest.raises(BackendError, match="unbounded to the left"):
+        Monitor({"o": Once(Compare(X, ">", Const(0)), Interval(0, math.inf))}, 0.1)
+    monitor = Monitor({"p": Compare(X, ">", Const(0))}, 0.1, n_runs=2)
+    with pytest.raises(WorldError, match="no signal `x`"):
+        monitor.step({"y": [1.0, 2.0]})
+    with pytest.raises(WorldError, match=r"`x` must have shape \(2,\)"):
+        monitor.step({"x": [1.0, 2.0, 3.0]})
+    with pytest.raises(WorldError, match="NaN or inf at step 0"):
+        monitor.step({"x": [1.0, float("nan")]})
+    monitor.finish()
+    with pytest.raises(BackendError, match="step after finish"):
+        monitor.step({"x": [1.0, 2.0]})
+
+
+def test_boolean_monitor():
+    monitor = Monitor({"p": Compare(X, "<", Const(0))}, 0.1, semantics="satisfied")
+    assert monitor.step({"x": [0.0]})["p"].values.tolist() == [[False]]
