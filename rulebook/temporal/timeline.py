@@ -107,12 +107,16 @@ class Timeline:
         return Timeline(offsets, float(dt), t0 + pos * float(dt))
 
 
-def timeline_of(world: Mapping[str, Any], n_states: int | None = None) -> Timeline:
+def timeline_of(world: Mapping[str, Any], n_states: int | None = None, dt: float | None = None) -> Timeline:
     """Validate the time fields of a world (see the module docstring) and return its Timeline.
 
     `n_states` (N) is needed only for an untimed world, where there is no time field to read it from.
+    `dt`: the step, when the caller knows it (a simulator); the stamps must then follow it, and a batch
+    of one-state episodes still has a step. None: read it from the first step of the stamps.
     Every error is a WorldError naming the field and the first offending row.
     """
+    if dt is not None and not (float(dt) > 0 and math.isfinite(float(dt))):
+        raise WorldError(f"the step dt must be a positive number of seconds, got {dt!r}")
     if "time.t" not in world:
         if "time.episode" in world:
             raise WorldError("world has `time.episode` but no `time.t`: the step of a realization comes from `time.t`")
@@ -154,8 +158,8 @@ def timeline_of(world: Mapping[str, Any], n_states: int | None = None) -> Timeli
                          f"{r - 1} (states must be sorted by (episode, t))")
     steps = step[same]
     if len(steps) == 0:
-        return Timeline(offsets, None, t)
-    dt = float(steps[0])
+        return Timeline(offsets, None if dt is None else float(dt), t)
+    dt = float(steps[0]) if dt is None else float(dt)
     off = np.flatnonzero(same & (np.abs(step - dt) > STEP_RTOL * dt))
     if len(off):
         r = int(off[0]) + 1

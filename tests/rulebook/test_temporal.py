@@ -76,6 +76,15 @@ def test_timeline_refuses_bad_time_fields(t, episode, words):
         assert w in str(err.value)
 
 
+def test_a_known_step_is_checked_and_kept():
+    """timeline_of(..., dt=): stamps must follow it; one-state episodes then still have a step."""
+    assert timeline_of({"time.t": np.array([0.0, 3.0]), "time.episode": np.array([0, 1])}, dt=0.1).dt == 0.1
+    with pytest.raises(WorldError, match="non-uniform step at row 1"):
+        timeline_of({"time.t": np.array([0.0, 0.2])}, dt=0.1)
+    with pytest.raises(WorldError, match="positive number of seconds"):
+        timeline_of({"time.t": np.array([0.0])}, dt=0.0)
+
+
 def test_episode_without_time_is_refused():
     with pytest.raises(WorldError, match="`time.episode` but no `time.t`"):
         timeline_of({"time.episode": np.array([0, 0])})
