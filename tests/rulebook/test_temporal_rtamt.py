@@ -232,3 +232,19 @@ def test_difference_one_sample_traces():
     timeline = Timeline.from_lengths([1], 1.0)
     phi = Eventually(Compare(X, ">", Const(0)), Interval(0, 2))
     assert stl.robustness(phi, {"x": np.array([1.0])}, timeline).tolist() == [1.0]
+
+
+def test_benchmark_json_contract(capsys):
+    """benchmarks/bench_temporal.py --json prints exactly the keys outside checks read (tiny sizes)."""
+    import json
+
+    from benchmarks import bench_temporal
+
+    assert bench_temporal.main(["--json", "--samples", "300", "--until-samples", "4", "--repeat", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"formulas", "window_sweep"}
+    assert [f["name"] for f in out["formulas"]] == [name for name, _ in bench_temporal.FORMULAS]
+    assert all(set(f) == {"name", "ours_us", "rtamt_us"} and f["ours_us"] > 0 and f["rtamt_us"] > 0
+               for f in out["formulas"])
+    assert [s["window"] for s in out["window_sweep"]] == bench_temporal.SWEEP
+    assert all(set(s) == {"window", "ours_us"} for s in out["window_sweep"])

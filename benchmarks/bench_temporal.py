@@ -1,0 +1,137 @@
+"""Temporal kernels against rtamt's offline discrete-time monitor, per sample, in one process.
+
+    PYTHONPATH=. python benchmarks/bench_temporal.py            # table
+    PYTHONPATH=. python benchmarks/bench_temporal.py --json     # {"formulas": [...], "window_sweep": [...]}
+
+Times are CPU time of this process (time.process_time): on a shared machine wall time also counts
+the other users' processes. Signals: x ~ N(0, 1), 20,000 samples, dt = 1 s (interval bounds are
+sample counts, rtamt's default period). For each formula: ours = best of `--repeat` runs of
+stl.robustness (numpy), rtamt = one
+`StlDiscreteTimeSpecification().evaluate` (parse excluded), both divided by the samples evaluated.
+rtamt's timed `until` costs O(window^2) per sample (two nested loops over its buffers, whatever the
+trace length), so it is measured on the first `--until-samples` samples only and reported per sample
+(said in the output). Both results are compared on the samples both evaluated (tolerance 1e-9).
+Window sweep: ours on always[0,w]((x > 0.5) -> eventually[0,w](x < 0)) and ((x < 0.5) until[0,w] (x < 0)),
+w = 10 .. 10,000, measured round robin: the cost per sample must stay flat (within 2x).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+
+import numpy as np
+
+from rulebook.temporal import stl
+from rulebook.temporal.stl import Always, And, Compare, Const, Eventually, Implies, Interval, Until, Var
+from rulebook.temporal.timeline import Timeline
+
+X = Var("x")
+
+
+def lt(c: float) -> Compare:
+    return Compare(X, "<", Const(c))
+
+
+def gt(c: float) -> Compare:
+    return Compare(X, ">", Const(c))
+
+
+FORMULAS = [
+    ("(x < 0.5) and (x > -0.5)", And(lt(0.5), gt(-0.5))),
+    ("always[0,1000](x > 0.5 -> eventually[0,100](x < 0))",
+     Always(Implies(gt(0.5), Eventually(lt(0), Interval(0, 100))), Interval(0, 1000))),
+    ("(x < 0.5) until[0,1000] (x < 0)", Until(lt(0.5), lt(0), Interval(0, 1000))),
+]
+RTAMT_TEXT = {
+    "(x < 0.5) and (x > -0.5)": "(x < 0.5) and (x > -0.5)",
+    "always[0,1000](x > 0.5 -> eventually[0,100](x < 0))": "always[0,1000]((x > 0.5) -> eventually[0,100](x < 0))",
+    "(x < 0.5) until[0,1000] (x < 0)": "(x < 0.5) until[0,1000] (x < 0)",
+}
+SWEEP = [10, 30, 100, 300, 1000, 3000, 10000]
+
+
+def sweep_formula(w: int) -> stl.Formula:
+    return And(Always(Implies(gt(0.5), Eventually(lt(0), Interval(0, w))), Interval(0, w)),
+               Until(lt(0.5), lt(0), Interval(0, w)))
+
+
+def ours_us(phi: stl.Formula, x: np.ndarray, repeat: int) -> tuple[float, np.ndarray]:
+    timeline = Timeline.from_lengths([len(x)], 1.0)
+    best = float("inf")
+    out = None
+    for _ in range(repeat):
+        start = time.process_time()
+        out = stl.robustness(phi, {"x": x}, timeline)
+        best = min(best, time.process_time() - start)
+    return best / len(x) * 1e6, out
+
+
+def rtamt_us(text: str, x: np.ndarray) -> tuple[float, np.ndarray]:
+    import rtamt
+
+    logging.getLogger().setLevel(logging.ERROR)
+    spec = rtamt.StlDiscreteTimeSpecification()
+    spec.declare_var("x", "float")
+    spec.declare_var("out", "float")
+    spec.spec = f"out = {text}"
+    spec.parse()
+    data = {"time": list(range(len(x))), "x": [float(v) for v in x]}
+    start = time.process_time()
+    result = spec.evaluate(data)
+    elapsed = time.process_time() - start
+    return elapsed / len(x) * 1e6, np.array([v for _, v in result])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--json", action="store_true", help="print only the JSON summary")
+    parser.add_argument("--samples", type=int, default=20000)
+    parser.add_argument("--until-samples", type=int, default=40,
+                        help="samples for rtamt's timed until (O(window^2) per sample)")
+    parser.add_argument("--repeat", type=int, default=15)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    x = np.random.default_rng(args.seed).normal(size=args.samples)
+    formulas = []
+    notes = []
+    for name, phi in FORMULAS:
+        ours, values = ours_us(phi, x, args.repeat)
+        subset = x if "until" not in name else x[:args.until_samples]
+        theirs, their_values = rtamt_us(RTAMT_TEXT[name], subset)
+        _, check = ours_us(phi, subset, 1)
+        if not np.allclose(check, their_values, rtol=0, atol=1e-9):
+            raise SystemExit(f"bench_temporal: ours and rtamt disagree on {name}")
+        if len(subset) < len(x):
+            notes.append(f"rtamt on `{name}` measured on {len(subset)} samples (its timed until is "
+                         f"O(window^2) per sample); ours on {len(x)}")
+        formulas.append({"name": name, "ours_us": ours, "rtamt_us": theirs})
+    # round robin over the windows, best of `repeat` each: a load spike on a shared machine then hits
+    # one try of every window rather than all tries of one
+    best = {w: float("inf") for w in SWEEP}
+    for _ in range(args.repeat):
+        for w in SWEEP:
+            best[w] = min(best[w], ours_us(sweep_formula(w), x, 1)[0])
+    sweep = [{"window": w, "ours_us": best[w]} for w in SWEEP]
+    if args.json:
+        print(json.dumps({"formulas": formulas, "window_sweep": sweep}))
+        return 0
+    print(f"{args.samples} samples, dt = 1 s; CPU µs per sample (ours: best of {args.repeat}; rtamt: one run)")
+    print(f"{'formula':58s} {'ours':>10s} {'rtamt':>10s} {'ratio':>9s}")
+    for f in formulas:
+        print(f"{f['name']:58s} {f['ours_us']:10.4f} {f['rtamt_us']:10.2f} {f['rtamt_us'] / f['ours_us']:8.0f}x")
+    for note in notes:
+        print("note:", note)
+    print("window sweep: always[0,w](x > 0.5 -> eventually[0,w](x < 0)) and ((x < 0.5) until[0,w] (x < 0))")
+    for s in sweep:
+        print(f"  w = {s['window']:6d}: {s['ours_us']:.4f} µs/sample")
+    values = [s["ours_us"] for s in sweep]
+    print(f"max/min over the sweep: {max(values) / min(values):.2f} (flat means within 2x)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
