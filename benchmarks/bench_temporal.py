@@ -6,13 +6,18 @@
 Times are CPU time of this process (time.process_time): on a shared machine wall time also counts
 the other users' processes. Signals: x ~ N(0, 1), 20,000 samples, dt = 1 s (interval bounds are
 sample counts, rtamt's default period). For each formula: ours = best of `--repeat` runs of
-stl.robustness (numpy), rtamt = one
-`StlDiscreteTimeSpecification().evaluate` (parse excluded), both divided by the samples evaluated.
+stl.robustness (numpy), rtamt = one `StlDiscreteTimeSpecification().evaluate` (parse excluded), both
+divided by the samples evaluated.
 rtamt's timed `until` costs O(window^2) per sample (two nested loops over its buffers, whatever the
 trace length), so it is measured on the first `--until-samples` samples only and reported per sample
 (said in the output). Both results are compared on the samples both evaluated (tolerance 1e-9).
 Window sweep: ours on always[0,w]((x > 0.5) -> eventually[0,w](x < 0)) and ((x < 0.5) until[0,w] (x < 0)),
 w = 10 .. 10,000, measured round robin: the cost per sample must stay flat (within 2x).
+
+`--batch` (not in the JSON): 1,000 realizations x 1,000 steps x 8 objects at dt = 0.1 s, a per-object
+formula with past and future windows (ego.v, obj.d, obj.v), evaluated chunk by chunk
+(Timeline.chunks); CPU time and tracemalloc's peak (numpy reports its buffers to it) per chunk size.
+The online monitor's cost per step for 100 parallel runs is printed too.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import time
 import numpy as np
 
 from rulebook.temporal import stl
-from rulebook.temporal.stl import Always, And, Compare, Const, Eventually, Implies, Interval, Until, Var
+from rulebook.temporal.stl import Always, And, Compare, Const, Eventually, Implies, Interval, Once, Until, Var
 from rulebook.temporal.timeline import Timeline
 
 X = Var("x")
@@ -86,6 +91,50 @@ def rtamt_us(text: str, x: np.ndarray) -> tuple[float, np.ndarray]:
     return elapsed / len(x) * 1e6, np.array([v for _, v in result])
 
 
+BATCH_FORMULA = Always(
+    Implies(Once(Compare(Var("obj.d"), "<", Const(10.0)), Interval(0, 3.0)),
+            Eventually(Compare(Var("obj.v"), ">", Var("ego.v")), Interval(0, 2.0))),
+    Interval(0, 1.0))
+
+
+def batch_report(seed: int, episodes: int = 1000, steps: int = 1000, objects: int = 8) -> None:
+    import tracemalloc
+
+    from rulebook.temporal.monitor import Monitor
+
+    rng = np.random.default_rng(seed)
+    timeline = Timeline.from_lengths([steps] * episodes, 0.1)
+    n = timeline.n_states
+    signals = {"ego.v": rng.normal(10, 2, size=n), "obj.d": rng.uniform(0, 50, size=(n, objects)),
+               "obj.v": rng.normal(10, 3, size=(n, objects))}
+    present = rng.random((n, objects)) < 0.9
+    print(f"batch: {episodes} realizations x {steps} steps x {objects} objects, dt = 0.1 s; formula:")
+    print("  always[0,1 s](once[0,3 s](obj.d < 10) -> eventually[0,2 s](obj.v > ego.v))")
+    for chunk in (10_000, 100_000, 1_000_000):
+        tracemalloc.start()
+        start = time.process_time()
+        violated = 0
+        for a, b, sub in timeline.chunks(chunk):
+            part = {k: v[a:b] for k, v in signals.items()}
+            rho = stl.robustness(BATCH_FORMULA, part, sub, present[a:b])
+            violated += int(((rho < 0) & present[a:b]).sum())
+        elapsed = time.process_time() - start
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        print(f"  chunk {chunk:>9,d} states: {elapsed:6.2f} s CPU ({elapsed / (n * objects) * 1e9:5.1f} ns per "
+              f"state x object), peak {peak / 2**20:7.1f} MiB; {violated} violating (state, object) pairs")
+    runs = 100
+    monitor = Monitor({"phi": BATCH_FORMULA}, 0.1, n_runs=runs)
+    steps_online = 200
+    start = time.process_time()
+    for k in range(steps_online):
+        row = slice(k, None, steps)  # step k of the first `runs` realizations
+        monitor.step({key: v[row][:runs] for key, v in signals.items()}, present[row][:runs])
+    elapsed = time.process_time() - start
+    print(f"monitor: {runs} parallel runs, buffer {monitor.capacity} states: "
+          f"{elapsed / steps_online * 1e3:.2f} ms CPU per step ({elapsed / steps_online / runs * 1e6:.1f} µs per run)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="print only the JSON summary")
@@ -94,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="samples for rtamt's timed until (O(window^2) per sample)")
     parser.add_argument("--repeat", type=int, default=15)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--batch", action="store_true", help="also the 1,000 x 1,000 x 8 batch and the monitor")
     args = parser.parse_args(argv)
     x = np.random.default_rng(args.seed).normal(size=args.samples)
     formulas = []
@@ -116,6 +166,8 @@ def main(argv: list[str] | None = None) -> int:
         for w in SWEEP:
             best[w] = min(best[w], ours_us(sweep_formula(w), x, 1)[0])
     sweep = [{"window": w, "ours_us": best[w]} for w in SWEEP]
+    if args.batch and not args.json:
+        batch_report(args.seed)
     if args.json:
         print(json.dumps({"formulas": formulas, "window_sweep": sweep}))
         return 0

@@ -91,6 +91,23 @@ class Timeline:
                              f"dt = {self.dt:g} s")
         return lo, hi
 
+    def chunks(self, max_states: int):
+        """Yield (first_row, stop_row, Timeline of those rows): whole episodes, at most `max_states`
+        rows each (an episode longer than that is one chunk by itself). Episodes are independent, so
+        evaluating chunk by chunk gives the batch's values with memory bounded by the chunk."""
+        if max_states < 1:
+            raise ValueError("max_states must be >= 1")
+        e, n_episodes = 0, self.n_episodes
+        while e < n_episodes:
+            first = int(self.offsets[e])
+            # the last episode boundary within first + max_states (at least one episode)
+            stop_e = int(np.searchsorted(self.offsets, first + max_states, side="right")) - 1
+            stop_e = max(stop_e, e + 1)
+            stop = int(self.offsets[stop_e])
+            t = None if self.t is None else self.t[first:stop]
+            yield first, stop, Timeline(self.offsets[e:stop_e + 1] - first, self.dt, t)
+            e = stop_e
+
     @staticmethod
     def untimed(n_states: int) -> Timeline:
         """Today's worlds: each state is its own one-state realization, no step."""

@@ -85,6 +85,17 @@ def test_a_known_step_is_checked_and_kept():
         timeline_of({"time.t": np.array([0.0])}, dt=0.0)
 
 
+def test_chunks_are_whole_episodes_and_give_the_batch_values():
+    tl = Timeline.from_lengths([3, 4, 1, 6, 2], 0.5)
+    parts = list(tl.chunks(5))
+    assert [(a, b) for a, b, _ in parts] == [(0, 3), (3, 8), (8, 14), (14, 16)]
+    x = np.random.default_rng(0).normal(size=tl.n_states)
+    phi = Since(gt(X, -1), Once(lt(X, 0), Interval(0.5, 1.0)), Interval(0, 1.5))
+    whole = stl.robustness(phi, {"x": x}, tl)
+    pieces = np.concatenate([stl.robustness(phi, {"x": x[a:b]}, sub) for a, b, sub in parts])
+    assert np.array_equal(whole, pieces)
+
+
 def test_episode_without_time_is_refused():
     with pytest.raises(WorldError, match="`time.episode` but no `time.t`"):
         timeline_of({"time.episode": np.array([0, 0])})
