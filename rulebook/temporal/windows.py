@@ -9,7 +9,8 @@ never reads another realization). A window with no row in the episode gives the 
 Cost: no Python loop over rows, episodes or window offsets. Running max/min is van Herk / Gil-Werman
 (prefix and suffix maxima in blocks of the window length, aligned at each episode's start -- or at
 run positions given by `phase`, for the monitor's run suffixes: three passes, whatever the window);
-sums are block-local prefix sums (same layout); `since`/`until` reduce to running windows plus one unbounded since, a segmented scan of log2(longest episode) passes.
+sums are block-local prefix sums (same layout); `since`/`until` reduce to running windows plus one
+unbounded since, a segmented scan of log2(longest episode) passes.
 Future windows use the same blocks (suffix of one block, prefix of the next); `until` is `since` on
 the time-reversed batch (max/min only select, so reversal changes no bit).
 
