@@ -222,6 +222,8 @@ def future_horizon(node: Any, timeline: Timeline) -> int:
     h = [future_horizon(c, timeline) for c in children(node)]
     if isinstance(node, (Var, Const)):
         return 0
+    if isinstance(node, PrevValue) and node.initial is None:
+        return h[0]  # "hold" reads x at i itself where there is no previous sample
     if isinstance(node, (PrevValue, Prev)):
         return max(h[0] - 1, 0)
     if isinstance(node, Next):

@@ -316,7 +316,16 @@ def test_boolean_semantics_equals_reference_and_robustness_is_sound(phi, batch):
     assert np.array_equal(stl.violated(phi, signals, timeline), ~sat)
 
 
-@settings(max_examples=100)
+def test_held_prev_reads_the_current_sample_at_the_start():
+    """prev(x) with no initial value is x(i) at the first sample: its horizon is x's, not one less
+    (found by the property below: a held prev of a future max)."""
+    tl = Timeline.from_lengths([3], 1.0)
+    ahead = Aggregate("max", X, Interval(0, 1), future=True)
+    assert stl.future_horizon(PrevValue(ahead), tl) == 1
+    assert stl.future_horizon(PrevValue(ahead, 0.0), tl) == 0
+
+
+@settings(max_examples=300)
 @given(formulas(), batches())
 def test_horizons_bound_what_a_sample_reads(phi, batch):
     """Changing samples after i + future_horizon or before i - past_depth never changes the value at i
