@@ -314,6 +314,7 @@ class _Vectorized:
     def __init__(self, kernels: Any, signals: dict, timeline: Timeline, present: Any, sign: bool, two_d: bool):
         self.K = kernels
         self.const_shape = (timeline.n_states, 1) if two_d else (timeline.n_states,)
+        self.like = next(iter(signals.values()), None)  # constants are made on the signals' device
         self.signals = signals
         self.timeline = timeline
         self.offsets = timeline.offsets
@@ -339,7 +340,7 @@ class _Vectorized:
         return self.signals[node.name]
 
     def _Const(self, node: Const) -> Any:
-        return self.K.full(self.const_shape, float(node.value))
+        return self.K.full(self.const_shape, float(node.value), self.like)
 
     def _PrevValue(self, node: PrevValue) -> Any:
         x = self.eval(node.expr)
@@ -435,7 +436,7 @@ class _NumpyKernels:
     where = staticmethod(np.where)
     minimum = staticmethod(np.minimum)
     maximum = staticmethod(np.maximum)
-    full = staticmethod(lambda n, v: np.full(n, v))
+    full = staticmethod(lambda shape, v, like=None: np.full(shape, v))
     full_like = staticmethod(lambda x, v: np.full_like(x, v, dtype=np.float64))
     broadcast = staticmethod(lambda a, b: np.broadcast_arrays(a, b))
 

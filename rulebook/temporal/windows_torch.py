@@ -168,8 +168,9 @@ minimum = torch.minimum
 maximum = torch.maximum
 
 
-def full(shape, value):
-    return torch.full(shape, float(value), dtype=torch.float64)
+def full(shape, value, like=None):
+    device = None if like is None else like.device
+    return torch.full(shape, float(value), dtype=torch.float64, device=device)
 
 
 def full_like(x, value):

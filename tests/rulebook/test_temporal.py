@@ -430,3 +430,31 @@ def test_not_and_or_implies_duality():
     a = stl.robustness(Not(And(p, lt(X, 1))), x, tl)
     b = stl.robustness(stl.Or(Not(p), Not(lt(X, 1))), x, tl)
     assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("phi", [
+    Always(stl.Implies(gt(X, 0.3), Eventually(lt(X, -0.2), Interval(0, 2.0))), Interval(0, 1.5)),
+    Since(Compare(Aggregate("sum", X, Interval(0, 1.0)), ">", Var("y")), Once(gt(X, 0.5), Interval(0.5, 1.5)),
+          Interval(0, 2.0)),
+    Until(Compare(PrevValue(X, 0.0), "<", X), Historically(lt(Var("y"), 1.0), Interval(0, 1.0)), Interval(0.5, 2.5)),
+])
+def test_torch_gradient_of_robustness_matches_finite_differences(phi):
+    """d(sum of robustness)/dx from autograd equals a central finite difference (seeded Gaussian signals:
+    no ties, so every max/min is differentiable at the point)."""
+    rng = np.random.default_rng(11)
+    tl = Timeline.from_lengths([9, 14, 5], 0.5)
+    x = rng.normal(size=tl.n_states)
+    y = rng.normal(size=tl.n_states)
+
+    def total(xv):
+        rho = stl.robustness(phi, {"x": xv, "y": y}, tl)
+        return float(np.where(np.isfinite(rho), rho, 0.0).sum())
+
+    xt = torch.tensor(x, requires_grad=True)
+    rho = stl.robustness(phi, {"x": xt, "y": torch.tensor(y)}, tl, backend="torch")
+    torch.where(torch.isfinite(rho), rho, torch.zeros_like(rho)).sum().backward()
+    eps = 1e-7
+    fd = np.array([(total(x + eps * np.eye(len(x))[k]) - total(x - eps * np.eye(len(x))[k])) / (2 * eps)
+                   for k in range(len(x))])
+    np.testing.assert_allclose(xt.grad.numpy(), fd, rtol=0, atol=1e-5)
+    assert np.abs(fd).sum() > 0  # the formula does depend on x
