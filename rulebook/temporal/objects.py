@@ -141,3 +141,55 @@ def _n_states(world: Mapping[str, Any], names: set[str]) -> int:
         if key in world:
             return int(np.shape(world[key])[0])
     raise WorldError("cannot tell the number of states: the world has none of the fields the formula reads")
+
+
+class OnlineIdTracker:
+    """The online counterpart of `track_objects`, for the monitor: each step maps the slots (R, M) of R
+    parallel runs onto stable columns (R, K), one column per object id, vectorized across runs.
+
+    A new id takes the lowest free column; a column is free when never used or when its object has been
+    absent for `retention` steps (the monitor's buffer length), so a reused column never mixes two
+    objects' samples inside the buffer. More than K objects within that memory is an error naming
+    `max_objects`.
+    """
+
+    def __init__(self, n_runs: int, columns: int, retention: int):
+        self.column_id = np.full((n_runs, columns), -1, dtype=np.int64)
+        self.last_seen = np.full((n_runs, columns), -(2**62), dtype=np.int64)
+        self.retention = int(retention)
+
+    def assign(self, ids: Any, valid: Any, step: int) -> np.ndarray:
+        """(R, M) ids and valid mask at this step -> (R, M) column of each slot (-1 where invalid)."""
+        ids = np.asarray(ids)
+        valid = np.asarray(valid, dtype=bool)
+        r, k = self.column_id.shape
+        if ids.ndim != 2 or ids.shape[0] != r or ids.dtype.kind not in "iu":
+            raise WorldError(f"`obj.id` must be ints of shape ({r}, M) per step, got {ids.dtype} {tuple(ids.shape)}")
+        if valid.shape != ids.shape:
+            raise WorldError(f"`obj.valid` must have the shape of `obj.id` {ids.shape}, got {valid.shape}")
+        ids = ids.astype(np.int64)
+        sentinel = np.iinfo(np.int64).min
+        ordered = np.sort(np.where(valid, ids, sentinel), axis=1)
+        dup = (ordered[:, 1:] == ordered[:, :-1]) & (ordered[:, 1:] != sentinel)
+        if dup.any():
+            run, j = (int(a) for a in np.argwhere(dup)[0])
+            raise WorldError(f"`obj.id` holds id {ordered[run, j]} twice in run {run} at step {step}")
+        match = (ids[:, :, None] == self.column_id[:, None, :]) & valid[:, :, None] & (self.column_id[:, None, :] >= 0)
+        matched = match.any(axis=2)  # (R, M)
+        column = np.where(matched, match.argmax(axis=2), -1)
+        taken = match.any(axis=1)  # (R, K) columns whose object is here now
+        free = ((self.column_id < 0) | (step - self.last_seen >= self.retention)) & ~taken
+        new = valid & ~matched
+        need = new.sum(axis=1)
+        if (need > free.sum(axis=1)).any():
+            run = int(np.flatnonzero(need > free.sum(axis=1))[0])
+            raise WorldError(f"run {run} has more than max_objects = {k} objects within the monitor's memory "
+                             f"at step {step} (raise max_objects)")
+        rank = np.cumsum(new, axis=1) - 1  # the j-th new object of a run takes its j-th free column
+        free_first = np.argsort(~free, axis=1, kind="stable")
+        rows = np.broadcast_to(np.arange(r)[:, None], new.shape)
+        column = np.where(new, free_first[rows, np.clip(rank, 0, k - 1)], column)
+        runs, slots = np.nonzero(valid)
+        self.column_id[runs, column[runs, slots]] = ids[runs, slots]
+        self.last_seen[runs, column[runs, slots]] = step
+        return column
