@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+import rtamt  # the dev extra pins it; a missing oracle must fail, not skip
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -22,7 +23,6 @@ from rulebook.temporal import stl
 from rulebook.temporal.stl import Always, Compare, Const, Eventually, Interval, Once, Until, Var
 from rulebook.temporal.timeline import Timeline, timeline_of
 
-rtamt = pytest.importorskip("rtamt")
 logging.getLogger().setLevel(logging.ERROR)  # rtamt warns about implicitly declared outputs
 
 X, Y = Var("x"), Var("y")
