@@ -32,7 +32,7 @@ from rulebook.temporal.stl import (
     Var,
 )
 from rulebook.temporal.timeline import Timeline, timeline_of
-from tests.rulebook.test_temporal_strategies import batches, formulas
+from tests.rulebook.temporal_strategies import batches, formulas
 
 X = Var("x")
 

@@ -15,7 +15,7 @@ from rulebook.temporal.monitor import Monitor
 from rulebook.temporal.objects import OnlineIdTracker, evaluate_on_world
 from rulebook.temporal.stl import Always, Compare, Const, Eventually, Interval, Once, Var
 from rulebook.temporal.timeline import Timeline
-from tests.rulebook.test_temporal_strategies import DT, formulas
+from tests.rulebook.temporal_strategies import DT, formulas
 
 X = Var("x")
 
