@@ -22,7 +22,7 @@ from rulebook.syntax import parse_file, parse_text
 from rulebook.typecheck import check_program
 from rulebook.world import validate_world
 
-BACKENDS = ("numpy", "torch", "reference")
+BACKENDS = ("numpy", "torch", "reference", "fused")
 
 
 def resolve_params(program: ir.Program, overrides: Mapping[str, Any] | None) -> dict[str, float]:
@@ -70,8 +70,11 @@ class Rulebook:
         return self.program.rules
 
     def with_params(self, params: Mapping[str, Any]) -> Rulebook:
-        """A copy with more overrides (on top of this book's values)."""
-        return Rulebook(self.program, {**self.params, **params})
+        """A copy with more overrides (on top of this book's values); compiled fused kernels are shared."""
+        book = Rulebook(self.program, {**self.params, **params})
+        if "_fused" in self.__dict__:  # the fused kernels take parameters as arguments
+            book.__dict__["_fused"] = self.__dict__["_fused"]
+        return book
 
     # ------------------------------------------------------------ compiled backends
     @cached_property
@@ -85,6 +88,12 @@ class Rulebook:
         from rulebook.backends import torch_backend
 
         return torch_backend.compile_program(self.program, self.params)
+
+    @cached_property
+    def _fused(self):
+        from rulebook.backends import fused
+
+        return fused.compile_program(self.program)
 
     @cached_property
     def _reference(self) -> Interpreter:
@@ -106,9 +115,12 @@ class Rulebook:
         raise RulebookError(f"no controller `{name}`{did_you_mean(name, self.controller_names)}")
 
     def _run(self, roots_of, world: Mapping[str, Any], backend: str, needed: set[str] | None,
-             chunk_size: int, device: Any = None):
+             chunk_size: int, device: Any = None, threads: int | None = None):
         if backend not in BACKENDS:
             raise RulebookError(f"unknown backend `{backend}`{did_you_mean(backend, BACKENDS)}")
+        if backend == "fused":
+            ev = self._fused
+            return ev.evaluate(roots_of(ev), validate_world(self.program, world, needed), self.params, threads)
         if backend == "numpy":
             from rulebook.backends import numpy_backend
 
@@ -134,15 +146,17 @@ class Rulebook:
         return None, arrays
 
     def score(self, world: Mapping[str, Any], backend: str = "numpy", chunk_size: int = 1 << 14,
-              device: Any = None):
-        """Per-state violation of every rule: (N, K) float64 (numpy array, or tensor for torch)."""
+              device: Any = None, threads: int | None = None):
+        """Per-state violation of every rule: (N, K) float64 (numpy array, or tensor for torch).
+
+        `threads` (fused backend only): numba threads over states; None keeps numba's setting."""
         if backend == "reference":
             _, arrays = self._run(None, world, "reference", None, chunk_size)
             states = states_from_world(arrays, self.program)
             out = np.array([self._reference.rule_scores(s) for s in states], dtype=np.float64)
             out = out.reshape(len(states), len(self.rule_names))
         else:
-            out = self._run(lambda ev: ev.rules, world, backend, None, chunk_size, device)
+            out = self._run(lambda ev: ev.rules, world, backend, None, chunk_size, device, threads)
         self._check_nan(out)
         return out
 

@@ -1,0 +1,584 @@
+"""fused backend: the IR compiled (with numba) into one loop per rulebook over states x objects.
+
+Where the vectorized backends (numpy, torch) evaluate one IR node at a time over whole arrays, this
+backend generates the Python source of one kernel per set of roots (all the rules, or one controller)
+and lets numba compile it:
+
+    for i in prange(n):                       # states, in parallel (numba threads)
+        <aggregates over objects, fused: one loop over j for every aggregate of the same stage>
+        <definitions, in dependency order>
+        out[i, k] = <rule k>                  # scalars only: no temporary of size N x M
+
+Every state-level aggregate whose inputs are ready is computed in the same pass over the objects
+(`sum(... for o in O)` of r1 and r2, `all(far(o) for o in O)`, `empty(O)` and `v_max` of the paper
+share one loop, and one membership test per set); aggregates nested inside an aggregate's body run
+as an inner loop. Equal subtrees are computed once per scope (the IR is hash-consed as for numpy).
+
+Semantics are the reference interpreter's (backends/reference.py): IEEE division (x/0 = +-inf,
+0/0 = nan; numba's error model "numpy"), sqrt of a negative is 0, min/max of a NaN is NaN, empty
+aggregates are sum 0, min +inf, max -inf, all true, any false, count 0, `x ^ y` as `math.pow` (whose
+0 ^ negative raises, i.e. NaN in the reference). Two documented differences in rounding only: a sum
+is accumulated left to right (the reference uses `math.fsum`; numpy also rounds), and a sum of +inf
+and -inf is NaN where `math.fsum` raises.
+
+Parameters are kernel arguments (not constants baked into the code), so one compilation serves every
+parameter valuation: `Rulebook.with_params` hands the compiled kernels to the new book.
+numba is an optional extra (`pip install 'rulebook-av[fast]'`); the rest of rulebook never needs it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import os
+import sys
+import types
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rulebook import ir
+from rulebook.backends.vectorized import intern
+from rulebook.errors import BackendError, RulebookError
+
+MISSING_NUMBA = ("backend `fused` needs numba, which is not installed: pip install 'rulebook-av[fast]' "
+                 "(or pip install numba)")
+
+# ---------------------------------------------------------------- op tables (one entry per IR op)
+# Each entry formats Python source from the source of its operands (temporaries or literals).
+UNARY: dict[str, str] = {"neg": "(-{0})", "not": "(not {0})"}
+BINARY: dict[str, str] = {
+    "add": "({0} + {1})", "sub": "({0} - {1})", "mul": "({0} * {1})", "div": "({0} / {1})",
+    "pow": "_pow({0}, {1})",
+    "lt": "({0} < {1})", "le": "({0} <= {1})", "gt": "({0} > {1})", "ge": "({0} >= {1})",
+    "eq": "({0} == {1})", "ne": "({0} != {1})", "and": "({0} and {1})", "or": "({0} or {1})",
+}
+CALL: dict[str, str] = {"sqrt": "_sqrt({0})", "abs": "abs({0})", "min": "_min2", "max": "_max2",
+                        "clip": "_clip({0}, {1}, {2})"}
+# Aggregates: (initial value, the statement that folds one member's value `b` into `acc`).
+# min/max keep the first of equal values (Python's min/max) and stick at NaN once one is seen.
+AGGREGATE: dict[str, tuple[str, str]] = {
+    "sum": ("0.0", "{acc} += {b}"),
+    "min": ("inf", "if not ({b} >= {acc}) and {acc} == {acc}: {acc} = {b}"),
+    "max": ("-inf", "if not ({b} <= {acc}) and {acc} == {acc}: {acc} = {b}"),
+    "all": ("True", "if not {b}: {acc} = False"),
+    "any": ("False", "if {b}: {acc} = True"),
+    "count": ("0.0", "if {b}: {acc} += 1.0"),
+}
+
+
+# The scalar functions the generated kernels call (the reference's semantics), written into the same
+# generated module as the kernels so that numba's on-disk cache holds the whole thing.
+HELPERS_SOURCE = """
+import math
+
+from numba import njit, prange
+
+inf = math.inf
+nan = math.nan
+_scalar = njit(inline="always", error_model="numpy")
+
+
+@_scalar
+def _sqrt(x):
+    if x > 0.0:
+        return math.sqrt(x)
+    return x if x != x else 0.0
+
+
+@_scalar
+def _min2(a, b):
+    if a != a or b != b:
+        return math.nan
+    return b if b < a else a
+
+
+@_scalar
+def _max2(a, b):
+    if a != a or b != b:
+        return math.nan
+    return b if b > a else a
+
+
+@_scalar
+def _clip(x, lo, hi):
+    return _min2(_max2(x, lo), hi)
+
+
+@_scalar
+def _pow(a, b):
+    # math.pow raises ValueError on 0 ^ (finite negative): the reference's NaN; the rest is C pow
+    if a == 0.0 and b < 0.0 and b > -math.inf:
+        return math.nan
+    return math.pow(a, b)
+"""
+
+
+def _numba():
+    try:
+        import numba
+    except ImportError:
+        raise BackendError(MISSING_NUMBA) from None
+    return numba
+
+
+# ---------------------------------------------------------------- code generation
+
+
+@dataclass(frozen=True)
+class KernelSource:
+    """The generated source of one kernel and the names of its arguments, in order.
+
+    `text` defines `kernel_parallel` (states in `prange`) and `kernel_serial` (the same body in `range`).
+    """
+
+    text: str
+    fields: tuple[str, ...]  # world keys, e.g. ("ego.v", "obj.d", "obj.valid")
+    params: tuple[str, ...]
+    outputs: int
+
+
+class _Generator:
+    """IR roots -> the Python source of one numba kernel. One method per node kind."""
+
+    def __init__(self, program: ir.Program, defs: Mapping[str, ir.Node], roots: Sequence[ir.Node]):
+        self.program = program
+        self.defs = defs
+        self.roots = list(roots)
+        self.lines: list[str] = []
+        self.indent = 2  # inside `def` and `for i in prange`
+        self.counter = 0
+        self.fields: dict[str, str] = {}  # world key -> argument name
+        self.params: dict[str, str] = {}  # parameter -> argument name
+        self.memo: dict[int, str] = {}  # id(node) -> the temporary holding it in the current scope
+        self.keep: list[ir.Node] = []  # holds nodes whose ids key `memo`
+        self.defs_done: dict[str, str] = {}  # definition -> its temporary (state level)
+
+    # ------------------------------------------------------------ plumbing
+    def emit(self, line: str) -> None:
+        self.lines.append("    " * self.indent + line)
+
+    def tmp(self, prefix: str = "t") -> str:
+        self.counter += 1
+        return f"{prefix}{self.counter}"
+
+    def field(self, key: str) -> str:
+        if key not in self.fields:
+            self.fields[key] = "f_" + key.replace(".", "_")
+        return self.fields[key]
+
+    def param(self, name: str) -> str:
+        if name not in self.params:
+            self.params[name] = f"p_{name}"
+        return self.params[name]
+
+    def scoped(self, indent: bool = True):
+        """A nested scope (a branch or a loop body): what it computes is not visible after it."""
+        gen, step = self, int(indent)
+
+        class _Scope:
+            def __enter__(self):
+                self.saved = dict(gen.memo)
+                gen.indent += step
+
+            def __exit__(self, *exc):
+                gen.memo = self.saved
+                gen.indent -= step
+
+        return _Scope()
+
+    # ------------------------------------------------------------ the kernel
+    def kernel(self) -> KernelSource:
+        valid = self.field("obj.valid")
+        body_start = len(self.lines)
+        self.schedule_state_level()
+        for k, root in enumerate(self.roots):
+            value = self.expr(root)
+            if isinstance(root.ty, ir.BoolT):
+                value = f"(1.0 if {value} else 0.0)"
+            self.emit(f"out[i, {k}] = {value}")
+        body = self.lines[body_start:]
+        args = [*self.fields.values(), *self.params.values(), "out"]
+        text = ""
+        for name, loop in (("kernel_parallel", "prange"), ("kernel_serial", "range")):
+            head = [f"def {name}({', '.join(args)}):",
+                    f"    n = {valid}.shape[0]",
+                    f"    m = {valid}.shape[1]",
+                    f"    for i in {loop}(n):"]
+            text += "\n\n" + "\n".join(head + body) + "\n"
+        return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
+
+    def schedule_state_level(self) -> None:
+        """Emit the definitions and the state-level aggregates in stages, each stage's aggregates fused.
+
+        A definition's stage is the latest stage of what it reads; an aggregate's stage is one more
+        than the latest definition it reads (definitions are computed between the loops).
+        """
+        used_defs: list[str] = []
+        seen: set[str] = set()
+
+        def visit_defs(node: ir.Node) -> None:
+            for n in ir.walk(node):
+                if isinstance(n, ir.DefRef) and n.name not in seen:
+                    seen.add(n.name)
+                    visit_defs(self.defs[n.name])
+                    used_defs.append(n.name)
+
+        for root in self.roots:
+            visit_defs(root)
+        order = [name for name, _ in self.program.defs if name in seen]  # dependency order
+        stage: dict[str, int] = {}
+        aggregates: dict[int, tuple[ir.Aggregate, int]] = {}
+
+        def top_aggregates(node: ir.Node):
+            if isinstance(node, ir.Aggregate):
+                yield node
+                return
+            for child in node.children():
+                yield from top_aggregates(child)
+
+        def def_refs(node: ir.Node) -> set[str]:
+            return {n.name for n in ir.walk(node) if isinstance(n, ir.DefRef)}
+
+        def aggregate_stage(agg: ir.Aggregate) -> int:
+            return 1 + max((stage[d] for d in def_refs(agg)), default=0)
+
+        for name in order:
+            body = self.defs[name]
+            s = max((stage[d] for d in def_refs(body)), default=0)
+            for agg in top_aggregates(body):
+                a = aggregate_stage(agg)
+                aggregates.setdefault(id(agg), (agg, a))
+                s = max(s, a)
+            stage[name] = s
+        for root in self.roots:
+            for agg in top_aggregates(root):
+                aggregates.setdefault(id(agg), (agg, aggregate_stage(agg)))
+        last = max([*stage.values(), *(a for _, a in aggregates.values())], default=0)
+        for s in range(last + 1):
+            self.fused_loop([agg for agg, a in aggregates.values() if a == s])
+            for name in order:
+                if stage[name] == s:
+                    self.memo_def(name)
+
+    def memo_def(self, name: str) -> None:
+        value = self.expr(self.defs[name])
+        var = self.tmp("d")
+        self.emit(f"{var} = {value}  # def {name}")
+        self.defs_done[name] = var
+
+    def fused_loop(self, aggregates: list[ir.Aggregate]) -> None:
+        """One loop over the objects computing every aggregate given (all at state level, depth 1)."""
+        if not aggregates:
+            return
+        self.aggregate_loop(aggregates, depth=1)
+
+    def aggregate_loop(self, aggregates: list[ir.Aggregate], depth: int) -> None:
+        """acc_k for each aggregate, in one loop `for j{depth}`; members tested once per set."""
+        accs = []
+        for agg in aggregates:
+            if agg.op not in AGGREGATE:
+                raise BackendError(f"backend `fused` cannot compile the aggregate `{agg.op}`")
+            acc = self.tmp("acc")
+            self.emit(f"{acc} = {AGGREGATE[agg.op][0]}")
+            accs.append(acc)
+        groups: dict[tuple[int, ...], list[int]] = {}
+        for k, agg in enumerate(aggregates):
+            groups.setdefault(tuple(id(c) for c in agg.conds), []).append(k)
+        j = f"j{depth}"
+        valid = self.field("obj.valid")
+        self.emit(f"for {j} in range(m):")
+        with self.scoped():
+            self.emit(f"if {valid}[i, {j}]:")
+            with self.scoped():
+                for members in groups.values():
+                    conds = aggregates[members[0]].conds
+                    with self.scoped(indent=False):
+                        member = self.conjunction(conds)
+                        self.emit(f"if {member}:")
+                        with self.scoped():
+                            for k in members:
+                                b = self.expr(aggregates[k].body)
+                                self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b))
+        for agg, acc in zip(aggregates, accs):
+            self.memo[id(agg)] = acc
+            self.keep.append(agg)
+
+    def conjunction(self, conds: Sequence[ir.Node]) -> str:
+        """A boolean temporary: every condition, later ones evaluated only if the earlier hold."""
+        if not conds:
+            return "True"
+        var = self.tmp("mem")
+        self.emit(f"{var} = {self.expr(conds[0])}")
+        for c in conds[1:]:
+            self.emit(f"if {var}:")
+            with self.scoped():
+                self.emit(f"{var} = {self.expr(c)}")
+        return var
+
+    # ------------------------------------------------------------ expressions
+    def expr(self, node: ir.Node) -> str:
+        """Source of an expression holding `node`'s value; statements it needs are emitted first."""
+        if id(node) in self.memo:
+            return self.memo[id(node)]
+        method = getattr(self, f"expr_{type(node).__name__}", None)
+        if method is None:
+            raise BackendError(f"backend `fused` cannot compile the node `{type(node).__name__}`")
+        value = method(node)
+        if not _is_atom(value):
+            var = self.tmp()
+            self.emit(f"{var} = {value}")
+            value = var
+        self.memo[id(node)] = value
+        self.keep.append(node)
+        return value
+
+    def expr_Const(self, node: ir.Const) -> str:
+        if isinstance(node.ty, ir.BoolT):
+            return "True" if node.value else "False"
+        if isinstance(node.ty, ir.EnumT):
+            return str(int(node.value))
+        return _float_literal(float(node.value))
+
+    def expr_Param(self, node: ir.Param) -> str:
+        return self.param(node.name)
+
+    def expr_EgoField(self, node: ir.EgoField) -> str:
+        if node.name.startswith(ir.NEXT) or node.name in ir.STEP_QUANTITIES:
+            raise BackendError(f"backend `fused` scores states, not steps: `ego.{node.name}` is lemma-only")
+        return f"{self.field('ego.' + node.name)}[i]"
+
+    def expr_ObjField(self, node: ir.ObjField) -> str:
+        if node.name.startswith(ir.NEXT) or node.name in ir.STEP_QUANTITIES:
+            raise BackendError(f"backend `fused` scores states, not steps: `{node.var}.{node.name}` is lemma-only")
+        return f"{self.field('obj.' + node.name)}[i, j{int(node.var[1:])}]"
+
+    def expr_DefRef(self, node: ir.DefRef) -> str:
+        if node.name not in self.defs_done:
+            raise BackendError(f"backend `fused`: definition `{node.name}` used before it is computed")
+        return self.defs_done[node.name]
+
+    def expr_Unary(self, node: ir.Unary) -> str:
+        if node.op not in UNARY:
+            raise BackendError(f"backend `fused` cannot compile the operator `{node.op}`")
+        return UNARY[node.op].format(self.expr(node.operand))
+
+    def expr_Binary(self, node: ir.Binary) -> str:
+        if node.op not in BINARY:
+            raise BackendError(f"backend `fused` cannot compile the operator `{node.op}`")
+        a, b = self.expr(node.left), self.expr(node.right)
+        if node.op == "pow" and isinstance(node.right, ir.Const) and float(node.right.value) == 2.0:
+            return f"({a} * {a})"  # v^2: a multiply, as in the numpy backend
+        if node.op in ("and", "or"):  # both sides are pure: computing both is the short-circuit's value
+            return BINARY[node.op].format(f"bool({a})", f"bool({b})")
+        return BINARY[node.op].format(a, b)
+
+    def expr_Call(self, node: ir.Call) -> str:
+        if node.fn not in CALL:
+            raise BackendError(f"backend `fused` cannot compile the function `{node.fn}`")
+        args = [self.expr(a) for a in node.args]
+        if node.fn in ("min", "max"):  # n-ary, folded left as the reference's min(*xs)
+            value = args[0]
+            for a in args[1:]:
+                var = self.tmp()
+                self.emit(f"{var} = {CALL[node.fn]}({value}, {a})")
+                value = var
+            return value
+        return CALL[node.fn].format(*args)
+
+    def expr_Piecewise(self, node: ir.Piecewise) -> str:
+        """The first true condition wins; later conditions and untaken values are not computed."""
+        result, pending = self.tmp("pw"), self.tmp("pending")
+        self.emit(f"{result} = {_zero(node.ty)}")
+        self.emit(f"{pending} = True")
+        for cond, value in node.cases:
+            self.emit(f"if {pending}:")
+            with self.scoped():
+                c = self.expr(cond)
+                self.emit(f"if {c}:")
+                with self.scoped():
+                    self.emit(f"{result} = {_typed(self.expr(value), node.ty)}")
+                    self.emit(f"{pending} = False")
+        self.emit(f"if {pending}:")
+        with self.scoped():
+            self.emit(f"{result} = {_typed(self.expr(node.otherwise), node.ty)}")
+        return result
+
+    def expr_Aggregate(self, node: ir.Aggregate) -> str:
+        """An aggregate nested in another's body (state-level ones are scheduled before): a loop here."""
+        depth = int(node.var[1:])
+        if depth == 1:
+            raise BackendError("backend `fused`: a state-level aggregate was not scheduled (internal)")
+        self.aggregate_loop_nested(node, depth)
+        return self.memo[id(node)]
+
+    def aggregate_loop_nested(self, node: ir.Aggregate, depth: int) -> None:
+        if node.op not in AGGREGATE:
+            raise BackendError(f"backend `fused` cannot compile the aggregate `{node.op}`")
+        acc = self.tmp("acc")
+        self.emit(f"{acc} = {AGGREGATE[node.op][0]}")
+        j = f"j{depth}"
+        valid = self.field("obj.valid")
+        self.emit(f"for {j} in range(m):")
+        with self.scoped():
+            self.emit(f"if {valid}[i, {j}]:")
+            with self.scoped():
+                member = self.conjunction(node.conds)
+                self.emit(f"if {member}:")
+                with self.scoped():
+                    b = self.expr(node.body)
+                    self.emit(AGGREGATE[node.op][1].format(acc=acc, b=b))
+        self.memo[id(node)] = acc
+        self.keep.append(node)
+
+
+def _is_atom(source: str) -> bool:
+    return source.isidentifier() or source.replace(".", "", 1).lstrip("-").isdigit() or source in (
+        "True", "False", "inf", "-inf", "nan") or source.endswith("]") and "(" not in source
+
+
+def _float_literal(x: float) -> str:
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "(-inf)"
+    return repr(x)
+
+
+def _zero(ty: ir.Type) -> str:
+    if isinstance(ty, ir.BoolT):
+        return "False"
+    if isinstance(ty, ir.EnumT):
+        return "0"
+    return "0.0"
+
+
+def _typed(source: str, ty: ir.Type) -> str:
+    """A value of the piecewise's type (numba unifies a variable's type across its assignments)."""
+    if isinstance(ty, ir.BoolT):
+        return f"bool({source})"
+    if isinstance(ty, ir.EnumT):
+        return f"int({source})"
+    return f"float({source})"
+
+
+def generate(program: ir.Program, roots: Sequence[ir.Node], defs: Mapping[str, ir.Node] | None = None
+             ) -> KernelSource:
+    """The source of the kernel computing `roots` (nodes of `program`, or their interned copies)."""
+    return _Generator(program, dict(program.defs) if defs is None else defs, roots).kernel()
+
+
+# ---------------------------------------------------------------- compiled programs
+
+
+class FusedProgram:
+    """A program's kernels, compiled on first use (one per set of roots) and kept for its lifetime.
+
+    Owned by a `Rulebook` (and shared by `with_params` copies: parameters are kernel arguments).
+    `rules` and `controllers` mirror the vectorized evaluator's, so `Rulebook._run` picks roots alike.
+    The generated module is also written to a content-addressed file under `cache_dir` (default
+    $RULEBOOK_CACHE_DIR, else ~/.cache/rulebook/fused), so that numba's on-disk cache can skip the
+    compilation in the next process (a CLI run, a Ray worker); an unwritable directory only costs time.
+    """
+
+    def __init__(self, program: ir.Program, cache_dir: str | os.PathLike | None = None):
+        self.program = program
+        table: dict[ir.Node, ir.Node] = {}
+        self.defs = {name: intern(body, table) for name, body in program.defs}
+        self.rules = [intern(r.body, table) for r in program.rules]
+        self.controllers = {c.name: intern(c.body, table) for c in program.controllers}
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        self._sources: dict[tuple[int, ...], KernelSource] = {}
+        self._kernels: dict[tuple[tuple[int, ...], bool], Any] = {}
+
+    def source(self, roots: Sequence[ir.Node]) -> KernelSource:
+        key = tuple(id(r) for r in roots)  # roots are this object's own (interned) nodes: ids are stable
+        if key not in self._sources:
+            self._sources[key] = generate(self.program, roots, self.defs)
+        return self._sources[key]
+
+    def kernel(self, roots: Sequence[ir.Node], parallel: bool):
+        """The compiled kernel (numba dispatcher) for `roots`."""
+        key = (tuple(id(r) for r in roots), parallel)
+        if key not in self._kernels:
+            numba = _numba()
+            module = _load_module(HELPERS_SOURCE + self.source(roots).text, self.cache_dir)
+            fn = getattr(module, "kernel_parallel" if parallel else "kernel_serial")
+            cache = getattr(module, "__file__", None) is not None
+            self._kernels[key] = numba.njit(parallel=parallel, error_model="numpy", nogil=True, cache=cache)(fn)
+        return self._kernels[key]
+
+    def evaluate(self, roots: Sequence[ir.Node], world: Mapping[str, np.ndarray], params: Mapping[str, float],
+                 threads: int | None = None) -> np.ndarray:
+        """Each root on every state of a validated world: float64 (N, len(roots)).
+
+        `threads` None uses numba's current thread count; 1 runs the serial kernel (no thread pool).
+        """
+        numba = _numba()
+        limit = numba.config.NUMBA_NUM_THREADS
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                    or not 1 <= threads <= limit):
+            raise RulebookError(f"threads must be an integer from 1 to {limit} (numba's thread pool), got {threads!r}")
+        threads = numba.get_num_threads() if threads is None else threads
+        src = self.source(roots)
+        n = len(world["obj.valid"])
+        out = np.empty((n, len(roots)), dtype=np.float64)
+        args = [_contiguous(world[k]) for k in src.fields]
+        args += [float(params[p]) for p in src.params]
+        if threads == 1:
+            self.kernel(roots, parallel=False)(*args, out)
+            return out
+        fn = self.kernel(roots, parallel=True)
+        previous = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            fn(*args, out)
+        finally:
+            numba.set_num_threads(previous)
+        return out
+
+
+def default_cache_dir() -> Path:
+    env = os.environ.get("RULEBOOK_CACHE_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "rulebook" / "fused"
+
+
+def _load_module(text: str, cache_dir: Path) -> types.ModuleType:
+    """The generated module, from a file named by its hash (written atomically), or from memory."""
+    digest = hashlib.sha256(text.encode()).hexdigest()[:24]
+    name = f"rulebook_fused_{digest}"
+    path = cache_dir / f"{name}.py"
+    try:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        if not path.is_file() or path.read_text() != text:
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        if name in sys.modules:
+            return sys.modules[name]
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # numba's cache re-imports the module by name when it loads
+        spec.loader.exec_module(module)
+        return module
+    except OSError:
+        module = types.ModuleType(name)
+        exec(compile(text, f"<{name}>", "exec"), module.__dict__)
+        return module
+
+
+def _contiguous(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x)
+    if x.dtype.kind in "iu" and x.dtype != np.int64:
+        x = x.astype(np.int64)  # enum codes: one integer type keeps one compiled signature
+    return np.ascontiguousarray(x)
+
+
+def compile_program(program: ir.Program) -> FusedProgram:
+    """The fused program (kernels compile lazily, at the first evaluation of each set of roots)."""
+    _numba()
+    return FusedProgram(program)

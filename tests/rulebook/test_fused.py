@@ -1,0 +1,237 @@
+"""The fused (numba) backend equals the reference interpreter: shipped rule files on random worlds and
+parameters, a table of edge cases (infinities, empty sets, NaN rules), and what it must refuse."""
+
+from __future__ import annotations
+
+import math
+import sys
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import rulebook
+from rulebook import ir
+from rulebook.api import Rulebook
+from rulebook.backends import fused
+from rulebook.errors import BackendError, EvaluationError, RulebookError
+from tests.rulebook.worlds import params, worlds
+
+pytest.importorskip("numba")  # the extra `rulebook-av[fast]`; CI installs it (Makefile)
+
+RULE_FILES = sorted(str(p) for p in Path("rules").rglob("*.rb"))
+BOOKS = {f: rulebook.load(f, verify=False) for f in RULE_FILES}  # one compilation per file, shared below
+TOL = dict(rtol=1e-9, atol=1e-9, equal_nan=True)
+
+
+def _agree(book: Rulebook, world, threads: int) -> None:
+    try:
+        expected = book.score(world, backend="reference")
+    except EvaluationError:
+        with pytest.raises(EvaluationError):
+            book.score(world, backend="fused", threads=threads)
+        return
+    np.testing.assert_allclose(book.score(world, backend="fused", threads=threads), expected, **TOL)
+    for name in book.controller_names:
+        np.testing.assert_allclose(book.control(world, name, backend="fused"),
+                                   book.control(world, name, backend="reference"), **TOL)
+
+
+@pytest.mark.parametrize("path", RULE_FILES)
+def test_fused_equals_reference_on_shipped_files(path):
+    """Per-state scores and controller commands equal the oracle's (serial kernel), any parameters."""
+    base = BOOKS[path]
+
+    @settings(max_examples=300 if path.endswith("paper.rb") else 100, deadline=None)
+    @given(data=st.data())
+    def check(data):
+        book = base.with_params(data.draw(params(base.program)))
+        _agree(book, data.draw(worlds(base.program, max_states=6, max_objects=4)), threads=1)
+
+    check()
+
+
+@pytest.mark.parametrize("path", RULE_FILES)
+def test_parallel_kernel_equals_serial_bit_for_bit(path):
+    """Splitting states over threads changes nothing: each state's loop is the same code."""
+    import numba
+
+    book = BOOKS[path]
+    rng = np.random.default_rng(1)
+    world = _random_world(book.program, 5000, 6, rng)
+    serial = book.score(world, backend="fused", threads=1)
+    parallel = book.score(world, backend="fused", threads=min(2, numba.config.NUMBA_NUM_THREADS))
+    assert serial.tobytes() == parallel.tobytes()
+    np.testing.assert_allclose(serial, book.score(world, backend="numpy"), rtol=1e-12, atol=1e-12)
+
+
+def _random_world(program: ir.Program, n: int, m: int, rng) -> dict:
+    world = {}
+    for prefix, fields, shape in (("ego", program.ego, (n,)), ("obj", program.objects, (n, m))):
+        for f in fields:
+            if isinstance(f.ty, ir.BoolT):
+                world[f"{prefix}.{f.name}"] = rng.random(shape) < 0.5
+            elif isinstance(f.ty, ir.EnumT):
+                world[f"{prefix}.{f.name}"] = rng.integers(0, len(f.ty.members), shape)
+            else:
+                world[f"{prefix}.{f.name}"] = rng.uniform(-5, 40, shape)
+    world["obj.valid"] = rng.random((n, m)) < 0.7
+    return world
+
+
+# ---------------------------------------------------------------- edge cases, as a table
+
+SCHEMA = """
+param k = 2
+world {
+  ego { x: float 1  flag: bool }
+  object { d: float 1  kind: enum(car, walker)  near: bool }
+}
+set C = objects where o.kind == "car"
+"""
+
+# (rule body, ego.x, [(d, kind, near, valid), ...], expected score, or "nan")
+EDGE_CASES = [
+    ("min(o.d for o in objects)", 1.0, [], math.inf),  # empty min is +inf
+    ("-max(o.d for o in objects)", 1.0, [], math.inf),  # empty max is -inf
+    ("sum(o.d for o in objects)", 1.0, [(5.0, 0, True, False)], 0.0),  # padded slots are not members
+    ("count(C)", 1.0, [(1.0, 0, True, True), (2.0, 1, True, True), (3.0, 0, False, True)], 2.0),
+    ("if all(o.d > 100 for o in C) then 1 else 0", 1.0, [], 1.0),  # all over an empty set is true
+    ("if any(o.near for o in C) then 1 else 0", 1.0, [], 0.0),
+    ("if empty(C) then 1 else 0", 1.0, [(1.0, 1, True, True)], 1.0),
+    ("1 / ego.x", 0.0, [], math.inf),  # IEEE division
+    ("-1 / ego.x", 0.0, [], -math.inf),
+    ("ego.x / ego.x", 0.0, [], "nan"),  # 0/0 in a taken branch: the rule is NaN
+    ("if ego.x > 0 then ego.x / ego.x else 3", 0.0, [], 3.0),  # ... in an untaken branch: no harm
+    ("sqrt(ego.x)", -4.0, [], 0.0),  # sqrt of a negative is 0
+    ("ego.x ^ (0 - 1)", 0.0, [], "nan"),  # math.pow(0, -1) raises: the reference's NaN
+    ("ego.x ^ 0.5", -4.0, [], "nan"),
+    ("ego.x ^ 2", -3.0, [], 9.0),
+    ("min(1 / ego.x, 2)", 0.0, [], 2.0),
+    ("max(0, 0 / ego.x)", 0.0, [], "nan"),  # min/max of NaN is NaN
+    ("clip(ego.x, 0, inf)", 7.0, [], 7.0),
+    ("sum(1 / o.d for o in objects)", 1.0, [(0.0, 0, True, True), (0.0, 0, True, True)], math.inf),
+    ("sum(o.d / o.d for o in objects)", 1.0, [(0.0, 0, True, True)], "nan"),
+    ("min(o.d / o.d for o in objects)", 1.0, [(1.0, 0, True, True), (0.0, 0, True, True)], "nan"),
+    ("sum(sum(abs(p.d - o.d) for p in objects) for o in C)", 1.0,
+     [(1.0, 0, True, True), (4.0, 1, True, True), (9.0, 0, True, False)], 3.0),  # nested: |1-1| + |4-1|
+    ("sum(o.d for o in C if o.near and o.d > k)", 1.0,
+     [(3.0, 0, True, True), (1.0, 0, True, True), (5.0, 0, False, True), (7.0, 1, True, True)], 3.0),
+    ("if ego.flag or ego.x > 1 then 1 elif ego.x > 0 then 2 else 3", 0.5, [], 2.0),
+]
+
+
+def _edge_world(x: float, objects: list) -> dict:
+    m = len(objects)
+    return {
+        "ego.x": np.array([x]), "ego.flag": np.array([False]),
+        "obj.d": np.array([[o[0] for o in objects]], dtype=float).reshape(1, m),
+        "obj.kind": np.array([[o[1] for o in objects]], dtype=np.int64).reshape(1, m),
+        "obj.near": np.array([[o[2] for o in objects]], dtype=bool).reshape(1, m),
+        "obj.valid": np.array([[o[3] for o in objects]], dtype=bool).reshape(1, m),
+    }
+
+
+@pytest.fixture(scope="module")
+def edge_book() -> Rulebook:
+    text = SCHEMA + "".join(f"rule r{i} = {body}\n" for i, (body, *_rest) in enumerate(EDGE_CASES))
+    return rulebook.loads(text, verify=False)
+
+
+@pytest.mark.parametrize("case", range(len(EDGE_CASES)), ids=[c[0] for c in EDGE_CASES])
+def test_edge_semantics_equal_reference(edge_book, case):
+    """Each edge case scores what the table says, in the fused backend and in the reference alike."""
+    body, x, objects, expected = EDGE_CASES[case]
+    world = _edge_world(x, objects)
+    ev = edge_book._fused
+    got = ev.evaluate(ev.rules, world, edge_book.params, threads=1)[0, case]
+    ref = edge_book._reference.rule_scores(
+        rulebook.backends.reference.states_from_world(world, edge_book.program)[0])[case]
+    if expected == "nan":
+        assert math.isnan(got) and math.isnan(ref)
+    else:
+        assert got == expected == ref
+
+
+def test_a_nan_rule_is_an_error_naming_the_rule_and_state(edge_book):
+    world = _edge_world(0.0, [])
+    with pytest.raises(EvaluationError, match=r"rule `r9` is NaN at state 0"):
+        edge_book.score(world, backend="fused")
+
+
+# ---------------------------------------------------------------- refusals, threads, cache
+
+
+def test_an_unknown_operator_is_refused_by_name():
+    program = BOOKS["rules/paper.rb"].program
+    bad = ir.Binary(ir.FloatT(None), "xor", ir.Const(ir.FloatT(None), 1.0), ir.Const(ir.FloatT(None), 2.0))
+    with pytest.raises(BackendError, match="cannot compile the operator `xor`"):
+        fused.generate(program, [bad])
+    bad_agg = ir.Aggregate(ir.FloatT(None), "median", "o1", "objects", (), ir.Const(ir.FloatT(None), 1.0))
+    with pytest.raises(BackendError, match="cannot compile the aggregate `median`"):
+        fused.generate(program, [bad_agg])
+
+
+def test_lemma_only_fields_are_refused_by_name():
+    program = BOOKS["rules/paper.rb"].program
+    nxt = ir.EgoField(ir.FloatT(None), ir.NEXT + "v")
+    with pytest.raises(BackendError, match="lemma-only"):
+        fused.generate(program, [nxt])
+
+
+def test_missing_numba_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "numba", None)  # `import numba` now raises ImportError
+    book = rulebook.load("rules/paper.rb", verify=False)
+    with pytest.raises(BackendError, match=r"rulebook-av\[fast\]"):
+        book.score(_random_world(book.program, 3, 2, np.random.default_rng(0)), backend="fused")
+    assert book.score(_random_world(book.program, 3, 2, np.random.default_rng(0))).shape == (3, 4)
+
+
+@pytest.mark.parametrize("threads", [0, -1, 1000, 1.5, True])
+def test_bad_thread_counts_are_refused(threads):
+    book = BOOKS["rules/paper.rb"]
+    with pytest.raises(RulebookError, match="threads must be an integer"):
+        book.score(_random_world(book.program, 3, 2, np.random.default_rng(0)), backend="fused", threads=threads)
+
+
+def test_compiled_kernels_are_owned_by_the_book_and_shared_with_param_copies():
+    book = rulebook.load("rules/paper.rb", verify=False)
+    world = _random_world(book.program, 50, 3, np.random.default_rng(0))
+    first = book.score(world, backend="fused", threads=1)
+    kernels = dict(book._fused._kernels)
+    assert len(kernels) == 1
+    book.score(world, backend="fused", threads=1)
+    assert book._fused._kernels == kernels  # no recompilation
+    other = book.with_params({"a_brake": 2.0})
+    assert other._fused is book._fused
+    changed = other.score(world, backend="fused", threads=1)
+    np.testing.assert_allclose(changed, other.score(world, backend="reference"), **TOL)
+    assert not np.array_equal(changed, first)  # the parameter reached the kernel
+    assert rulebook.load("rules/paper.rb", verify=False)._fused is not book._fused
+
+
+def test_no_temporaries_of_size_n_by_m():
+    """The kernel allocates nothing per object: peak traced memory (the (N, K) output and its NaN check)
+    is far below one N x M array."""
+    book = BOOKS["rules/paper.rb"]
+    n, m = 100_000, 32
+    world = _random_world(book.program, n, m, np.random.default_rng(0))
+    book.score({k: v[:10] for k, v in world.items()}, backend="fused", threads=1)  # compile first
+    tracemalloc.start()
+    out = book.score(world, backend="fused", threads=1)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert out.shape == (n, 4)
+    assert peak < 0.25 * n * m * 8, f"peak {peak / 2**20:.1f} MiB"
+    assert "np." not in book._fused.source(book._fused.rules).text
+
+
+def test_an_empty_world_and_no_objects():
+    book = BOOKS["rules/paper.rb"]
+    rng = np.random.default_rng(0)
+    for n, m in ((0, 4), (5, 0), (0, 0)):
+        world = _random_world(book.program, n, m, rng)
+        np.testing.assert_array_equal(book.score(world, backend="fused"), book.score(world, backend="reference"))
