@@ -1,14 +1,21 @@
-"""Scorer speed and memory: compiled numpy and torch vs a hand-written numpy version of the paper's four
-rules, in the same process, on N states x 8 objects; the reference interpreter on a subsample.
+"""Scorer speed and memory: compiled numpy, torch and fused (numba) vs a hand-written numpy version of the
+paper's four rules, in the same process, on N states x 8 objects; the reference interpreter on a
+subsample; and the time it takes only to read the world's arrays once (the floor for any scorer).
 
-    .venv/bin/python benchmarks/bench_scorer.py [--states 1000000] [--objects 8]
+    .venv/bin/python benchmarks/bench_scorer.py [--states 1000000] [--objects 8] [--json]
 
-Prints time, ratio to the hand-written baseline, and peak traced memory (numpy; tracemalloc).
+Prints time, ratio to the hand-written baseline, and peak traced memory (numpy; tracemalloc); with
+--json, one object: {"hand_s", "numpy_s", "torch_s", "fused_s", "read_s", "fused_threads_2_s"} (seconds,
+best of several runs; fused_s with one thread). The load average of the machine is printed (stderr
+with --json): on a shared machine, ratios are meaningful only when it is low.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import sys
 import time
 import tracemalloc
 
@@ -54,6 +61,14 @@ def hand_written(w: dict[str, np.ndarray], p: dict[str, float], chunk: int = 1 <
     return out
 
 
+def read_once(w: dict[str, np.ndarray]) -> float:
+    """Touch every byte of every array once, at memory speed: the time any scorer must spend."""
+    acc = 0.0
+    for v in w.values():
+        acc += float(np.count_nonzero(v)) if v.dtype == np.bool_ else float(np.add.reduce(v, axis=None))
+    return acc
+
+
 def timed(fn, repeat: int = 5):
     best = float("inf")
     for _ in range(repeat):
@@ -76,32 +91,56 @@ def main() -> None:
     ap.add_argument("--states", type=int, default=1_000_000)
     ap.add_argument("--objects", type=int, default=8)
     ap.add_argument("--reference-states", type=int, default=2000)
+    ap.add_argument("--json", action="store_true", help="print only the JSON object of times")
     args = ap.parse_args()
     torch.set_num_threads(1)
     book = rulebook.load("rules/paper.rb")
     w = random_world(args.states, args.objects)
-    # interleaved best-of-7, so that a load spike on the machine hits both alike
-    t_hand = t_np = float("inf")
+    small = {k: v[:100] for k, v in w.items()}
+    book.score(small, backend="fused", threads=1)  # compile (or load numba's cache) before timing
+    book.score(small, backend="fused", threads=2)
+    # interleaved best-of-7, so that a load spike on the machine hits all alike
+    t_hand = t_np = t_fused = t_fused2 = t_read = float("inf")
     for _ in range(7):
         t, ref = timed(lambda: hand_written(w, book.params), repeat=1)
         t_hand = min(t_hand, t)
         t, out = timed(lambda: book.score(w), repeat=1)
         t_np = min(t_np, t)
+        t, out_f = timed(lambda: book.score(w, backend="fused", threads=1), repeat=1)
+        t_fused = min(t_fused, t)
+        t, out_f2 = timed(lambda: book.score(w, backend="fused", threads=2), repeat=1)
+        t_fused2 = min(t_fused2, t)
+        t_read = min(t_read, timed(lambda: read_once(w), repeat=1)[0])
     assert np.allclose(out, ref, rtol=1e-9, atol=1e-9), "compiled numpy disagrees with the hand-written rules"
+    assert np.allclose(out_f, ref, rtol=1e-9, atol=1e-9), "fused disagrees with the hand-written rules"
+    assert out_f.tobytes() == out_f2.tobytes(), "fused with 2 threads differs from 1 thread"
     t_torch, out_t = timed(lambda: book.score(w, backend="torch"))
     assert np.allclose(out_t.numpy(), ref, rtol=1e-9, atol=1e-9)
+    load = os.getloadavg()
+    if args.json:
+        print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores", file=sys.stderr)
+        print(json.dumps({"hand_s": t_hand, "numpy_s": t_np, "torch_s": t_torch, "fused_s": t_fused,
+                          "read_s": t_read, "fused_threads_2_s": t_fused2}))
+        return
     sub = {k: v[: args.reference_states] for k, v in w.items()}
     t_ref, _ = timed(lambda: book.score(sub, backend="reference"), repeat=1)
     t_ref_full = t_ref * args.states / args.reference_states
     mem_hand = peak_memory(lambda: hand_written(w, book.params))
     mem_np = peak_memory(lambda: book.score(w))
-    print(f"rules/paper.rb, {args.states} states x {args.objects} objects (torch threads: 1)")
-    print(f"{'scorer':<28}{'time (s)':>10}{'x hand-written':>16}{'peak MiB':>10}")
-    print(f"{'hand-written numpy':<28}{t_hand:>10.3f}{1.0:>16.2f}{mem_hand:>10.1f}")
-    print(f"{'compiled numpy':<28}{t_np:>10.3f}{t_np / t_hand:>16.2f}{mem_np:>10.1f}")
-    print(f"{'compiled torch (cpu)':<28}{t_torch:>10.3f}{t_torch / t_hand:>16.2f}{'':>10}")
-    print(f"{'reference (extrapolated)':<28}{t_ref_full:>10.1f}{t_ref_full / t_hand:>16.0f}{'':>10}"
+    mem_fused = peak_memory(lambda: book.score(w, backend="fused", threads=1))
+    size = sum(v.nbytes for v in w.values()) / 2**20
+    print(f"rules/paper.rb, {args.states} states x {args.objects} objects ({size:.0f} MiB; torch threads: 1); "
+          f"load average {load[0]:.2f} on {os.cpu_count()} cores")
+    print(f"{'scorer':<28}{'time (s)':>10}{'x hand-written':>16}{'x read':>8}{'peak MiB':>10}")
+    rows = [("hand-written numpy", t_hand, mem_hand), ("compiled numpy", t_np, mem_np),
+            ("compiled torch (cpu)", t_torch, None), ("fused (numba), 1 thread", t_fused, mem_fused),
+            ("fused (numba), 2 threads", t_fused2, None), ("read the arrays once", t_read, None)]
+    for name, t, mem in rows:
+        print(f"{name:<28}{t:>10.3f}{t / t_hand:>16.3f}{t / t_read:>8.2f}{'' if mem is None else f'{mem:.1f}':>10}")
+    print(f"{'reference (extrapolated)':<28}{t_ref_full:>10.1f}{t_ref_full / t_hand:>16.0f}{'':>8}{'':>10}"
           f"   measured on {args.reference_states} states")
+    print(f"fused is {t_hand / t_fused:.1f}x faster than hand-written numpy (1 thread); "
+          f"2 threads: {t_fused / t_fused2:.2f}x the 1-thread speed")
 
 
 if __name__ == "__main__":

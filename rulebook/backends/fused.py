@@ -59,15 +59,16 @@ BINARY: dict[str, str] = {
 }
 CALL: dict[str, str] = {"sqrt": "_sqrt({0})", "abs": "abs({0})", "min": "_min2", "max": "_max2",
                         "clip": "_clip({0}, {1}, {2})"}
-# Aggregates: (initial value, the statement that folds one member's value `b` into `acc`).
+# Aggregates: (initial value, the statement that folds one slot's value `b` into `acc` where `member`).
+# Selects, not branches: a non-member's `b` may be anything (NaN included) and is never used.
 # min/max keep the first of equal values (Python's min/max) and stick at NaN once one is seen.
 AGGREGATE: dict[str, tuple[str, str]] = {
-    "sum": ("0.0", "{acc} += {b}"),
-    "min": ("inf", "if not ({b} >= {acc}) and {acc} == {acc}: {acc} = {b}"),
-    "max": ("-inf", "if not ({b} <= {acc}) and {acc} == {acc}: {acc} = {b}"),
-    "all": ("True", "if not {b}: {acc} = False"),
-    "any": ("False", "if {b}: {acc} = True"),
-    "count": ("0.0", "if {b}: {acc} += 1.0"),
+    "sum": ("0.0", "{acc} += {b} if {member} else 0.0"),
+    "min": ("inf", "{acc} = {b} if {member} & (not ({b} >= {acc})) & ({acc} == {acc}) else {acc}"),
+    "max": ("-inf", "{acc} = {b} if {member} & (not ({b} <= {acc})) & ({acc} == {acc}) else {acc}"),
+    "all": ("True", "{acc} = {acc} & ((not {member}) | {b})"),
+    "any": ("False", "{acc} = {acc} | ({member} & {b})"),
+    "count": ("0.0", "{acc} += 1.0 if {member} & {b} else 0.0"),
 }
 
 
@@ -83,25 +84,21 @@ nan = math.nan
 _scalar = njit(inline="always", error_model="numpy")
 
 
+# Written as selects (no branch): sqrt of a negative (or -0.0) is +0.0, of NaN is NaN; min/max return
+# the first argument on ties and NaN if either is NaN, as the reference's min/max.
 @_scalar
 def _sqrt(x):
-    if x > 0.0:
-        return math.sqrt(x)
-    return x if x != x else 0.0
+    return math.sqrt(x if (x > 0.0) | (x != x) else 0.0)
 
 
 @_scalar
 def _min2(a, b):
-    if a != a or b != b:
-        return math.nan
-    return b if b < a else a
+    return a if (a <= b) | (a != a) else b
 
 
 @_scalar
 def _max2(a, b):
-    if a != a or b != b:
-        return math.nan
-    return b if b > a else a
+    return a if (a >= b) | (a != a) else b
 
 
 @_scalar
@@ -293,31 +290,23 @@ class _Generator:
         valid = self.field("obj.valid")
         self.emit(f"for {j} in range(m):")
         with self.scoped():
-            self.emit(f"if {valid}[i, {j}]:")
-            with self.scoped():
-                for members in groups.values():
-                    conds = aggregates[members[0]].conds
-                    with self.scoped(indent=False):
-                        member = self.conjunction(conds)
-                        self.emit(f"if {member}:")
-                        with self.scoped():
-                            for k in members:
-                                b = self.expr(aggregates[k].body)
-                                self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b))
+            for members in groups.values():
+                member = self.conjunction(f"{valid}[i, {j}]", aggregates[members[0]].conds)
+                self.emit(f"if {member}:")  # one branch per slot and set: non-members cost nothing more
+                with self.scoped():
+                    for k in members:
+                        b = self.expr(aggregates[k].body)
+                        self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b, member="True"))
         for agg, acc in zip(aggregates, accs):
             self.memo[id(agg)] = acc
             self.keep.append(agg)
 
-    def conjunction(self, conds: Sequence[ir.Node]) -> str:
-        """A boolean temporary: every condition, later ones evaluated only if the earlier hold."""
-        if not conds:
-            return "True"
+    def conjunction(self, valid: str, conds: Sequence[ir.Node]) -> str:
+        """A boolean temporary: the slot is valid and every condition holds (all computed, no branch)."""
         var = self.tmp("mem")
-        self.emit(f"{var} = {self.expr(conds[0])}")
-        for c in conds[1:]:
-            self.emit(f"if {var}:")
-            with self.scoped():
-                self.emit(f"{var} = {self.expr(c)}")
+        self.emit(f"{var} = {valid}")
+        for c in conds:
+            self.emit(f"{var} = {var} & {self.expr(c)}")
         return var
 
     # ------------------------------------------------------------ expressions
@@ -373,8 +362,8 @@ class _Generator:
         a, b = self.expr(node.left), self.expr(node.right)
         if node.op == "pow" and isinstance(node.right, ir.Const) and float(node.right.value) == 2.0:
             return f"({a} * {a})"  # v^2: a multiply, as in the numpy backend
-        if node.op in ("and", "or"):  # both sides are pure: computing both is the short-circuit's value
-            return BINARY[node.op].format(f"bool({a})", f"bool({b})")
+        if node.op in ("and", "or"):  # both sides are pure: computing both gives the short-circuit's value
+            return f"({a} {'&' if node.op == 'and' else '|'} {b})"
         return BINARY[node.op].format(a, b)
 
     def expr_Call(self, node: ir.Call) -> str:
@@ -391,21 +380,14 @@ class _Generator:
         return CALL[node.fn].format(*args)
 
     def expr_Piecewise(self, node: ir.Piecewise) -> str:
-        """The first true condition wins; later conditions and untaken values are not computed."""
-        result, pending = self.tmp("pw"), self.tmp("pending")
-        self.emit(f"{result} = {_zero(node.ty)}")
-        self.emit(f"{pending} = True")
-        for cond, value in node.cases:
-            self.emit(f"if {pending}:")
-            with self.scoped():
-                c = self.expr(cond)
-                self.emit(f"if {c}:")
-                with self.scoped():
-                    self.emit(f"{result} = {_typed(self.expr(value), node.ty)}")
-                    self.emit(f"{pending} = False")
-        self.emit(f"if {pending}:")
-        with self.scoped():
-            self.emit(f"{result} = {_typed(self.expr(node.otherwise), node.ty)}")
+        """The first true condition wins. Every branch is computed (all are pure and IEEE arithmetic
+        never traps) and the result selected, so the loop has no data-dependent branch to mispredict."""
+        result = _typed(self.expr(node.otherwise), node.ty)
+        for cond, value in reversed(node.cases):
+            c, v = self.expr(cond), _typed(self.expr(value), node.ty)
+            var = self.tmp("pw")
+            self.emit(f"{var} = {v} if {c} else {result}")
+            result = var
         return result
 
     def expr_Aggregate(self, node: ir.Aggregate) -> str:
@@ -425,13 +407,9 @@ class _Generator:
         valid = self.field("obj.valid")
         self.emit(f"for {j} in range(m):")
         with self.scoped():
-            self.emit(f"if {valid}[i, {j}]:")
-            with self.scoped():
-                member = self.conjunction(node.conds)
-                self.emit(f"if {member}:")
-                with self.scoped():
-                    b = self.expr(node.body)
-                    self.emit(AGGREGATE[node.op][1].format(acc=acc, b=b))
+            member = self.conjunction(f"{valid}[i, {j}]", node.conds)
+            b = self.expr(node.body)
+            self.emit(AGGREGATE[node.op][1].format(acc=acc, b=b, member=member))
         self.memo[id(node)] = acc
         self.keep.append(node)
 
