@@ -103,26 +103,117 @@ def load_world_npz(path: str) -> dict[str, np.ndarray]:
         raise RulebookError(f"cannot read world file {path}: {e}") from None
 
 
+def json_number(x: float) -> float | str:
+    """A float as strict JSON: finite values as numbers, +-inf and NaN as the strings "inf", "-inf", "nan"."""
+    x = float(x)
+    if x != x:
+        return "nan"
+    if x in (float("inf"), float("-inf")):
+        return "inf" if x > 0 else "-inf"
+    return x
+
+
 def cmd_score(args: argparse.Namespace) -> int:
     from rulebook.api import load
 
     book = load(args.file, params=_parse_params(args.param))
-    world = load_world_npz(args.world)
-    totals = book.total(world, backend=args.backend)
-    n = len(world["obj.valid"])
+    inputs = args.inputs
+    if any(p.endswith(".npz") for p in inputs):
+        if len(inputs) != 1:
+            raise RulebookError("score takes one .npz world, or Parquet log files / directories (not both)")
+        if args.out is not None or args.engine != "local":
+            raise RulebookError("--out and --engine are for Parquet logs; a .npz world is scored in place "
+                                "(use --per-state FILE for its (N, K) matrix)")
+        return _score_world(book, args)
+    if args.out is None:
+        raise RulebookError("scoring Parquet logs writes a file: add --out scores.parquet")
+    from rulebook.logs import score_logs
+
+    if args.threads is not None and args.backend != "fused":
+        raise RulebookError("--threads is for --backend fused")
+    summary = score_logs(book, inputs, args.out, backend=args.backend, batch_size=args.batch_size,
+                         threads=args.threads, per_state=args.per_state, engine=args.engine, address=args.address,
+                         progress=not args.json and sys.stderr.isatty())
+    rate = summary.states / summary.seconds if summary.seconds > 0 else 0.0
     if args.json:
-        print(json.dumps({"file": args.file, "states": n, "totals": dict(zip(book.rule_names, totals.tolist()))}))
+        print(json.dumps({"file": args.file, "out": summary.out, "files": summary.files, "skipped": summary.skipped,
+                          "logs": summary.logs, "states": summary.states, "seconds": summary.seconds,
+                          "states_per_s": rate, "ranking": list(summary.ranking)}, allow_nan=False))
+        return 0
+    skipped = f" ({summary.skipped} already done, skipped)" if summary.skipped else ""
+    print(f"{summary.out}: {summary.logs} logs, {summary.states:,} states from {summary.files} file(s){skipped} "
+          f"in {summary.seconds:.2f} s ({rate:,.0f} states/s); best first: "
+          f"{', '.join(summary.ranking[:5])}{' ...' if len(summary.ranking) > 5 else ''}")
+    return 0
+
+
+def _score_world(book, args: argparse.Namespace) -> int:
+    """One realization from .npz: per-rule totals and per-state statistics; --per-state writes (N, K)."""
+    from rulebook.api import aggregate_realization
+
+    world = load_world_npz(args.inputs[0])
+    kwargs = {"threads": args.threads} if args.threads is not None else {}
+    if kwargs and args.backend != "fused":
+        raise RulebookError("--threads is for --backend fused")
+    scores = book.score(world, backend=args.backend, **kwargs)
+    scores = np.asarray(scores.detach().cpu().numpy() if hasattr(scores, "detach") else scores, dtype=np.float64)
+    totals = aggregate_realization(scores, [r.over for r in book.rules])
+    n = scores.shape[0]
+    if args.per_state is not None:
+        _write_per_state(args.per_state, scores, book.rule_names)
+    rows = []
+    for k, r in enumerate(book.rules):
+        col = scores[:, k]
+        hit = np.flatnonzero(col > 0)
+        rows.append({"rule": r.name, "over": r.over, "total": json_number(totals[k]),
+                     "max": json_number(col.max() if n else 0.0), "violating_states": int(len(hit)),
+                     "first_violation": int(hit[0]) if len(hit) else None})
+    if args.json:
+        print(json.dumps({"file": args.file, "world": args.inputs[0], "states": n,
+                          "totals": {row["rule"]: row["total"] for row in rows}, "rules": rows}, allow_nan=False))
         return 0
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"{args.file} on {args.world} ({n} states)")
-    table.add_column("rule")
-    table.add_column("over")
-    table.add_column("violation", justify="right")
-    for r, t in zip(book.rules, totals):
-        table.add_row(r.name, r.over, f"{t:.6g}")
+    table = Table(title=f"{args.file} on {args.inputs[0]} ({n} states)")
+    for col, justify in (("rule", "left"), ("over", "left"), ("violation", "right"), ("max per state", "right"),
+                         ("states > 0", "right"), ("first state > 0", "right")):
+        table.add_column(col, justify=justify)
+    for row in rows:
+        first = "-" if row["first_violation"] is None else str(row["first_violation"])
+        table.add_row(row["rule"], row["over"], f"{float(row['total']):.6g}", f"{float(row['max']):.6g}",
+                      str(row["violating_states"]), first)
     Console().print(table)
+    return 0
+
+
+def _write_per_state(path: str, scores: np.ndarray, rules: Sequence[str]) -> None:
+    """The (N, K) matrix: .npz (`scores`, `rules`) or .parquet (one float64 column per rule)."""
+    out = Path(path)
+    tmp = out.with_name(out.name + ".tmp" + out.suffix)
+    if out.suffix == ".npz":
+        np.savez(tmp, scores=scores, rules=np.array(list(rules)))
+    elif out.suffix == ".parquet":
+        from rulebook.logs import _pa
+
+        pa, pq = _pa()
+        pq.write_table(pa.table({name: scores[:, k] for k, name in enumerate(rules)}), tmp)
+    else:
+        raise RulebookError(f"--per-state writes .npz or .parquet, got {path}")
+    tmp.replace(out)
+
+
+def cmd_fleet(args: argparse.Namespace) -> int:
+    from rulebook.fleet import FleetConfig, write_fleet
+
+    config = FleetConfig(logs=args.logs, steps=args.steps, seed=args.seed, objects=args.objects,
+                         logs_per_file=args.logs_per_file, rules=args.rules)
+    summary = write_fleet(config, args.out)
+    if args.json:
+        print(json.dumps(summary, allow_nan=False))
+    else:
+        print(f"{args.out}: {summary['logs']} logs, {summary['states']:,} states in {summary['files']} file(s) "
+              f"({config.objects} object slots, seed {config.seed})")
     return 0
 
 
@@ -162,7 +253,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
-LANGUAGE_COMMANDS = ("lint", "show", "score", "check")
+LANGUAGE_COMMANDS = ("lint", "show", "score", "check", "fleet")
 
 
 def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
@@ -178,13 +269,31 @@ def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--latex", action="store_true", help="print every rule as LaTeX")
     p.set_defaults(func=cmd_show)
 
-    p = sub.add_parser("score", help="per-rule violation totals of a realization stored as .npz")
+    p = sub.add_parser("score", help="per-rule violations of a .npz world, or of Parquet fleet logs (docs/logs.md)")
     p.add_argument("file", metavar="FILE")
-    p.add_argument("world", metavar="WORLD.npz")
+    p.add_argument("inputs", nargs="+", metavar="WORLD.npz|LOGS", help="one .npz world, or log files/directories")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="override a parameter (SI)")
-    p.add_argument("--backend", choices=("numpy", "torch", "reference"), default="numpy")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--backend", choices=("numpy", "torch", "reference", "fused"), default="numpy")
+    p.add_argument("--threads", type=int, default=None, help="numba threads (--backend fused)")
+    p.add_argument("--out", default=None, metavar="SCORES.parquet", help="per-log totals, one row per log, ranked")
+    p.add_argument("--per-state", default=None, metavar="PATH",
+                   help="per-state scores: .npz or .parquet (N, K) for a world; .parquet rows for logs")
+    p.add_argument("--batch-size", type=int, default=1 << 16, help="rows decoded at a time (bounds memory)")
+    p.add_argument("--engine", choices=("local", "ray"), default="local")
+    p.add_argument("--address", default=None, help="Ray cluster address (--engine ray); default: start locally")
+    p.add_argument("--json", action="store_true", help="print one JSON object (strict: inf as \"inf\")")
     p.set_defaults(func=cmd_score)
+
+    p = sub.add_parser("fleet", help="write a synthetic fleet of Parquet logs (random traffic, docs/logs.md)")
+    p.add_argument("--logs", type=int, required=True, help="number of logs (realizations)")
+    p.add_argument("--steps", type=int, required=True, help="states per log")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--objects", type=int, default=8, help="object slots per state")
+    p.add_argument("--logs-per-file", type=int, default=50)
+    p.add_argument("--rules", default="rules/paper.rb", help="rule file whose world schema and controller drive it")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_fleet)
 
     p = sub.add_parser("check", help="prove (z3) or refute a lemma file's lemmas about a controller")
     p.add_argument("file", metavar="FILE")

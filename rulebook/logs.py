@@ -1,0 +1,748 @@
+"""Fleet logs on disk: the Parquet format, its validation, and streaming them into world arrays.
+
+Data flow: simulator realizations or `.npz` worlds -> `write_logs` / `npz_to_parquet` -> Parquet files
+(one row per state) -> `LogFile.batches` (row groups read in bounded batches, columns decoded
+zero-copy into the world dict every backend consumes) -> `rulebook.scoring` (per-state scores,
+exact per-log totals) -> scores.parquet. docs/logs.md is the format's specification.
+
+The format, one row per state:
+  log_id   string            the realization the state belongs to (a log's rows are contiguous)
+  t        float64           time of the state (s), strictly increasing within a log
+  ego.F    float64 | bool | int (enum code)          one column per ego field of the schema
+  obj.F    fixed_size_list<float64 | bool | int>[M]  one column per object field, M slots
+  obj.valid fixed_size_list<bool>[M]                 the presence mask (padded slots False)
+A fixed-size list column is one contiguous buffer of N*M values: it becomes an (N, M) array without a
+copy (floats and ints; booleans are bit-packed in Arrow and cost one unpacking pass).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rulebook import ir
+from rulebook.errors import RulebookError
+from rulebook.world import required_fields
+
+LOG_ID, TIME = "log_id", "t"
+FORMAT = "rulebook-log/1"  # in the file's key-value metadata under b"rulebook"
+MISSING_PYARROW = "Parquet logs need pyarrow, which is not installed: pip install 'rulebook-av[logs]'"
+
+
+class LogError(RulebookError, ValueError):
+    """A log file that does not fit the format or the rule file's schema; names the file, column, log, row."""
+
+
+def _pa():
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise LogError(MISSING_PYARROW) from None
+    return pa, pq
+
+
+def _arrow_type(ty: ir.Type):
+    pa, _ = _pa()
+    if isinstance(ty, ir.BoolT):
+        return pa.bool_()
+    if isinstance(ty, ir.EnumT):
+        return pa.int8() if len(ty.members) < 128 else pa.int32()
+    return pa.float64()
+
+
+def log_schema(program: ir.Program, m: int):
+    """The Arrow schema of a log file for `program`'s world with `m` object slots."""
+    pa, _ = _pa()
+    cols = [pa.field(LOG_ID, pa.string(), nullable=False), pa.field(TIME, pa.float64(), nullable=False)]
+    for key, ty in required_fields(program).items():
+        base = _arrow_type(ty)
+        cols.append(pa.field(key, base if key.startswith("ego.") else pa.list_(base, m), nullable=False))
+    enums = {k: list(t.members) for k, t in required_fields(program).items() if isinstance(t, ir.EnumT)}
+    meta = {"format": FORMAT, "objects": m, "enums": enums}
+    return pa.schema(cols, metadata={b"rulebook": json.dumps(meta).encode()})
+
+
+def table_from_world(program: ir.Program, world: Mapping[str, Any], log_id: str | np.ndarray, t: Any = None):
+    """Logs as an Arrow table: the world dict of a realization (N states, M slots), `t` its times
+    (default 0, 1, ..., N-1). This is the function a simulator calls with a realization's world.
+    `log_id` may also be one id per state (several logs, each contiguous, `t` increasing within each)."""
+    pa, _ = _pa()
+    from rulebook.world import validate_world
+
+    checked = validate_world(program, world)  # the same checks as scoring: shapes, types, NaN in valid slots
+    n, m = checked["obj.valid"].shape
+    times = np.arange(n, dtype=np.float64) if t is None else np.asarray(t, dtype=np.float64)
+    ids = np.full(n, str(log_id), dtype=object) if np.ndim(log_id) == 0 else np.asarray(log_id, dtype=object)
+    if times.shape != (n,) or ids.shape != (n,):
+        raise LogError(f"log `{ids[0] if n else log_id}`: `t` and the log ids must have shape ({n},), "
+                       f"got {times.shape} and {ids.shape}")
+    same = ids[1:] == ids[:-1]
+    if n > 1 and not bool(np.all(np.diff(times)[same] > 0)):
+        raise LogError(f"log `{ids[1:][same][np.diff(times)[same] <= 0][0]}`: `t` must increase strictly")
+    schema = log_schema(program, m)
+    arrays = [pa.array(ids.astype(str).tolist(), pa.string()), pa.array(times)]
+    for f in list(schema)[2:]:
+        values = np.ascontiguousarray(checked[f.name])
+        if f.name.startswith("ego."):
+            arrays.append(pa.array(values, f.type))
+        else:
+            flat = pa.array(values.reshape(-1), f.type.value_type)
+            arrays.append(pa.FixedSizeListArray.from_arrays(flat, m))
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def write_logs(path: str | Path, program: ir.Program, logs: Iterable[tuple[str, Mapping[str, Any], Any]],
+               row_group_size: int = 1 << 16) -> int:
+    """Write realizations `(log_id, world, t or None)` to one Parquet file (atomically); returns rows."""
+    _, pq = _pa()
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    writer, rows, seen = None, 0, set()
+    try:
+        for log_id, world, t in logs:
+            if log_id in seen:
+                raise LogError(f"log `{log_id}` given twice: a log's rows must be contiguous")
+            seen.add(log_id)
+            table = table_from_world(program, world, log_id, t)
+            if writer is None:
+                writer = pq.ParquetWriter(tmp, table.schema)
+            elif table.schema != writer.schema:
+                raise LogError(f"log `{log_id}` has {table.schema.metadata} object slots; one file holds one M")
+            writer.write_table(table, row_group_size=row_group_size)
+            rows += table.num_rows
+        if writer is None:
+            raise LogError("no logs to write")
+        writer.close()
+        writer = None
+        tmp.replace(path)
+    finally:
+        if writer is not None:
+            writer.close()
+        tmp.unlink(missing_ok=True)
+    return rows
+
+
+def npz_to_parquet(program: ir.Program, npz_paths: Iterable[str | Path], out: str | Path) -> int:
+    """Convert `.npz` worlds (array names are world keys; an optional `t`) into one log file, one log per
+    file named by its stem."""
+    from rulebook.cli import load_world_npz
+
+    def logs():
+        for p in npz_paths:
+            world = load_world_npz(str(p))
+            t = world.pop(TIME, None)
+            yield Path(p).stem, world, t
+
+    return write_logs(out, program, logs())
+
+
+# ---------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Consecutive rows of one log file: world arrays and, per row, its log."""
+
+    world: dict[str, np.ndarray]
+    log_ids: np.ndarray  # (n,) object: the log of each row
+    t: np.ndarray  # (n,) float64
+    first_row: int  # index in the file of the batch's first row
+
+
+class LogFile:
+    """One Parquet log file, checked against a program's schema on open (columns and their types)."""
+
+    def __init__(self, path: str | Path, program: ir.Program, needed: set[str] | None = None):
+        pa, pq = _pa()
+        self.path = str(path)
+        self.program = program
+        if not Path(path).is_file():
+            raise LogError(f"{path}: log file not found")
+        try:
+            self.file = pq.ParquetFile(path)
+        except Exception as e:  # pyarrow raises ArrowInvalid/OSError for a file that is not Parquet
+            raise LogError(f"{path}: not a Parquet log file ({type(e).__name__}: {e})") from None
+        schema = self.file.schema_arrow
+        self.num_rows = self.file.metadata.num_rows
+        fields = required_fields(program)
+        wanted = [k for k in fields if needed is None or k in needed or k == "obj.valid"]
+        self.columns = [LOG_ID, TIME, *wanted]
+        missing = [c for c in self.columns if c not in schema.names]
+        if missing:
+            raise LogError(f"{path}: missing column(s) {', '.join(f'`{c}`' for c in missing)} "
+                           f"(the rule file's world needs {', '.join(fields)})")
+        self.m: int | None = None
+        for key in self.columns:
+            self._check_type(key, schema.field(key).type, fields.get(key))
+
+    @classmethod
+    def for_schema(cls, path: str, program: ir.Program, schema, needed: set[str] | None = None) -> LogFile:
+        """A decoder for record batches of `schema` without opening the file (Ray workers get batches)."""
+        self = cls.__new__(cls)
+        self.path, self.program, self.file, self.num_rows = path, program, None, None
+        fields = required_fields(program)
+        self.columns = [LOG_ID, TIME, *(k for k in fields if needed is None or k in needed or k == "obj.valid")]
+        missing = [c for c in self.columns if c not in schema.names]
+        if missing:
+            raise LogError(f"{path}: missing column(s) {', '.join(f'`{c}`' for c in missing)}")
+        self.m = None
+        for key in self.columns:
+            self._check_type(key, schema.field(key).type, fields.get(key))
+        return self
+
+    def decode(self, record, first: int = 0) -> Batch:
+        """A record batch (or table) of this file's columns as world arrays."""
+        if hasattr(record, "combine_chunks"):
+            record = record.combine_chunks().to_batches()[0] if record.num_rows else record.to_batches()
+        return self._decode(record, first)
+
+    def _check_type(self, key: str, ty, field_ty: ir.Type | None) -> None:
+        pa, _ = _pa()
+        where = f"{self.path}: column `{key}`"
+        if key == LOG_ID:
+            if not (pa.types.is_string(ty) or pa.types.is_large_string(ty) or pa.types.is_integer(ty)
+                    or pa.types.is_dictionary(ty)):
+                raise LogError(f"{where} must be string (or integer) log ids, got {ty}")
+            return
+        if key == TIME:
+            if not (pa.types.is_floating(ty) or pa.types.is_integer(ty)):
+                raise LogError(f"{where} must be float64 times, got {ty}")
+            return
+        if key.startswith("obj."):
+            if not pa.types.is_fixed_size_list(ty):
+                raise LogError(f"{where} must be fixed_size_list<{_arrow_type(field_ty)}>[M] "
+                               f"(one value per object slot), got {ty}")
+            if self.m is None:
+                self.m = ty.list_size
+            elif ty.list_size != self.m:
+                raise LogError(f"{where} has {ty.list_size} object slots, other columns {self.m}")
+            ty = ty.value_type
+        ok = {ir.BoolT: pa.types.is_boolean(ty), ir.EnumT: pa.types.is_integer(ty) or pa.types.is_string(ty)
+              or pa.types.is_dictionary(ty), ir.FloatT: pa.types.is_floating(ty) or pa.types.is_integer(ty)}
+        if not ok[type(field_ty)]:
+            kind = {ir.BoolT: "bool", ir.EnumT: "enum codes or names", ir.FloatT: "float64"}[type(field_ty)]
+            raise LogError(f"{where} must hold {kind}, got {ty}")
+
+    def batches(self, batch_size: int) -> Iterator[Batch]:
+        """The file's rows in batches of at most `batch_size` (memory is bounded by it, not by the file)."""
+        first = 0
+        for record in self.file.iter_batches(batch_size=batch_size, columns=self.columns):
+            yield self._decode(record, first)
+            first += record.num_rows
+
+    def _decode(self, record, first: int) -> Batch:
+        pa, _ = _pa()
+        fields = required_fields(self.program)
+        n = record.num_rows
+        log_col = record.column(LOG_ID)
+        if log_col.null_count:
+            self._null(LOG_ID, log_col, None, first)
+        log_ids = np.asarray(log_col.to_pylist() if pa.types.is_dictionary(log_col.type) else
+                             log_col.to_numpy(zero_copy_only=False), dtype=object).astype(str).astype(object)
+        t_col = record.column(TIME)
+        if t_col.null_count:
+            self._null(TIME, t_col, log_ids, first)
+        t = t_col.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+        world: dict[str, np.ndarray] = {}
+        for key in self.columns[2:]:
+            col = record.column(key)
+            if col.null_count:
+                self._null(key, col, log_ids, first)
+            if key.startswith("obj."):
+                values = col.flatten()
+                if values.null_count:
+                    self._null_value(key, values, log_ids, first, col.type.list_size)
+                arr = self._values(key, values, fields[key], log_ids, first).reshape(n, col.type.list_size)
+            else:
+                arr = self._values(key, col, fields[key], log_ids, first)
+            world[key] = arr
+        return Batch(world, log_ids, t, first)
+
+    def _values(self, key: str, arr, ty: ir.Type, log_ids, first: int) -> np.ndarray:
+        pa, _ = _pa()
+        if isinstance(ty, ir.EnumT) and (pa.types.is_string(arr.type) or pa.types.is_dictionary(arr.type)):
+            names = np.asarray(arr.cast(pa.string()).to_numpy(zero_copy_only=False), dtype=object)
+            codes = np.full(len(names), -1, dtype=np.int64)
+            for i, member in enumerate(ty.members):
+                codes[names == member] = i
+            bad = np.flatnonzero(codes < 0)
+            if len(bad):
+                row = int(bad[0]) // max(1, self.m or 1) if key.startswith("obj.") else int(bad[0])
+                raise LogError(f"{self.where(key, log_ids, first, row)}: `{names[bad[0]]}` is not one of "
+                               f"{', '.join(ty.members)}")
+            return codes
+        return arr.to_numpy(zero_copy_only=pa.types.is_floating(arr.type) and arr.type == pa.float64())
+
+    def where(self, key: str, log_ids, first: int, row: int) -> str:
+        log = f", log `{log_ids[row]}`" if log_ids is not None else ""
+        return f"{self.path}: column `{key}`, row {first + row}{log}"
+
+    def _null(self, key: str, col, log_ids, first: int):
+        row = int(np.flatnonzero(np.asarray(col.is_null()))[0])
+        raise LogError(f"{self.where(key, log_ids, first, row)}: null value (the format has no nulls; "
+                       "an absent object is a slot with obj.valid false)")
+
+    def _null_value(self, key: str, values, log_ids, first: int, m: int):
+        slot = int(np.flatnonzero(np.asarray(values.is_null()))[0])
+        raise LogError(f"{self.where(key, log_ids, first, slot // m)}, slot {slot % m}: null value (the "
+                       "format has no nulls; an absent object is a slot with obj.valid false)")
+
+
+def check_batch(log: LogFile, batch: Batch, last: dict[str, float], finished: set[str]) -> None:
+    """Order and values: a log's rows are contiguous with strictly increasing `t`; floats are finite
+    where read (ego fields, valid object slots); enum codes in range. `last` maps the current log to its
+    last time, `finished` holds logs already closed (both carried across batches)."""
+    ids, t, n = batch.log_ids, batch.t, len(batch.t)
+    if n == 0:
+        return
+    bad_t = np.flatnonzero(~np.isfinite(t))
+    if len(bad_t):
+        raise LogError(f"{log.where(TIME, ids, batch.first_row, int(bad_t[0]))}: time is {t[bad_t[0]]}")
+    starts = np.concatenate([[0], np.flatnonzero(ids[1:] != ids[:-1]) + 1]).astype(int)
+    for k, s in enumerate(starts):
+        end = int(starts[k + 1]) if k + 1 < len(starts) else n
+        name = ids[s]
+        current = next(iter(last), None)  # the log still open from the previous rows
+        if name != current:
+            if name in finished:
+                raise LogError(f"{log.where(LOG_ID, ids, batch.first_row, int(s))}: log `{name}` appears again "
+                               "after other logs (a log's rows must be contiguous, in one file)")
+            if current is not None:
+                finished.add(current)
+                last.clear()
+            last[name] = -np.inf
+        seg = t[s:end]
+        prev_t = np.concatenate([[last[name]], seg[:-1]])
+        bad = np.flatnonzero(~(seg > prev_t))
+        if len(bad):
+            row = int(s + bad[0])
+            raise LogError(f"{log.where(TIME, ids, batch.first_row, row)}: t = {t[row]:g} does not increase "
+                           f"(previous {prev_t[bad[0]]:g}); sort each log by time")
+        last[name] = float(seg[-1])
+    fields = required_fields(log.program)
+    valid = batch.world["obj.valid"]
+    for key, arr in batch.world.items():
+        ty = fields[key]
+        if isinstance(ty, ir.FloatT):
+            if np.isfinite(arr.sum()):
+                continue
+            bad = ~np.isfinite(arr)
+            if key.startswith("obj."):
+                bad &= valid
+            if bad.any():
+                row, *slot = (int(i) for i in np.argwhere(bad)[0])
+                s = f", slot {slot[0]}" if slot else ""
+                raise LogError(f"{log.where(key, ids, batch.first_row, row)}{s}: value {arr[(row, *slot)]} "
+                               "(NaN or inf in a log is an error; mark an absent object with obj.valid false)")
+        elif isinstance(ty, ir.EnumT):
+            bad = (arr < 0) | (arr >= len(ty.members))
+            if key.startswith("obj."):
+                bad &= valid
+            if bad.any():
+                row, *slot = (int(i) for i in np.argwhere(bad)[0])
+                raise LogError(f"{log.where(key, ids, batch.first_row, row)}: enum code {arr[(row, *slot)]} outside "
+                               f"0..{len(ty.members) - 1} ({', '.join(ty.members)})")
+
+
+def log_files(inputs: Iterable[str | Path]) -> list[Path]:
+    """Input paths: files as given, directories expanded to their `*.parquet` files (sorted)."""
+    out: list[Path] = []
+    for p in map(Path, inputs):
+        if p.is_dir():
+            found = sorted(p.glob("*.parquet"))
+            if not found:
+                raise LogError(f"{p}: no *.parquet log files in this directory")
+            out.extend(found)
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise LogError(f"{p}: no such file or directory")
+    if len(set(map(str, out))) != len(out):
+        raise LogError("a log file is given twice")
+    return out
+
+
+# ---------------------------------------------------------------- exact per-log totals
+
+_BUCKET = 2100  # exponent buckets: a finite double is M * 2^(k - 1126), |M| < 2^53, 0 <= k < 2100
+MAX_BATCH = 1 << 26  # bincount sums of 27-bit halves stay exact below 2^53 for this many values per bucket
+
+
+def exact_sums(groups: np.ndarray, count: int, values: np.ndarray) -> tuple[list[int], np.ndarray, np.ndarray]:
+    """Exact sums of `values` by group: Python ints in units of 2^-1126, and flags of +inf / -inf seen.
+
+    Every finite double is an integer mantissa times a power of two, so the mantissas (split in two
+    exact halves) are summed per (group, exponent) with bincount (exact below 2^53) and shifted into
+    Python ints. The total is the exact sum; rounded once at the end it is the correctly rounded sum
+    (math.fsum's), whatever the order or the batching of the rows: the local and the Ray engine agree
+    bit for bit however the logs are cut into batches.
+    """
+    if len(values) > MAX_BATCH:
+        raise ValueError(f"at most {MAX_BATCH} values per call")
+    sums = [0] * count
+    posinf = np.bincount(groups[values == np.inf], minlength=count) > 0
+    neginf = np.bincount(groups[values == -np.inf], minlength=count) > 0
+    keep = np.isfinite(values) & (values != 0)
+    if keep.any():
+        mant, exp = np.frexp(values[keep])
+        m = (mant * 2.0**53).astype(np.int64)  # exact: |mant| < 1 has at most 53 significant bits
+        key = groups[keep].astype(np.int64) * _BUCKET + (exp.astype(np.int64) + 1073)
+        uniq, inverse = np.unique(key, return_inverse=True)
+        hi = np.bincount(inverse, weights=(m >> 26).astype(np.float64))
+        lo = np.bincount(inverse, weights=(m & ((1 << 26) - 1)).astype(np.float64))
+        for k, a, b in zip(uniq.tolist(), hi.tolist(), lo.tolist()):
+            g, shift = divmod(k, _BUCKET)
+            sums[g] += ((int(a) << 26) + int(b)) << shift
+    return sums, posinf, neginf
+
+
+def exact_to_float(total: int, posinf: bool, neginf: bool) -> float:
+    """The correctly rounded value of an exact sum (units 2^-1126); inf - inf is NaN, as IEEE."""
+    if posinf and neginf:
+        return float("nan")
+    if posinf or neginf:
+        return float("inf") if posinf else float("-inf")
+    try:
+        return total / (1 << 1126)  # int / int is correctly rounded in Python
+    except OverflowError:
+        return float("inf") if total > 0 else float("-inf")
+
+
+class LogTotals:
+    """Per-log totals of every rule (`over sum`: exact sums; `over max`: maxima), mergeable in any order."""
+
+    def __init__(self, rule_names: tuple[str, ...], overs: tuple[str, ...]):
+        self.rule_names, self.overs = tuple(rule_names), tuple(overs)
+        self.logs: dict[str, dict] = {}  # log_id -> {"states", "sum": [int], "inf": [[pos, neg]], "max": [float]}
+
+    def _entry(self, log_id: str) -> dict:
+        entry = self.logs.get(log_id)
+        if entry is None:
+            k = len(self.rule_names)
+            entry = self.logs[log_id] = {"states": 0, "sum": [0] * k, "inf": [[False, False] for _ in range(k)],
+                                         "max": [-np.inf] * k}
+        return entry
+
+    def add(self, log_ids: np.ndarray, scores: np.ndarray) -> None:
+        """Fold in the (n, K) per-state scores of rows belonging to `log_ids` (n,)."""
+        if len(log_ids) == 0:
+            return
+        names, first, inverse = np.unique(log_ids, return_index=True, return_inverse=True)
+        order = np.argsort(first, kind="stable")  # logs in the order they appear
+        entries = [self._entry(str(names[g])) for g in range(len(names))]
+        counts = np.bincount(inverse, minlength=len(names))
+        for g in order:
+            entries[g]["states"] += int(counts[g])
+        for k, over in enumerate(self.overs):
+            col = np.ascontiguousarray(scores[:, k])
+            if over == "max":
+                mx = np.full(len(names), -np.inf)
+                np.maximum.at(mx, inverse, col)
+                for g in range(len(names)):
+                    entries[g]["max"][k] = max(entries[g]["max"][k], float(mx[g]))
+                continue
+            sums, pos, neg = exact_sums(inverse, len(names), col)
+            for g in range(len(names)):
+                e = entries[g]
+                e["sum"][k] += sums[g]
+                e["inf"][k] = [e["inf"][k][0] or bool(pos[g]), e["inf"][k][1] or bool(neg[g])]
+
+    def merge(self, other: LogTotals) -> None:
+        for log_id, o in other.logs.items():
+            e = self._entry(log_id)
+            e["states"] += o["states"]
+            for k in range(len(self.rule_names)):
+                e["sum"][k] += o["sum"][k]
+                e["inf"][k] = [e["inf"][k][0] or o["inf"][k][0], e["inf"][k][1] or o["inf"][k][1]]
+                e["max"][k] = max(e["max"][k], o["max"][k])
+
+    def totals(self, log_id: str) -> list[float]:
+        e = self.logs[log_id]
+        return [e["max"][k] if over == "max" else exact_to_float(e["sum"][k], *e["inf"][k])
+                for k, over in enumerate(self.overs)]
+
+    # exact partials as plain columns (Ray returns them from workers; the resume files hold them)
+    def to_columns(self) -> dict[str, np.ndarray]:
+        ids = list(self.logs)
+        cols: dict[str, np.ndarray] = {LOG_ID: np.array(ids, dtype=object),
+                                       "states": np.array([self.logs[i]["states"] for i in ids], dtype=np.int64)}
+        for k in range(len(self.rule_names)):
+            cols[f"sum{k}"] = np.array([format(self.logs[i]["sum"][k], "x") for i in ids], dtype=object)
+            cols[f"inf{k}"] = np.array([self.logs[i]["inf"][k][0] + 2 * self.logs[i]["inf"][k][1] for i in ids],
+                                       dtype=np.int64)
+            cols[f"max{k}"] = np.array([self.logs[i]["max"][k] for i in ids], dtype=np.float64)
+        return cols
+
+    @classmethod
+    def from_columns(cls, rule_names, overs, cols: Mapping[str, Any]) -> LogTotals:
+        out = cls(rule_names, overs)
+        for r, log_id in enumerate(cols[LOG_ID]):
+            e = out._entry(str(log_id))
+            e["states"] += int(cols["states"][r])
+            for k in range(len(rule_names)):
+                e["sum"][k] += int(str(cols[f"sum{k}"][r]), 16)
+                flags = int(cols[f"inf{k}"][r])
+                e["inf"][k] = [e["inf"][k][0] or bool(flags & 1), e["inf"][k][1] or bool(flags & 2)]
+                e["max"][k] = max(e["max"][k], float(cols[f"max{k}"][r]))
+        return out
+
+
+def ranking_order(rule_names: tuple[str, ...], priority: ir.Priority, totals: list[list[float]],
+                  log_ids: list[str]) -> list[int]:
+    """Indices of the logs, best first: lexicographic on the totals with the rules in a topological order
+    of the priority (a rule after every rule above it), ties broken by log_id.
+
+    This linear extension is consistent with the rulebook's pre-order: if `compare(a, b, tol=0)` says
+    a is better, a comes first (the first rule on which they differ has no differing rule above it, so
+    a must be better there)."""
+    above = priority.above
+    ranks = sorted(range(len(rule_names)), key=lambda k: (len(above.get(rule_names[k], ())), k))
+    return sorted(range(len(log_ids)), key=lambda i: (*(totals[i][k] for k in ranks), log_ids[i]))
+
+
+# ---------------------------------------------------------------- scoring log files (the local engine)
+
+
+@dataclass(frozen=True)
+class ScoreSummary:
+    files: int
+    skipped: int  # inputs already finished by an earlier (interrupted) run
+    logs: int
+    states: int
+    seconds: float
+    out: str
+    ranking: tuple[str, ...]  # log ids, best first
+
+
+def score_batch(book, batch: Batch, backend: str, threads: int | None, path: str) -> np.ndarray:
+    """(n, K) per-state scores of a decoded batch; a NaN rule names the file, the log and the row."""
+    from rulebook.errors import EvaluationError
+
+    kwargs = {"threads": threads} if backend == "fused" else {}
+    try:
+        return np.asarray(book.score(batch.world, backend=backend, **kwargs), dtype=np.float64)
+    except EvaluationError as e:
+        import re
+
+        found = re.search(r"at state (\d+)", e.message)
+        if not found:
+            raise
+        row = int(found.group(1))
+        raise EvaluationError(f"{path}: row {batch.first_row + row}, log `{batch.log_ids[row]}`, t = "
+                              f"{batch.t[row]:g}: {e.message}", e.span) from None
+
+
+def score_file(book, path: str | Path, batch_size: int, backend: str = "numpy", threads: int | None = None,
+               on_batch=None, per_state=None) -> LogTotals:
+    """Per-log totals of one log file, read in batches of `batch_size` rows; `on_batch(n)` reports
+    progress, `per_state(batch, scores)` receives each batch's per-state scores."""
+    if not 1 <= batch_size <= MAX_BATCH:
+        raise LogError(f"--batch-size must be from 1 to {MAX_BATCH}, got {batch_size}")
+    log = LogFile(path, book.program)
+    totals = LogTotals(book.rule_names, tuple(r.over for r in book.rules))
+    last: dict[str, float] = {}
+    finished: set[str] = set()
+    for batch in log.batches(batch_size):
+        check_batch(log, batch, last, finished)
+        scores = score_batch(book, batch, backend, threads, str(path))
+        totals.add(batch.log_ids, scores)
+        if per_state is not None:
+            per_state(batch, scores)
+        if on_batch is not None:
+            on_batch(len(batch.t))
+    return totals
+
+
+def _file_key(path: Path) -> str:
+    st = path.stat()
+    return f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
+
+
+def _config_key(book, backend: str, per_state: bool) -> str:
+    import hashlib
+
+    text = json.dumps({"program": repr(book.program.rules) + repr(book.program.defs), "params": book.params,
+                       "backend": backend, "per_state": per_state}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def write_table_atomic(table, path: str | Path, row_group_size: int = 1 << 16) -> None:
+    """Write a table to Parquet through a temporary file and a rename: readers never see half a file."""
+    import os
+
+    _, pq = _pa()
+    path = Path(path)
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    try:
+        pq.write_table(table, tmp, row_group_size=row_group_size)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def totals_table(book, totals: LogTotals, order: list[int] | None = None):
+    """One row per log: `log_id`, then one float64 column per rule (its total over the log)."""
+    pa, _ = _pa()
+    ids = list(totals.logs)
+    values = [totals.totals(i) for i in ids]
+    if order is None:
+        order = ranking_order(book.rule_names, book.program.priority, values, ids)
+    cols = {LOG_ID: pa.array([ids[i] for i in order], pa.string())}
+    for k, name in enumerate(book.rule_names):
+        cols[name] = pa.array([values[i][k] for i in order], pa.float64())
+    return pa.table(cols)
+
+
+def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: str = "numpy",
+               batch_size: int = 1 << 16, threads: int | None = None, per_state: str | Path | None = None,
+               engine: str = "local", address: str | None = None, progress: bool = False) -> ScoreSummary:
+    """Score log files into `out` (Parquet, one row per log, ranked best first), resumably.
+
+    Each finished input's exact totals are kept in `OUT.partial/` (written atomically); a rerun after
+    a kill skips them, and the final file is written atomically from the exact totals, so it is the
+    same, bit for bit, as an uninterrupted run's. `per_state` (.parquet) gets one row per state:
+    `log_id`, `t`, one column per rule.
+    """
+    import shutil
+    import time
+
+    pa, pq = _pa()
+    start = time.perf_counter()
+    files = log_files(inputs)
+    out = Path(out)
+    if out.suffix != ".parquet":
+        raise LogError(f"--out must be a .parquet file, got {out}")
+    if per_state is not None and Path(per_state).suffix != ".parquet":
+        raise LogError(f"--per-state for log files must be a .parquet file, got {per_state}")
+    logs_meta = [LogFile(f, book.program) for f in files]  # every schema is checked before any work
+    work = out.with_name(out.name + ".partial")
+    config = _config_key(book, backend, per_state is not None)
+    manifest_path = work / "manifest.json"
+    manifest = {"config": config, "done": {}}
+    if manifest_path.is_file():
+        old = json.loads(manifest_path.read_text())
+        if old.get("config") == config:
+            manifest = old
+    if manifest["config"] != config or not work.is_dir():
+        shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True, exist_ok=True)
+    keys = [_file_key(f) for f in files]
+    todo = [i for i, k in enumerate(keys) if k not in manifest["done"] or not (work / manifest["done"][k]).is_file()]
+    skipped = len(files) - len(todo)
+    rules, overs = book.rule_names, tuple(r.over for r in book.rules)
+
+    def finish(i: int, totals: LogTotals) -> None:
+        name = f"{i:06d}.totals.parquet"
+        write_table_atomic(pa.table(totals.to_columns()), work / name)
+        manifest["done"][keys[i]] = name
+        tmp = manifest_path.with_name("manifest.json.tmp")
+        tmp.write_text(json.dumps(manifest))
+        tmp.replace(manifest_path)
+
+    bar = _Progress(sum(logs_meta[i].num_rows for i in todo), enabled=progress)
+    with bar:
+        if engine == "ray":
+            if per_state is not None:
+                raise LogError("--per-state is written by the local engine only (use --engine local)")
+            from rulebook.ray_engine import score_files_ray
+
+            for i, totals in score_files_ray(book, [files[i] for i in todo], todo, batch_size, backend, address,
+                                             bar.advance, threads):
+                finish(i, totals)
+        elif engine == "local":
+            for i in todo:
+                writer = None
+                if per_state is not None:  # streamed: memory stays bounded by the batch size
+                    states_tmp = work / f"{i:06d}.states.parquet.tmp"
+                    writer = pq.ParquetWriter(states_tmp, _empty_states(rules).schema)
+
+                def keep(batch, scores, writer=writer):
+                    cols = {LOG_ID: pa.array(batch.log_ids.tolist(), pa.string()), TIME: pa.array(batch.t)}
+                    cols.update({name: pa.array(scores[:, k]) for k, name in enumerate(rules)})
+                    writer.write_table(pa.table(cols))
+
+                totals = score_file(book, files[i], batch_size, backend, threads, bar.advance,
+                                    keep if writer is not None else None)
+                if writer is not None:
+                    writer.close()
+                    states_tmp.replace(work / f"{i:06d}.states.parquet")
+                finish(i, totals)
+        else:
+            raise LogError(f"unknown engine `{engine}` (local, ray)")
+
+    combined = LogTotals(rules, overs)
+    owner: dict[str, str] = {}
+    for i, key in enumerate(keys):
+        part = LogTotals.from_columns(rules, overs, pq.read_table(work / manifest["done"][key]).to_pydict())
+        for log_id in part.logs:
+            if log_id in owner:
+                raise LogError(f"log `{log_id}` is in two files ({owner[log_id]} and {files[i]}); a log lives in "
+                               "one file")
+            owner[log_id] = str(files[i])
+        combined.merge(part)
+    table = totals_table(book, combined)
+    if per_state is not None:
+        per_state = Path(per_state)
+        tmp = per_state.with_name(per_state.name + ".tmp")
+        writer = pq.ParquetWriter(tmp, _empty_states(rules).schema)
+        for i in range(len(files)):
+            for rg in pq.ParquetFile(work / f"{i:06d}.states.parquet").iter_batches():
+                writer.write_batch(rg)
+        writer.close()
+        tmp.replace(per_state)
+    write_table_atomic(table, out)
+    shutil.rmtree(work, ignore_errors=True)
+    ranking = tuple(table.column(LOG_ID).to_pylist())
+    return ScoreSummary(len(files), skipped, len(combined.logs), sum(e["states"] for e in combined.logs.values()),
+                        time.perf_counter() - start, str(out), ranking)
+
+
+def _empty_states(rules):
+    pa, _ = _pa()
+    return pa.table({LOG_ID: pa.array([], pa.string()), TIME: pa.array([], pa.float64()),
+                     **{name: pa.array([], pa.float64()) for name in rules}})
+
+
+class _Progress:
+    """A rich progress bar over states (with states/s) on stderr, or nothing."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.enabled, self.progress = total, enabled, None
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.console import Console
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                ProgressColumn,
+                TextColumn,
+                TimeRemainingColumn,
+            )
+            from rich.text import Text
+
+            class StatesPerSecond(ProgressColumn):
+                def render(self, task):
+                    speed = task.finished_speed or task.speed
+                    return Text("" if speed is None else f"{speed:,.0f} states/s")
+
+            self.progress = Progress(TextColumn("scoring"), BarColumn(), MofNCompleteColumn(),
+                                     StatesPerSecond(), TimeRemainingColumn(), console=Console(stderr=True))
+            self.progress.__enter__()
+            self.task = self.progress.add_task("states", total=self.total)
+        return self
+
+    def advance(self, n: int) -> None:
+        if self.progress is not None:
+            self.progress.advance(self.task, n)
+
+    def __exit__(self, *exc):
+        if self.progress is not None:
+            self.progress.__exit__(*exc)
