@@ -176,8 +176,8 @@ def _score_world(book, args: argparse.Namespace) -> int:
     from rich.table import Table
 
     table = Table(title=f"{args.file} on {args.inputs[0]} ({n} states)")
-    for col, justify in (("rule", "left"), ("over", "left"), ("violation", "right"), ("max per state", "right"),
-                         ("states > 0", "right"), ("first state > 0", "right")):
+    for col, justify in (("rule", "left"), ("over", "left"), ("violation", "right"), ("max/state", "right"),
+                         ("states>0", "right"), ("first>0", "right")):
         table.add_column(col, justify=justify)
     for row in rows:
         first = "-" if row["first_violation"] is None else str(row["first_violation"])

@@ -1,0 +1,288 @@
+"""Parquet logs: the format round-trips worlds, bad logs are refused naming the file, column, log and row,
+per-log totals are exact (independent of batching), and scoring resumes after a kill."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+pa = pytest.importorskip("pyarrow")
+pq = pytest.importorskip("pyarrow.parquet")
+
+import rulebook  # noqa: E402
+from rulebook import logs  # noqa: E402
+from rulebook.logs import LogError, LogFile, LogTotals, exact_sums, exact_to_float  # noqa: E402
+from rulebook.priority import Comparison  # noqa: E402
+
+BOOK = rulebook.load("rules/paper.rb", verify=False)
+
+
+def world(n: int, m: int = 3, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    return {"ego.v": rng.uniform(0, 20, n), "ego.a": rng.uniform(-6, 2, n), "obj.d": rng.uniform(-2, 80, (n, m)),
+            "obj.v": rng.uniform(-5, 20, (n, m)), "obj.a_brake": rng.uniform(3, 8, (n, m)),
+            "obj.vehicle": rng.random((n, m)) < 0.7, "obj.in_path": rng.random((n, m)) < 0.5,
+            "obj.valid": rng.random((n, m)) < 0.8}
+
+
+def write(path, worlds: list[tuple[str, dict]]):
+    logs.write_logs(path, BOOK.program, [(i, w, None) for i, w in worlds], row_group_size=64)
+    return path
+
+
+def test_a_world_round_trips_through_parquet(tmp_path):
+    w = world(100)
+    path = write(tmp_path / "a.parquet", [("x", w)])
+    log = LogFile(path, BOOK.program)
+    batches = list(log.batches(37))
+    assert [len(b.t) for b in batches] == [37, 37, 26]
+    for key, value in w.items():
+        np.testing.assert_array_equal(np.concatenate([b.world[key] for b in batches]), value)
+    assert set(np.concatenate([b.log_ids for b in batches])) == {"x"}
+    np.testing.assert_array_equal(np.concatenate([b.t for b in batches]), np.arange(100.0))
+
+
+def test_float_object_columns_are_read_without_a_copy(tmp_path):
+    path = write(tmp_path / "a.parquet", [("x", world(50))])
+    batch = next(LogFile(path, BOOK.program).batches(1000))
+    d = batch.world["obj.d"]
+    assert d.shape == (50, 3) and d.dtype == np.float64
+    assert not d.flags.owndata  # a view of Arrow's buffer
+
+
+def test_npz_worlds_convert(tmp_path):
+    for name, seed in (("first", 1), ("second", 2)):
+        np.savez(tmp_path / f"{name}.npz", **world(10, seed=seed))
+    out = tmp_path / "logs.parquet"
+    assert logs.npz_to_parquet(BOOK.program, [tmp_path / "first.npz", tmp_path / "second.npz"], out) == 20
+    ids = pq.read_table(out, columns=["log_id"]).column(0).to_pylist()
+    assert ids == ["first"] * 10 + ["second"] * 10
+
+
+# ---------------------------------------------------------------- bad logs
+
+
+def _table(path, n=6, **changes):
+    table = logs.table_from_world(BOOK.program, world(n), np.array(["a"] * (n // 2) + ["b"] * (n - n // 2)),
+                                  np.concatenate([np.arange(n // 2), np.arange(n - n // 2)]).astype(float))
+    for name, column in changes.items():
+        if column is None:
+            table = table.drop_columns([name])
+        else:
+            table = table.set_column(table.schema.get_field_index(name), name, column)
+    pq.write_table(table, path)
+    return path
+
+
+def _score_error(tmp_path, path) -> str:
+    with pytest.raises(LogError) as e:
+        logs.score_logs(BOOK, [path], tmp_path / "out.parquet")
+    return str(e.value)
+
+
+def test_missing_column_is_named(tmp_path):
+    msg = _score_error(tmp_path, _table(tmp_path / "x.parquet", **{"obj.a_brake": None}))
+    assert "x.parquet" in msg and "missing column(s) `obj.a_brake`" in msg
+
+
+def test_wrong_types_are_named(tmp_path):
+    msg = _score_error(tmp_path, _table(tmp_path / "x.parquet", **{"ego.v": pa.array(["fast"] * 6)}))
+    assert "column `ego.v` must hold float64, got string" in msg
+    lists = pa.array([[1.0, 2.0, 3.0]] * 6, pa.list_(pa.float64()))  # variable-length lists
+    msg = _score_error(tmp_path, _table(tmp_path / "y.parquet", **{"obj.d": lists}))
+    assert "column `obj.d` must be fixed_size_list<double>[M]" in msg
+
+
+def test_nan_in_a_valid_slot_names_column_log_and_row(tmp_path):
+    d = world(6)["obj.d"]
+    v = world(6)["obj.valid"]
+    i, j = np.argwhere(v)[-1]
+    d[i, j] = np.nan
+    col = pa.FixedSizeListArray.from_arrays(pa.array(d.reshape(-1)), 3)
+    msg = _score_error(tmp_path, _table(tmp_path / "x.parquet", **{"obj.d": col}))
+    assert f"column `obj.d`, row {i}, log `b`" in msg and f"slot {j}" in msg and "NaN" in msg
+
+
+def test_nan_in_a_padded_slot_is_fine(tmp_path):
+    w = world(6)
+    w["obj.valid"][0, 0] = False
+    w["obj.d"][0, 0] = np.nan
+    d = pa.FixedSizeListArray.from_arrays(pa.array(w["obj.d"].reshape(-1)), 3)
+    valid = pa.FixedSizeListArray.from_arrays(pa.array(w["obj.valid"].reshape(-1)), 3)
+    path = _table(tmp_path / "x.parquet", **{"obj.d": d, "obj.valid": valid})
+    summary = logs.score_logs(BOOK, [path], tmp_path / "out.parquet")
+    assert summary.logs == 2 and summary.states == 6
+
+
+def test_unsorted_time_names_log_and_row(tmp_path):
+    msg = _score_error(tmp_path, _table(tmp_path / "x.parquet", t=pa.array([0.0, 2.0, 1.0, 0.0, 1.0, 2.0])))
+    assert "column `t`, row 2, log `a`" in msg and "does not increase" in msg
+
+
+def test_a_log_split_in_two_runs_is_refused(tmp_path):
+    ids = pa.array(["a", "a", "b", "b", "a", "a"])
+    msg = _score_error(tmp_path, _table(tmp_path / "x.parquet", log_id=ids, t=pa.array([0.0, 1, 0, 1, 2, 3])))
+    assert "row 4, log `a`" in msg and "contiguous" in msg
+
+
+def test_nulls_are_refused(tmp_path):
+    msg = _score_error(tmp_path, _table(tmp_path / "x.parquet", **{"ego.a": pa.array([0.0, None, 1, 1, 1, 1])}))
+    assert "column `ego.a`, row 1, log `a`: null value" in msg
+
+
+def test_a_file_that_is_not_parquet(tmp_path):
+    (tmp_path / "x.parquet").write_bytes(b"")
+    assert "not a Parquet log file" in _score_error(tmp_path, tmp_path / "x.parquet")
+    with pytest.raises(LogError, match="no such file"):
+        logs.score_logs(BOOK, [tmp_path / "nope.parquet"], tmp_path / "out.parquet")
+    (tmp_path / "sub").mkdir()
+    with pytest.raises(LogError, match=r"no \*.parquet log files"):
+        logs.score_logs(BOOK, [tmp_path / "sub"], tmp_path / "out.parquet")
+
+
+def test_an_empty_log_file_scores_to_no_rows(tmp_path):
+    """A file with the schema and no rows holds no logs: documented as contributing nothing."""
+    table = logs.table_from_world(BOOK.program, world(4), "a").slice(0, 0)
+    pq.write_table(table, tmp_path / "empty.parquet")
+    write(tmp_path / "full.parquet", [("z", world(5))])
+    summary = logs.score_logs(BOOK, [tmp_path / "empty.parquet", tmp_path / "full.parquet"], tmp_path / "o.parquet")
+    assert summary.logs == 1 and summary.states == 5
+    assert pq.read_table(tmp_path / "o.parquet").num_rows == 1
+
+
+def test_a_log_in_two_files_is_refused(tmp_path):
+    write(tmp_path / "a.parquet", [("same", world(3))])
+    write(tmp_path / "b.parquet", [("same", world(3))])
+    with pytest.raises(LogError, match="log `same` is in two files"):
+        logs.score_logs(BOOK, [tmp_path], tmp_path / "out.parquet")
+
+
+# ---------------------------------------------------------------- totals, ranking, streaming
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=0, max_size=60),
+       st.integers(1, 7))
+def test_exact_sums_are_fsum_whatever_the_batching(values, pieces):
+    """Summing in any number of batches gives math.fsum's correctly rounded value (or its overflow)."""
+    arr = np.array(values, dtype=np.float64)
+    total = 0
+    for chunk in np.array_split(arr, pieces):
+        sums, pos, neg = exact_sums(np.zeros(len(chunk), dtype=np.int64), 1, chunk)
+        assert not pos[0] and not neg[0]
+        total += sums[0]
+    try:
+        expected = math.fsum(values)
+    except OverflowError:
+        expected = math.inf if total > 0 else -math.inf
+    assert exact_to_float(total, False, False) == expected
+
+
+def test_exact_sums_of_infinities():
+    sums, pos, neg = exact_sums(np.array([0, 0, 1, 1]), 2, np.array([np.inf, 1.0, np.inf, -np.inf]))
+    assert exact_to_float(sums[0], pos[0], neg[0]) == math.inf
+    assert math.isnan(exact_to_float(sums[1], pos[1], neg[1]))
+
+
+def test_totals_equal_the_realization_totals_of_each_log(tmp_path):
+    worlds = [(f"log{i}", world(40 + i, seed=i)) for i in range(5)]
+    path = write(tmp_path / "a.parquet", worlds)
+    for batch_size in (7, 64, 10_000):
+        out = tmp_path / f"out{batch_size}.parquet"
+        logs.score_logs(BOOK, [path], out, batch_size=batch_size)
+        table = pq.read_table(out).to_pydict()
+        assert list(table) == ["log_id", *BOOK.rule_names]
+        for log_id, w in worlds:
+            row = table["log_id"].index(log_id)
+            per_state = BOOK.score(w)
+            expected = [math.fsum(per_state[:, k]) if r.over == "sum" else per_state[:, k].max()
+                        for k, r in enumerate(BOOK.rules)]
+            assert [table[name][row] for name in BOOK.rule_names] == expected
+    assert pq.read_table(tmp_path / "out7.parquet").equals(pq.read_table(tmp_path / "out10000.parquet"))
+
+
+def test_ranking_is_consistent_with_compare(tmp_path):
+    """Rows are a linear extension of the rulebook's order: a log better than another comes first."""
+    worlds = [(f"log{i}", world(int(n), seed=i)) for i, n in enumerate(np.random.default_rng(3).integers(1, 30, 25))]
+    path = write(tmp_path / "a.parquet", worlds)
+    logs.score_logs(BOOK, [path], tmp_path / "out.parquet")
+    table = pq.read_table(tmp_path / "out.parquet").to_pydict()
+    totals = [np.array([table[r][i] for r in BOOK.rule_names]) for i in range(len(table["log_id"]))]
+    better = 0
+    for i in range(len(totals)):
+        for j in range(len(totals)):
+            if BOOK.compare(totals[i], totals[j], tol=0) == Comparison.BETTER:
+                assert i < j, (table["log_id"][i], table["log_id"][j])
+                better += 1
+    assert better > 0
+
+
+def test_per_state_rows(tmp_path):
+    worlds = [("a", world(9, seed=1)), ("b", world(4, seed=2))]
+    path = write(tmp_path / "a.parquet", worlds)
+    logs.score_logs(BOOK, [path], tmp_path / "out.parquet", per_state=tmp_path / "states.parquet", batch_size=5)
+    states = pq.read_table(tmp_path / "states.parquet").to_pydict()
+    assert states["log_id"] == ["a"] * 9 + ["b"] * 4
+    expected = np.concatenate([BOOK.score(w) for _, w in worlds])
+    np.testing.assert_array_equal(np.array([states[r] for r in BOOK.rule_names]).T, expected)
+
+
+def test_memory_is_bounded_by_the_batch_size_not_the_log(tmp_path):
+    """One huge log: decoding it in batches keeps the working set to a few batches."""
+    import tracemalloc
+
+    big = world(120_000, m=8)
+    path = write(tmp_path / "big.parquet", [("huge", big)])
+    tracemalloc.start()
+    logs.score_logs(BOOK, [path], tmp_path / "out.parquet", batch_size=4096)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    size = sum(v.nbytes for v in big.values())
+    assert peak < size / 4, f"peak {peak / 2**20:.1f} MiB for a {size / 2**20:.1f} MiB log"
+
+
+def test_a_killed_run_resumes_and_gives_the_same_file(tmp_path, monkeypatch):
+    for i in range(3):
+        write(tmp_path / f"in{i}.parquet", [(f"log{i}{k}", world(20, seed=10 * i + k)) for k in range(3)])
+    inputs = sorted(tmp_path.glob("in*.parquet"))
+    logs.score_logs(BOOK, inputs, tmp_path / "clean.parquet")
+
+    calls = []
+    real = logs.score_file
+
+    def dies_on_third_file(*args, **kwargs):
+        calls.append(args[1])
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(logs, "score_file", dies_on_third_file)
+    with pytest.raises(KeyboardInterrupt):
+        logs.score_logs(BOOK, inputs, tmp_path / "out.parquet")
+    assert not (tmp_path / "out.parquet").exists()  # no half-written output
+    monkeypatch.setattr(logs, "score_file", real)
+    summary = logs.score_logs(BOOK, inputs, tmp_path / "out.parquet")
+    assert summary.skipped == 2
+    assert (tmp_path / "out.parquet").read_bytes() == (tmp_path / "clean.parquet").read_bytes()
+    assert not (tmp_path / "out.parquet.partial").exists()
+
+
+def test_resume_state_is_dropped_when_the_rules_change(tmp_path, monkeypatch):
+    path = write(tmp_path / "a.parquet", [("x", world(10))])
+    work = tmp_path / "out.parquet.partial"
+    work.mkdir()
+    (work / "manifest.json").write_text('{"config": "something else", "done": {}}')
+    summary = logs.score_logs(BOOK.with_params({"a_brake": 2.0}), [path], tmp_path / "out.parquet")
+    assert summary.skipped == 0
+
+
+def test_log_totals_columns_round_trip():
+    totals = LogTotals(("r1", "r2"), ("sum", "max"))
+    totals.add(np.array(["a", "b", "a"], dtype=object), np.array([[1e-300, 2.0], [np.inf, 1.0], [1e300, 5.0]]))
+    back = LogTotals.from_columns(("r1", "r2"), ("sum", "max"), totals.to_columns())
+    assert back.totals("a") == totals.totals("a") == [1e300, 5.0]
+    assert back.totals("b") == [math.inf, 1.0]
