@@ -87,8 +87,8 @@ def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_s
     ctx = ray.data.DataContext.get_current()
     ctx.enable_progress_bars = False
     columns = [LOG_ID, TIME, *required_fields(book.program)]
-    ds = ray.data.read_parquet([str(Path(f).resolve()) for f in files], columns=columns, include_paths=True,
-                               filesystem=pyarrow.fs.LocalFileSystem())
+    ds = ray.data.read_parquet([str(Path(f).resolve()) for f in files], include_paths=True,
+                               filesystem=pyarrow.fs.LocalFileSystem()).select_columns([*columns, PATH])
     scored = ds.map_batches(_BatchScorer, batch_format="pyarrow", batch_size=batch_size,
                             fn_constructor_args=(book.program, book.params, backend, threads),
                             concurrency=(1, max(1, int(ray.available_resources().get("CPU", 1)))))
