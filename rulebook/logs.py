@@ -56,13 +56,31 @@ def _arrow_type(ty: ir.Type):
     return pa.float64()
 
 
+def _slot_dtype(ty: ir.Type) -> np.dtype:
+    """The little-endian numpy type of one object slot's value in a fixed_size_binary column."""
+    if isinstance(ty, ir.BoolT):
+        return np.dtype(np.bool_)
+    if isinstance(ty, ir.EnumT):
+        return np.dtype("<i1") if len(ty.members) < 128 else np.dtype("<i4")
+    return np.dtype("<f8")
+
+
 def log_schema(program: ir.Program, m: int):
-    """The Arrow schema of a log file for `program`'s world with `m` object slots."""
+    """The Arrow schema of a log file for `program`'s world with `m` object slots.
+
+    Object fields are fixed_size_binary(M * itemsize): each row holds the M slots' values as one
+    little-endian array, so a column decodes from Parquet as one plain buffer and becomes an (N, M)
+    numpy array without a copy (a fixed_size_list column, also accepted, decodes ~10x slower: Parquet
+    stores it as a nested list with repetition levels). The field metadata names the slot type."""
     pa, _ = _pa()
     cols = [pa.field(LOG_ID, pa.string(), nullable=False), pa.field(TIME, pa.float64(), nullable=False)]
     for key, ty in required_fields(program).items():
-        base = _arrow_type(ty)
-        cols.append(pa.field(key, base if key.startswith("ego.") else pa.list_(base, m), nullable=False))
+        if key.startswith("ego."):
+            cols.append(pa.field(key, _arrow_type(ty), nullable=False))
+        else:
+            dt = _slot_dtype(ty)
+            cols.append(pa.field(key, pa.binary(m * dt.itemsize), nullable=False,
+                                 metadata={b"rulebook.slot_type": dt.str.encode(), b"rulebook.slots": str(m).encode()}))
     enums = {k: list(t.members) for k, t in required_fields(program).items() if isinstance(t, ir.EnumT)}
     meta = {"format": FORMAT, "objects": m, "enums": enums}
     return pa.schema(cols, metadata={b"rulebook": json.dumps(meta).encode()})
@@ -92,8 +110,8 @@ def table_from_world(program: ir.Program, world: Mapping[str, Any], log_id: str 
         if f.name.startswith("ego."):
             arrays.append(pa.array(values, f.type))
         else:
-            flat = pa.array(values.reshape(-1), f.type.value_type)
-            arrays.append(pa.FixedSizeListArray.from_arrays(flat, m))
+            raw = np.ascontiguousarray(values.astype(f.metadata[b"rulebook.slot_type"].decode(), copy=False))
+            arrays.append(pa.FixedSizeBinaryArray.from_buffers(f.type, n, [None, pa.py_buffer(raw)]))
     return pa.Table.from_arrays(arrays, schema=schema)
 
 
@@ -153,6 +171,8 @@ class Batch:
     log_ids: np.ndarray  # (n,) object: the log of each row
     t: np.ndarray  # (n,) float64
     first_row: int  # index in the file of the batch's first row
+    log_codes: np.ndarray | None = None  # (n,) int: index into log_names (Parquet's dictionary), if known
+    log_names: np.ndarray | None = None
 
 
 class LogFile:
@@ -165,7 +185,7 @@ class LogFile:
         if not Path(path).is_file():
             raise LogError(f"{path}: log file not found")
         try:
-            self.file = pq.ParquetFile(path)
+            self.file = pq.ParquetFile(path, read_dictionary=[LOG_ID])  # log ids: codes + a small dictionary
         except Exception as e:  # pyarrow raises ArrowInvalid/OSError for a file that is not Parquet
             raise LogError(f"{path}: not a Parquet log file ({type(e).__name__}: {e})") from None
         schema = self.file.schema_arrow
@@ -215,13 +235,24 @@ class LogFile:
                 raise LogError(f"{where} must be float64 times, got {ty}")
             return
         if key.startswith("obj."):
-            if not pa.types.is_fixed_size_list(ty):
-                raise LogError(f"{where} must be fixed_size_list<{_arrow_type(field_ty)}>[M] "
-                               f"(one value per object slot), got {ty}")
+            if pa.types.is_fixed_size_binary(ty):
+                itemsize = _slot_dtype(field_ty).itemsize
+                if ty.byte_width % itemsize:
+                    raise LogError(f"{where}: {ty.byte_width} bytes per row is not a whole number of "
+                                   f"{itemsize}-byte slots ({_slot_dtype(field_ty)})")
+                slots = ty.byte_width // itemsize
+            elif pa.types.is_fixed_size_list(ty):
+                slots = ty.list_size
+            else:
+                raise LogError(f"{where} must be fixed_size_binary(M * {_slot_dtype(field_ty).itemsize}) "
+                               f"(M little-endian {_slot_dtype(field_ty)} per row, the format written by "
+                               f"rulebook) or fixed_size_list<{_arrow_type(field_ty)}>[M], got {ty}")
             if self.m is None:
-                self.m = ty.list_size
-            elif ty.list_size != self.m:
-                raise LogError(f"{where} has {ty.list_size} object slots, other columns {self.m}")
+                self.m = slots
+            elif slots != self.m:
+                raise LogError(f"{where} has {slots} object slots, other columns {self.m}")
+            if pa.types.is_fixed_size_binary(ty):
+                return
             ty = ty.value_type
         ok = {ir.BoolT: pa.types.is_boolean(ty), ir.EnumT: pa.types.is_integer(ty) or pa.types.is_string(ty)
               or pa.types.is_dictionary(ty), ir.FloatT: pa.types.is_floating(ty) or pa.types.is_integer(ty)}
@@ -232,7 +263,7 @@ class LogFile:
     def batches(self, batch_size: int) -> Iterator[Batch]:
         """The file's rows in batches of at most `batch_size` (memory is bounded by it, not by the file)."""
         first = 0
-        for record in self.file.iter_batches(batch_size=batch_size, columns=self.columns):
+        for record in self.file.iter_batches(batch_size=batch_size, columns=self.columns, use_threads=False):
             yield self._decode(record, first)
             first += record.num_rows
 
@@ -243,8 +274,13 @@ class LogFile:
         log_col = record.column(LOG_ID)
         if log_col.null_count:
             self._null(LOG_ID, log_col, None, first)
-        log_ids = np.asarray(log_col.to_pylist() if pa.types.is_dictionary(log_col.type) else
-                             log_col.to_numpy(zero_copy_only=False), dtype=object).astype(str).astype(object)
+        if pa.types.is_dictionary(log_col.type):  # each row refers to one of a few Python strings: no copies
+            names = np.array([str(x) for x in log_col.dictionary.to_pylist()], dtype=object)
+            codes = log_col.indices.to_numpy(zero_copy_only=False).astype(np.int64)
+            log_ids = names[codes]
+        else:
+            log_ids = np.asarray(log_col.to_numpy(zero_copy_only=False), dtype=object).astype(str).astype(object)
+            names, codes = np.unique(log_ids, return_inverse=True)
         t_col = record.column(TIME)
         if t_col.null_count:
             self._null(TIME, t_col, log_ids, first)
@@ -254,7 +290,9 @@ class LogFile:
             col = record.column(key)
             if col.null_count:
                 self._null(key, col, log_ids, first)
-            if key.startswith("obj."):
+            if key.startswith("obj.") and pa.types.is_fixed_size_binary(col.type):
+                arr = self._binary_slots(key, col, fields[key], log_ids, first)
+            elif key.startswith("obj."):
                 values = col.flatten()
                 if values.null_count:
                     self._null_value(key, values, log_ids, first, col.type.list_size)
@@ -262,7 +300,22 @@ class LogFile:
             else:
                 arr = self._values(key, col, fields[key], log_ids, first)
             world[key] = arr
-        return Batch(world, log_ids, t, first)
+        return Batch(world, log_ids, t, first, codes, names)
+
+    def _binary_slots(self, key: str, col, ty: ir.Type, log_ids, first: int) -> np.ndarray:
+        """(n, M) view of a fixed_size_binary column's data buffer (zero-copy)."""
+        dt = _slot_dtype(ty)
+        n, width = len(col), col.type.byte_width
+        buf = col.buffers()[1]
+        arr = np.frombuffer(buf, dtype=np.uint8 if dt == np.bool_ else dt, count=n * (width // dt.itemsize),
+                            offset=col.offset * width).reshape(n, width // dt.itemsize)
+        if dt == np.bool_:
+            if n and int(arr.max()) > 1:
+                row, slot = (int(i) for i in np.argwhere(arr > 1)[0])
+                raise LogError(f"{self.where(key, log_ids, first, row)}, slot {slot}: byte {arr[row, slot]} is not a "
+                               "bool (0 or 1)")
+            arr = arr.view(np.bool_)
+        return arr
 
     def _values(self, key: str, arr, ty: ir.Type, log_ids, first: int) -> np.ndarray:
         pa, _ = _pa()
@@ -304,7 +357,8 @@ def check_batch(log: LogFile, batch: Batch, last: dict[str, float], finished: se
     bad_t = np.flatnonzero(~np.isfinite(t))
     if len(bad_t):
         raise LogError(f"{log.where(TIME, ids, batch.first_row, int(bad_t[0]))}: time is {t[bad_t[0]]}")
-    starts = np.concatenate([[0], np.flatnonzero(ids[1:] != ids[:-1]) + 1]).astype(int)
+    keys = ids if batch.log_codes is None else batch.log_codes  # integer codes compare faster than strings
+    starts = np.concatenate([[0], np.flatnonzero(keys[1:] != keys[:-1]) + 1]).astype(int)
     for k, s in enumerate(starts):
         end = int(starts[k + 1]) if k + 1 < len(starts) else n
         name = ids[s]
@@ -429,26 +483,31 @@ class LogTotals:
                                          "max": [-np.inf] * k}
         return entry
 
-    def add(self, log_ids: np.ndarray, scores: np.ndarray) -> None:
-        """Fold in the (n, K) per-state scores of rows belonging to `log_ids` (n,)."""
+    def add(self, log_ids: np.ndarray, scores: np.ndarray, codes: np.ndarray | None = None,
+            names: np.ndarray | None = None) -> None:
+        """Fold in the (n, K) per-state scores of rows belonging to `log_ids` (n,); `codes` into `names`
+        (a batch's dictionary) save sorting the ids."""
         if len(log_ids) == 0:
             return
-        names, first, inverse = np.unique(log_ids, return_index=True, return_inverse=True)
-        order = np.argsort(first, kind="stable")  # logs in the order they appear
-        entries = [self._entry(str(names[g])) for g in range(len(names))]
+        if codes is None:
+            names, inverse = np.unique(log_ids, return_inverse=True)
+        else:
+            inverse = codes
         counts = np.bincount(inverse, minlength=len(names))
-        for g in order:
+        present = np.flatnonzero(counts)
+        entries = [self._entry(str(names[g])) if counts[g] else None for g in range(len(names))]
+        for g in present:
             entries[g]["states"] += int(counts[g])
         for k, over in enumerate(self.overs):
             col = np.ascontiguousarray(scores[:, k])
             if over == "max":
                 mx = np.full(len(names), -np.inf)
                 np.maximum.at(mx, inverse, col)
-                for g in range(len(names)):
+                for g in present:
                     entries[g]["max"][k] = max(entries[g]["max"][k], float(mx[g]))
                 continue
             sums, pos, neg = exact_sums(inverse, len(names), col)
-            for g in range(len(names)):
+            for g in present:
                 e = entries[g]
                 e["sum"][k] += sums[g]
                 e["inf"][k] = [e["inf"][k][0] or bool(pos[g]), e["inf"][k][1] or bool(neg[g])]
@@ -551,7 +610,7 @@ def score_file(book, path: str | Path, batch_size: int, backend: str = "numpy", 
     for batch in log.batches(batch_size):
         check_batch(log, batch, last, finished)
         scores = score_batch(book, batch, backend, threads, str(path))
-        totals.add(batch.log_ids, scores)
+        totals.add(batch.log_ids, scores, batch.log_codes, batch.log_names)
         if per_state is not None:
             per_state(batch, scores)
         if on_batch is not None:

@@ -57,7 +57,7 @@ class _BatchScorer:
             scores = score_batch(self.book, decoded, self.backend, self.threads, path)
             totals = totals_by_file.setdefault(path, LogTotals(self.book.rule_names,
                                                                tuple(r.over for r in self.book.rules)))
-            totals.add(decoded.log_ids, scores)
+            totals.add(decoded.log_ids, scores, decoded.log_codes, decoded.log_names)
         out: dict[str, list] = {}
         for path, totals in totals_by_file.items():
             cols = totals.to_columns()

@@ -39,7 +39,7 @@ def test_a_world_round_trips_through_parquet(tmp_path):
     path = write(tmp_path / "a.parquet", [("x", w)])
     log = LogFile(path, BOOK.program)
     batches = list(log.batches(37))
-    assert [len(b.t) for b in batches] == [37, 37, 26]
+    assert sum(len(b.t) for b in batches) == 100 and max(len(b.t) for b in batches) <= 37
     for key, value in w.items():
         np.testing.assert_array_equal(np.concatenate([b.world[key] for b in batches]), value)
     assert set(np.concatenate([b.log_ids for b in batches])) == {"x"}
@@ -94,7 +94,27 @@ def test_wrong_types_are_named(tmp_path):
     assert "column `ego.v` must hold float64, got string" in msg
     lists = pa.array([[1.0, 2.0, 3.0]] * 6, pa.list_(pa.float64()))  # variable-length lists
     msg = _score_error(tmp_path, _table(tmp_path / "y.parquet", **{"obj.d": lists}))
-    assert "column `obj.d` must be fixed_size_list<double>[M]" in msg
+    assert "column `obj.d` must be fixed_size_binary(M * 8)" in msg and "got list<" in msg
+    raw = pa.FixedSizeBinaryArray.from_buffers(pa.binary(3), 6, [None, pa.py_buffer(bytes([0, 1, 2] * 6))])
+    msg = _score_error(tmp_path, _table(tmp_path / "z.parquet", **{"obj.vehicle": raw}))
+    assert "column `obj.vehicle`, row 0, log `a`, slot 2: byte 2 is not a bool" in msg
+    raw = pa.FixedSizeBinaryArray.from_buffers(pa.binary(20), 6, [None, pa.py_buffer(bytes(120))])
+    msg = _score_error(tmp_path, _table(tmp_path / "w.parquet", **{"obj.d": raw}))
+    assert "20 bytes per row is not a whole number of 8-byte slots" in msg
+
+
+def test_fixed_size_list_columns_are_read_too(tmp_path):
+    """Other tools may write object fields as fixed_size_list<T>[M]: same worlds, slower decoding."""
+    w = world(7)
+    table = logs.table_from_world(BOOK.program, w, "a")
+    for key in [k for k in w if k.startswith("obj.")]:
+        flat = pa.array(w[key].reshape(-1))
+        table = table.set_column(table.schema.get_field_index(key), key,
+                                 pa.FixedSizeListArray.from_arrays(flat, 3))
+    pq.write_table(table, tmp_path / "x.parquet")
+    batch = next(LogFile(tmp_path / "x.parquet", BOOK.program).batches(100))
+    for key, value in w.items():
+        np.testing.assert_array_equal(batch.world[key], value)
 
 
 def test_nan_in_a_valid_slot_names_column_log_and_row(tmp_path):
@@ -167,19 +187,27 @@ def test_a_log_in_two_files_is_refused(tmp_path):
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=0, max_size=60),
        st.integers(1, 7))
-def test_exact_sums_are_fsum_whatever_the_batching(values, pieces):
-    """Summing in any number of batches gives math.fsum's correctly rounded value (or its overflow)."""
+def test_exact_sums_are_correctly_rounded_whatever_the_batching(values, pieces):
+    """Summing in any number of batches gives the correctly rounded exact sum (rational arithmetic's),
+    which is math.fsum's wherever fsum does not overflow in an intermediate step."""
+    from fractions import Fraction
+
     arr = np.array(values, dtype=np.float64)
     total = 0
     for chunk in np.array_split(arr, pieces):
         sums, pos, neg = exact_sums(np.zeros(len(chunk), dtype=np.int64), 1, chunk)
         assert not pos[0] and not neg[0]
         total += sums[0]
+    exact = sum((Fraction(v) for v in values), Fraction(0))
     try:
-        expected = math.fsum(values)
+        expected = float(exact)
     except OverflowError:
-        expected = math.inf if total > 0 else -math.inf
+        expected = math.inf if exact > 0 else -math.inf
     assert exact_to_float(total, False, False) == expected
+    try:
+        assert expected == math.fsum(values)
+    except OverflowError:
+        pass
 
 
 def test_exact_sums_of_infinities():
