@@ -129,7 +129,8 @@ def write_logs(path: str | Path, program: ir.Program, logs: Iterable[tuple[str, 
             seen.add(log_id)
             table = table_from_world(program, world, log_id, t)
             if writer is None:
-                writer = pq.ParquetWriter(tmp, table.schema)
+                writer = pq.ParquetWriter(tmp, table.schema, use_dictionary=[LOG_ID],
+                                          write_statistics=[c for c in table.column_names if not c.startswith("obj.")])
             elif table.schema != writer.schema:
                 raise LogError(f"log `{log_id}` has {table.schema.metadata} object slots; one file holds one M")
             writer.write_table(table, row_group_size=row_group_size)
@@ -638,8 +639,11 @@ def write_table_atomic(table, path: str | Path, row_group_size: int = 1 << 16) -
     _, pq = _pa()
     path = Path(path)
     tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    # Only log ids are dictionary-encoded (a few distinct strings); the value columns decode fastest PLAIN.
+    dictionary = [LOG_ID] if LOG_ID in table.column_names else False
     try:
-        pq.write_table(table, tmp, row_group_size=row_group_size)
+        pq.write_table(table, tmp, row_group_size=row_group_size, use_dictionary=dictionary,
+                       write_statistics=[c for c in table.column_names if not c.startswith("obj.")])
         tmp.replace(path)
     finally:
         tmp.unlink(missing_ok=True)

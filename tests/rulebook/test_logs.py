@@ -3,6 +3,7 @@ per-log totals are exact (independent of batching), and scoring resumes after a 
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -204,10 +205,8 @@ def test_exact_sums_are_correctly_rounded_whatever_the_batching(values, pieces):
     except OverflowError:
         expected = math.inf if exact > 0 else -math.inf
     assert exact_to_float(total, False, False) == expected
-    try:
+    with contextlib.suppress(OverflowError):  # fsum may overflow in an intermediate step
         assert expected == math.fsum(values)
-    except OverflowError:
-        pass
 
 
 def test_exact_sums_of_infinities():
