@@ -235,3 +235,19 @@ def test_an_empty_world_and_no_objects():
     for n, m in ((0, 4), (5, 0), (0, 0)):
         world = _random_world(book.program, n, m, rng)
         np.testing.assert_array_equal(book.score(world, backend="fused"), book.score(world, backend="reference"))
+
+
+def test_tables_cover_every_op():
+    assert set(fused.UNARY) == set(ir.UNARY_OPS)
+    assert set(fused.BINARY) == set(ir.BINARY_OPS)
+    assert set(fused.CALL) == set(ir.CALL_OPS)
+    assert set(fused.AGGREGATE) == set(ir.AGGREGATE_OPS)
+
+
+def test_the_paper_rules_are_one_pass_over_the_objects():
+    """r1-r4, v_max, a_target, empty(O) and all(far(o)) share one loop over the slots and one
+    membership test for O (the kernel is fused, not one loop per aggregate)."""
+    ev = BOOKS["rules/paper.rb"]._fused
+    serial = ev.source(ev.rules).text.split("def kernel_serial")[1]
+    assert serial.count("for j1 in range(m):") == 1
+    assert serial.count("f_obj_in_path[i, j1]") == 1
