@@ -150,6 +150,8 @@ class Rulebook:
         """Per-state violation of every rule: (N, K) float64 (numpy array, or tensor for torch).
 
         `threads` (fused backend only): numba threads over states; None keeps numba's setting."""
+        if threads is not None and backend != "fused":
+            raise RulebookError(f"`threads` is for backend `fused`, not `{backend}`")
         if backend == "reference":
             _, arrays = self._run(None, world, "reference", None, chunk_size)
             states = states_from_world(arrays, self.program)

@@ -696,12 +696,18 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
         shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
     keys = [_file_key(f) for f in files]
-    todo = [i for i, k in enumerate(keys) if k not in manifest["done"] or not (work / manifest["done"][k]).is_file()]
+    todo = [i for i, k in enumerate(keys) if k not in manifest["done"] or not (work / manifest["done"][k]).is_file()
+            or (per_state is not None and not (work / manifest["done"][k].replace("totals", "states")).is_file())]
     skipped = len(files) - len(todo)
     rules, overs = book.rule_names, tuple(r.over for r in book.rules)
 
+    import hashlib
+
+    def part_name(i: int) -> str:  # named by the input, not its position: the input list may change between runs
+        return hashlib.sha256(keys[i].encode()).hexdigest()[:20]
+
     def finish(i: int, totals: LogTotals) -> None:
-        name = f"{i:06d}.totals.parquet"
+        name = f"{part_name(i)}.totals.parquet"
         write_table_atomic(pa.table(totals.to_columns()), work / name)
         manifest["done"][keys[i]] = name
         tmp = manifest_path.with_name("manifest.json.tmp")
@@ -722,7 +728,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
             for i in todo:
                 writer = None
                 if per_state is not None:  # streamed: memory stays bounded by the batch size
-                    states_tmp = work / f"{i:06d}.states.parquet.tmp"
+                    states_tmp = work / f"{part_name(i)}.states.parquet.tmp"
                     writer = pq.ParquetWriter(states_tmp, _empty_states(rules).schema)
 
                 def keep(batch, scores, writer=writer):
@@ -734,7 +740,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
                                     keep if writer is not None else None)
                 if writer is not None:
                     writer.close()
-                    states_tmp.replace(work / f"{i:06d}.states.parquet")
+                    states_tmp.replace(work / f"{part_name(i)}.states.parquet")
                 finish(i, totals)
         else:
             raise LogError(f"unknown engine `{engine}` (local, ray)")
@@ -755,7 +761,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
         tmp = per_state.with_name(per_state.name + ".tmp")
         writer = pq.ParquetWriter(tmp, _empty_states(rules).schema)
         for i in range(len(files)):
-            for rg in pq.ParquetFile(work / f"{i:06d}.states.parquet").iter_batches():
+            for rg in pq.ParquetFile(work / f"{part_name(i)}.states.parquet").iter_batches():
                 writer.write_batch(rg)
         writer.close()
         tmp.replace(per_state)

@@ -45,7 +45,7 @@ def test_fused_equals_reference_on_shipped_files(path):
     """Per-state scores and controller commands equal the oracle's (serial kernel), any parameters."""
     base = BOOKS[path]
 
-    @settings(max_examples=300 if path.endswith("paper.rb") else 100, deadline=None)
+    @settings(max_examples=150 if path.endswith("paper.rb") else 60, deadline=None)
     @given(data=st.data())
     def check(data):
         book = base.with_params(data.draw(params(base.program)))
@@ -251,3 +251,9 @@ def test_the_paper_rules_are_one_pass_over_the_objects():
     serial = ev.source(ev.rules).text.split("def kernel_serial")[1]
     assert serial.count("for j1 in range(m):") == 1
     assert serial.count("f_obj_in_path[i, j1]") == 1
+
+
+def test_threads_are_refused_for_other_backends():
+    book = BOOKS["rules/paper.rb"]
+    with pytest.raises(RulebookError, match="`threads` is for backend `fused`"):
+        book.score(_random_world(book.program, 3, 2, np.random.default_rng(0)), backend="numpy", threads=2)

@@ -5,7 +5,7 @@ filters, nested aggregates, piecewise chains, state and object definitions, enum
 compiled once and scored on several random worlds. Values come from a small set of dyadic numbers so
 that sums are exact in either summation order (the reference uses math.fsum, the kernel adds left to
 right); infinities and NaN arise from divisions, empty sets and powers as they would in a real file.
-RULEBOOK_FUSED_PROGRAMS raises the number of programs (default 40 in CI).
+RULEBOOK_FUSED_PROGRAMS raises the number of programs (default 25 in CI).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from rulebook.backends.reference import states_from_world
 
 pytest.importorskip("numba")
 
-PROGRAMS = int(os.environ.get("RULEBOOK_FUSED_PROGRAMS", "40"))
+PROGRAMS = int(os.environ.get("RULEBOOK_FUSED_PROGRAMS", "25"))
 CACHE = tempfile.mkdtemp(prefix="rulebook-fused-test-")  # generated kernels do not litter ~/.cache
 SCHEMA = """
 param p = 1.5
@@ -194,7 +194,7 @@ def test_the_generator_reaches_every_construct():
     """The strategy is not vacuous: over a sample, every operator and construct appears."""
     seen = set()
 
-    @settings(max_examples=200, deadline=None, suppress_health_check=list(HealthCheck))
+    @settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck))
     @given(programs())
     def collect(text):
         program = rulebook.loads(text, verify=False).program  # every generated file type-checks

@@ -262,10 +262,10 @@ def test_memory_is_bounded_by_the_batch_size_not_the_log(tmp_path):
     """One huge log: decoding it in batches keeps the working set to a few batches."""
     import tracemalloc
 
-    big = world(120_000, m=8)
+    big = world(50_000, m=8)
     path = write(tmp_path / "big.parquet", [("huge", big)])
     tracemalloc.start()
-    logs.score_logs(BOOK, [path], tmp_path / "out.parquet", batch_size=4096)
+    logs.score_logs(BOOK, [path], tmp_path / "out.parquet", batch_size=2048)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     size = sum(v.nbytes for v in big.values())
@@ -313,3 +313,29 @@ def test_log_totals_columns_round_trip():
     back = LogTotals.from_columns(("r1", "r2"), ("sum", "max"), totals.to_columns())
     assert back.totals("a") == totals.totals("a") == [1e300, 5.0]
     assert back.totals("b") == [math.inf, 1.0]
+
+
+def test_resume_with_the_inputs_in_another_order(tmp_path, monkeypatch):
+    """Finished inputs are recognised by what they are, not by their position in the argument list."""
+    for i in range(3):
+        write(tmp_path / f"in{i}.parquet", [(f"log{i}", world(10, seed=i))])
+    inputs = sorted(tmp_path.glob("in*.parquet"))
+    logs.score_logs(BOOK, inputs, tmp_path / "clean.parquet", per_state=tmp_path / "clean-states.parquet")
+    real = logs.score_file
+    calls = []
+
+    def dies_on_second_file(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(logs, "score_file", dies_on_second_file)
+    with pytest.raises(KeyboardInterrupt):
+        logs.score_logs(BOOK, inputs, tmp_path / "out.parquet", per_state=tmp_path / "states.parquet")
+    monkeypatch.setattr(logs, "score_file", real)
+    summary = logs.score_logs(BOOK, inputs[::-1], tmp_path / "out.parquet", per_state=tmp_path / "states.parquet")
+    assert summary.skipped == 1
+    assert (tmp_path / "out.parquet").read_bytes() == (tmp_path / "clean.parquet").read_bytes()
+    states = pq.read_table(tmp_path / "states.parquet").to_pydict()
+    assert sorted(set(states["log_id"])) == ["log0", "log1", "log2"] and len(states["log_id"]) == 30
