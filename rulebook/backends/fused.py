@@ -274,8 +274,37 @@ class _Generator:
             return
         self.aggregate_loop(aggregates, depth=1)
 
+    def hoist(self, aggregates: Sequence[ir.Aggregate], depth: int) -> None:
+        """Compute before the loop over `j{depth}` what does not depend on its object (`ego.v * tau`,
+        `v^2 / (2 a_brake)` inside `far(o)`): the loop body then reads temporaries. Pure, so computing
+        them even when no object is a member changes no value."""
+        varying: dict[int, bool] = {}
+
+        def depends(node: ir.Node) -> bool:
+            if id(node) not in varying:
+                if isinstance(node, ir.ObjField):
+                    varying[id(node)] = int(node.var[1:]) >= depth
+                elif isinstance(node, ir.Aggregate):
+                    varying[id(node)] = True  # a loop of its own: left where it is
+                else:
+                    varying[id(node)] = any([depends(c) for c in node.children()])
+            return varying[id(node)]
+
+        def visit(node: ir.Node) -> None:
+            if not depends(node):
+                if node.children() and not isinstance(node, ir.DefRef):
+                    self.expr(node)
+                return
+            for child in node.children():
+                visit(child)
+
+        for agg in aggregates:
+            for node in (*agg.conds, agg.body):
+                visit(node)
+
     def aggregate_loop(self, aggregates: list[ir.Aggregate], depth: int) -> None:
         """acc_k for each aggregate, in one loop `for j{depth}`; members tested once per set."""
+        self.hoist(aggregates, depth)
         accs = []
         for agg in aggregates:
             if agg.op not in AGGREGATE:
@@ -401,6 +430,7 @@ class _Generator:
     def aggregate_loop_nested(self, node: ir.Aggregate, depth: int) -> None:
         if node.op not in AGGREGATE:
             raise BackendError(f"backend `fused` cannot compile the aggregate `{node.op}`")
+        self.hoist([node], depth)
         acc = self.tmp("acc")
         self.emit(f"{acc} = {AGGREGATE[node.op][0]}")
         j = f"j{depth}"
