@@ -2,17 +2,19 @@
 
 Data flow: simulator realizations or `.npz` worlds -> `write_logs` / `npz_to_parquet` -> Parquet files
 (one row per state) -> `LogFile.batches` (row groups read in bounded batches, columns decoded
-zero-copy into the world dict every backend consumes) -> `rulebook.scoring` (per-state scores,
-exact per-log totals) -> scores.parquet. docs/logs.md is the format's specification.
+zero-copy into the world dict every backend consumes) -> `score_logs` here (`check_batch`, per-state
+scores from any backend, exact per-log totals in `LogTotals`) -> scores.parquet, ranked. The Ray
+engine (ray_engine.py) runs the same decoder and scorer on its workers. docs/logs.md is the format's
+specification.
 
 The format, one row per state:
-  log_id   string            the realization the state belongs to (a log's rows are contiguous)
-  t        float64           time of the state (s), strictly increasing within a log
-  ego.F    float64 | bool | int (enum code)          one column per ego field of the schema
-  obj.F    fixed_size_list<float64 | bool | int>[M]  one column per object field, M slots
-  obj.valid fixed_size_list<bool>[M]                 the presence mask (padded slots False)
-A fixed-size list column is one contiguous buffer of N*M values: it becomes an (N, M) array without a
-copy (floats and ints; booleans are bit-packed in Arrow and cost one unpacking pass).
+  log_id    string (dictionary)                  the realization of the state (a log's rows are contiguous)
+  t         float64                              time of the state (s), strictly increasing within a log
+  ego.F     float64 | bool | int8 (enum code)     one column per ego field of the schema
+  obj.F     fixed_size_binary(M * itemsize)      the M slots' values of field F, little-endian, per row
+  obj.valid fixed_size_binary(M)                 the presence mask, one byte (0/1) per slot
+A fixed_size_binary column decodes from Parquet as one plain buffer and is viewed as an (N, M) array
+without a copy; fixed_size_list<T>[M] columns (other writers) are read too, ~10x slower to decode.
 """
 
 from __future__ import annotations
@@ -132,7 +134,9 @@ def write_logs(path: str | Path, program: ir.Program, logs: Iterable[tuple[str, 
                 writer = pq.ParquetWriter(tmp, table.schema, use_dictionary=[LOG_ID],
                                           write_statistics=[c for c in table.column_names if not c.startswith("obj.")])
             elif table.schema != writer.schema:
-                raise LogError(f"log `{log_id}` has {table.schema.metadata} object slots; one file holds one M")
+                earlier = json.loads(writer.schema.metadata[b"rulebook"])["objects"]
+                raise LogError(f"log `{log_id}` has {np.shape(world['obj.valid'])[1]} object slots, the file's "
+                               f"earlier logs {earlier}; one file holds one M")
             writer.write_table(table, row_group_size=row_group_size)
             rows += table.num_rows
         if writer is None:
@@ -219,8 +223,10 @@ class LogFile:
 
     def decode(self, record, first: int = 0) -> Batch:
         """A record batch (or table) of this file's columns as world arrays."""
-        if hasattr(record, "combine_chunks"):
-            record = record.combine_chunks().to_batches()[0] if record.num_rows else record.to_batches()
+        if hasattr(record, "combine_chunks"):  # a Table: one contiguous record batch
+            batches = record.combine_chunks().to_batches()
+            pa, _ = _pa()
+            record = batches[0] if batches else pa.RecordBatch.from_pylist([], schema=record.schema)
         return self._decode(record, first)
 
     def _check_type(self, key: str, ty, field_ty: ir.Type | None) -> None:

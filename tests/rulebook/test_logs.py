@@ -339,3 +339,16 @@ def test_resume_with_the_inputs_in_another_order(tmp_path, monkeypatch):
     assert (tmp_path / "out.parquet").read_bytes() == (tmp_path / "clean.parquet").read_bytes()
     states = pq.read_table(tmp_path / "states.parquet").to_pydict()
     assert sorted(set(states["log_id"])) == ["log0", "log1", "log2"] and len(states["log_id"]) == 30
+
+
+def test_one_file_holds_one_number_of_slots(tmp_path):
+    with pytest.raises(LogError, match="has 5 object slots, the file's earlier logs 3"):
+        write(tmp_path / "a.parquet", [("x", world(4, m=3)), ("y", world(4, m=5))])
+    assert not (tmp_path / "a.parquet").exists()
+
+
+def test_decoding_a_table_with_no_rows(tmp_path):
+    table = logs.table_from_world(BOOK.program, world(3), "a").slice(0, 0)
+    decoder = LogFile.for_schema("mem", BOOK.program, table.schema)
+    batch = decoder.decode(table)
+    assert batch.world["obj.d"].shape == (0, 3) and len(batch.log_ids) == 0
