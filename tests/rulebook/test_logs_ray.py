@@ -69,3 +69,13 @@ def _world():
             "obj.v": rng.uniform(0, 20, (n, m)), "obj.a_brake": rng.uniform(3, 8, (n, m)),
             "obj.vehicle": rng.random((n, m)) < 0.7, "obj.in_path": rng.random((n, m)) < 0.5,
             "obj.valid": rng.random((n, m)) < 0.8}
+
+
+def test_the_cli_contract_local_and_ray_give_equal_files(local_ray, fleet, tmp_path):
+    """`rulebook score rules/paper.rb DIR --out A.parquet` and the same with `--engine ray`."""
+    from rulebook.cli import main
+
+    assert main(["score", "rules/paper.rb", str(fleet), "--out", str(tmp_path / "A.parquet")]) == 0
+    assert main(["score", "rules/paper.rb", str(fleet), "--out", str(tmp_path / "B.parquet"), "--engine", "ray",
+                 "--backend", "fused"]) == 0
+    assert (tmp_path / "A.parquet").read_bytes() == (tmp_path / "B.parquet").read_bytes()
