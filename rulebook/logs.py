@@ -449,14 +449,23 @@ def exact_sums(groups: np.ndarray, count: int, values: np.ndarray) -> tuple[list
     sums = [0] * count
     posinf = np.bincount(groups[values == np.inf], minlength=count) > 0
     neginf = np.bincount(groups[values == -np.inf], minlength=count) > 0
-    keep = np.isfinite(values) & (values != 0)
-    if keep.any():
-        mant, exp = np.frexp(values[keep])
+    finite = np.isfinite(values)
+    if finite.any():
+        # no gather of the finite values: a zero (or a non-finite value, zeroed) adds 0 to its bin
+        mant, exp = np.frexp(np.where(finite, values, 0.0))
         m = (mant * 2.0**53).astype(np.int64)  # exact: |mant| < 1 has at most 53 significant bits
-        key = groups[keep].astype(np.int64) * _BUCKET + (exp.astype(np.int64) + 1073)
-        uniq, inverse = np.unique(key, return_inverse=True)
-        hi = np.bincount(inverse, weights=(m >> 26).astype(np.float64))
-        lo = np.bincount(inverse, weights=(m & ((1 << 26) - 1)).astype(np.float64))
+        key = groups.astype(np.int64) * _BUCKET + (exp.astype(np.int64) + 1073)
+        high = (m >> 26).astype(np.float64)
+        low = (m & ((1 << 26) - 1)).astype(np.float64)
+        if count * _BUCKET <= 1 << 22:  # few logs: one bin per (log, exponent), no sort
+            hi = np.bincount(key, weights=high, minlength=count * _BUCKET)
+            lo = np.bincount(key, weights=low, minlength=count * _BUCKET)
+            uniq = np.flatnonzero((hi != 0) | (lo != 0))
+            hi, lo = hi[uniq], lo[uniq]
+        else:
+            uniq, inverse = np.unique(key, return_inverse=True)
+            hi = np.bincount(inverse, weights=high)
+            lo = np.bincount(inverse, weights=low)
         for k, a, b in zip(uniq.tolist(), hi.tolist(), lo.tolist()):
             g, shift = divmod(k, _BUCKET)
             sums[g] += ((int(a) << 26) + int(b)) << shift
