@@ -257,3 +257,22 @@ def test_threads_are_refused_for_other_backends():
     book = BOOKS["rules/paper.rb"]
     with pytest.raises(RulebookError, match="`threads` is for backend `fused`"):
         book.score(_random_world(book.program, 3, 2, np.random.default_rng(0)), backend="numpy", threads=2)
+
+
+def test_an_unwritable_cache_directory_only_costs_time(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    ev = fused.FusedProgram(BOOKS["rules/examples/speed_limit.rb"].program, cache_dir=blocker / "cache")
+    book = BOOKS["rules/examples/speed_limit.rb"]
+    world = _random_world(book.program, 20, 2, np.random.default_rng(0))
+    np.testing.assert_allclose(ev.evaluate(ev.rules, world, book.params, threads=1),
+                               book.score(world, backend="reference"), **TOL)
+
+
+def test_the_generated_module_is_cached_on_disk_under_its_hash(tmp_path):
+    book = BOOKS["rules/examples/speed_limit.rb"]
+    ev = fused.FusedProgram(book.program, cache_dir=tmp_path)
+    ev.evaluate(ev.rules, _random_world(book.program, 5, 2, np.random.default_rng(0)), book.params, threads=1)
+    files = list(tmp_path.glob("rulebook_fused_*.py"))
+    assert len(files) == 1 and "def kernel_serial" in files[0].read_text()
+    assert list((tmp_path / "__pycache__").glob("*.nbi"))  # numba's index of the compiled kernel
