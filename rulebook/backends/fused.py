@@ -506,7 +506,11 @@ class FusedProgram:
     def source(self, roots: Sequence[ir.Node]) -> KernelSource:
         key = tuple(id(r) for r in roots)  # roots are this object's own (interned) nodes: ids are stable
         if key not in self._sources:
-            self._sources[key] = generate(self.program, roots, self.defs)
+            try:
+                self._sources[key] = generate(self.program, roots, self.defs)
+            except RecursionError:
+                raise BackendError("backend `fused` cannot compile expressions nested this deeply; use "
+                                   "backend `numpy`") from None
         return self._sources[key]
 
     def kernel(self, roots: Sequence[ir.Node], parallel: bool):

@@ -276,3 +276,14 @@ def test_the_generated_module_is_cached_on_disk_under_its_hash(tmp_path):
     files = list(tmp_path.glob("rulebook_fused_*.py"))
     assert len(files) == 1 and "def kernel_serial" in files[0].read_text()
     assert list((tmp_path / "__pycache__").glob("*.nbi"))  # numba's index of the compiled kernel
+
+
+def test_a_very_deep_expression_is_refused_by_name_not_a_traceback():
+    """Code generation recurses over the IR: past Python's recursion limit it refuses by name."""
+    f = ir.FloatT(None)
+    deep: ir.Node = ir.EgoField(f, "v")
+    for _ in range(5000):
+        deep = ir.Call(f, "abs", (deep,))
+    ev = fused.FusedProgram(BOOKS["rules/paper.rb"].program)
+    with pytest.raises(BackendError, match="nested this deeply"):
+        ev.source([deep])
