@@ -272,7 +272,7 @@ def test_an_unwritable_cache_directory_only_costs_time(tmp_path):
 def test_the_generated_module_is_cached_on_disk_under_its_hash(tmp_path):
     # a program of its own: a module compiled earlier in this process would be reused from memory
     book = rulebook.loads("world { ego { x: float 1 } object { d: float 1 } }\n"
-                          f"rule r = sum(abs(o.d - {len(str(tmp_path))}.25) for o in objects)\n", verify=False)
+                          "rule r = sum(abs(o.d - 7.25) for o in objects)\n", verify=False)
     ev = fused.FusedProgram(book.program, cache_dir=tmp_path)
     ev.evaluate(ev.rules, _random_world(book.program, 5, 2, np.random.default_rng(0)), book.params, threads=1)
     files = list(tmp_path.glob("rulebook_fused_*.py"))
