@@ -10,7 +10,6 @@ RULEBOOK_FUSED_PROGRAMS raises the number of programs (default 25 in CI).
 
 from __future__ import annotations
 
-import math
 import os
 import tempfile
 
@@ -194,7 +193,8 @@ def test_the_generator_reaches_every_construct():
     """The strategy is not vacuous: over a sample, every operator and construct appears."""
     seen = set()
 
-    @settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck))
+    # derandomized: a fixed sample, so the assertion is about the strategy, not about one lucky draw
+    @settings(max_examples=200, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
     @given(programs())
     def collect(text):
         program = rulebook.loads(text, verify=False).program  # every generated file type-checks
@@ -208,4 +208,3 @@ def test_the_generator_reaches_every_construct():
     expected = {"add", "sub", "mul", "div", "pow", "neg", "not", "lt", "eq", "and", "or", "sqrt", "abs", "min",
                 "max", "clip", "sum", "count", "all", "any", "Piecewise", "DefRef", "ObjField", "Param"}
     assert expected <= seen, expected - seen
-    assert math.isfinite(len(seen))
