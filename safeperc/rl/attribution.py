@@ -10,9 +10,12 @@ then r_rb_i = rb_i(x) [...] the realization at time step t is x = [x_t, ..., x_T
 "wrong", "triggers" and "the violation" precise, for any rule file (nothing here knows r1-r4):
 
 1. *Wrong.* Predicted boxes are matched to the frame's visible ground-truth boxes greedily by IoU
-   (>= `iou_threshold`, same class, each ground-truth box used once). An unmatched predicted box is a
-   *false positive*; an unmatched ground-truth object is *missed*. A mislocalised or misclassified
-   detection is both (a false positive and a miss).
+   (>= `iou_threshold`, same class, each ground-truth box used once): first the boxes that passed
+   the fusion score threshold (`used`), then the others on the objects still unmatched. An unmatched
+   predicted box is a *false positive*; an object that no *used* box matched is *missed* — also when a
+   box below the score threshold found it: the controller never saw it (that box keeps its match, so
+   V-D's corrected sequence keeps its tokens and rewards.py puts the miss's charge on them). A
+   mislocalised or misclassified detection is both (a false positive and a miss).
 2. *Triggers* (a one-step counterfactual on the controller): a missed object triggers if adding its
    true box to what the controller saw lowers the command u_t by more than `control_tol`; a false
    positive triggers if removing it raises u_t. A false positive below the fusion score threshold
@@ -63,7 +66,7 @@ class BoxBlame:
     """One step's attribution (K rules)."""
 
     match: np.ndarray  # (P,) index of the matched ground-truth box, -1 for a false positive
-    missed: np.ndarray  # (G,) bool: no predicted box matched this visible object
+    missed: np.ndarray  # (G,) bool: no used predicted box (score >= threshold) matched this visible object
     pred_rb: np.ndarray  # (P, K) violation charged to each predicted box (0 unless a triggering false positive)
     missed_rb: np.ndarray  # (G, K) violation charged to each visible object (0 unless missed and triggering)
 
@@ -97,6 +100,26 @@ def match_boxes(pred_boxes: np.ndarray, pred_classes: np.ndarray, gt_boxes: np.n
         if match[p] < 0 and not taken[g]:
             match[p], taken[g] = g, True
     return match
+
+
+def match_used_first(pred_boxes: np.ndarray, pred_classes: np.ndarray, used: np.ndarray, gt_boxes: np.ndarray,
+                     gt_classes: np.ndarray, iou_threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """(match (P,), missed (G,)): the used boxes matched first, then the unused ones on the objects left
+    (module docstring, 1); `missed` marks the objects no used box matched."""
+    used = np.asarray(used, dtype=bool)
+    pred_boxes = np.asarray(pred_boxes).reshape(-1, 4)
+    pred_classes = np.asarray(pred_classes)
+    match = np.full(len(pred_classes), -1, dtype=np.int64)
+    first = np.flatnonzero(used)
+    match[first] = match_boxes(pred_boxes[first], pred_classes[first], gt_boxes, gt_classes, iou_threshold)
+    missed = np.ones(len(gt_classes), dtype=bool)
+    missed[match[match >= 0]] = False
+    rest, left = np.flatnonzero(~used), np.flatnonzero(missed)
+    if len(rest) and len(left):
+        sub = match_boxes(pred_boxes[rest], pred_classes[rest], np.asarray(gt_boxes).reshape(-1, 4)[left],
+                          np.asarray(gt_classes)[left], iou_threshold)
+        match[rest] = np.where(sub >= 0, left[np.maximum(sub, 0)], -1)
+    return match, missed
 
 
 def rest_of_realization(per_state: np.ndarray, overs: Sequence[str], horizon: int | None = None) -> np.ndarray:
@@ -193,9 +216,8 @@ def attribute(score: Callable[[Mapping[str, Any]], np.ndarray], control: Callabl
     K = len(overs)
     blames = []
     for t, s in enumerate(steps):
-        match = match_boxes(s.pred_boxes, s.pred_classes, s.gt_boxes, s.gt_classes, iou_threshold)
-        missed = np.ones(len(s.gt_classes), dtype=bool)
-        missed[match[match >= 0]] = False
+        match, missed = match_used_first(s.pred_boxes, s.pred_classes, s.used, s.gt_boxes, s.gt_classes,
+                                         iou_threshold)
         pred_rb = np.zeros((len(s.pred_classes), K))
         missed_rb = np.zeros((len(s.gt_classes), K))
         for p in np.flatnonzero((match < 0) & np.asarray(s.used, dtype=bool)):

@@ -8,13 +8,15 @@ rewards.py and attribution.py read the reward fields. Defaults are the paper's (
 
 from __future__ import annotations
 
+import ast
+import inspect
 import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from safeperc.world.scenarios import FAMILIES
 
-REWARDS: tuple[str, ...] = ("pc", "rb", "mix")
+REWARDS: tuple[str, ...] = ("pc", "rb", "mix", "control")
 ESTIMATORS: tuple[str, ...] = ("paper", "loo")
 DEFAULT_CONTROLLER_RULES = "rules/paper.rb"
 
@@ -27,7 +29,10 @@ class TrainConfig:
     controller_rules: str = DEFAULT_CONTROLLER_RULES
     """Rule file whose `controller` (and dt, a_brake, a_max, v_lim) drives the ego when `rules` has none."""
     reward: str = "rb"
-    """"pc" (beta = 1), "rb" (beta = 0) or "mix" (beta = `beta`): r = beta r_pc + (1 - beta) r_rb (V-D)."""
+    """"pc" (beta = 1), "rb" (beta = 0) or "mix" (beta = `beta`): r = beta r_pc + (1 - beta) r_rb (V-D);
+    "control": rb's weights, each box's rulebook weight moved to a random box of the epoch (a seeded
+    permutation over every box and EOS slot of the epoch's corrected sequences): the same number, size
+    and sum of weights as rb, without the information of which box earned them."""
     beta: float = 0.5
     """Weight of the perception reward in "mix"; ignored by pc and rb."""
     estimator: str = "paper"
@@ -80,6 +85,9 @@ class TrainConfig:
     2 threads beside another job, 13 s with 1)."""
     families_weights: tuple[float, ...] = field(default=())
     """Optional weights of `families` (empty = uniform)."""
+    kl_images: int = 64
+    """Images of the epoch (a seeded random subset) on which the KL between the policy before and after
+    the update is estimated (metrics.jsonl "kl"); 0 skips the estimate."""
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
@@ -91,6 +99,10 @@ class TrainConfig:
         for name in ("epochs", "rollouts", "steps", "minibatch", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name} must be >= 1, got {getattr(self, name)}")
+        if self.kl_images < 0:
+            raise ValueError(f"--kl-images must be >= 0, got {self.kl_images}")
+        if self.reward == "control" and self.estimator != "paper":
+            raise ValueError("--reward control permutes V-D's per-box weights: it needs --estimator paper")
         if self.estimator == "loo" and self.rollouts < 2:
             raise ValueError("the leave-one-out baseline needs --rollouts >= 2")
         if self.lr <= 0 or self.grad_clip <= 0 or self.temperature <= 0:
@@ -104,7 +116,13 @@ class TrainConfig:
     @property
     def effective_beta(self) -> float:
         """beta of r = beta r_pc + (1 - beta) r_rb for this setting."""
-        return {"pc": 1.0, "rb": 0.0}.get(self.reward, self.beta)
+        return {"pc": 1.0, "rb": 0.0, "control": 0.0}.get(self.reward, self.beta)
+
+    @classmethod
+    def field_docs(cls) -> dict[str, str]:
+        """Each field's docstring (the string literal under it), read from this module's source: the
+        help text of `rulebook train`'s flags, so a flag and its field can never disagree."""
+        return _field_docs(cls)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -124,3 +142,15 @@ class TrainConfig:
     @classmethod
     def load(cls, path: Path) -> TrainConfig:
         return cls.from_dict(json.loads(Path(path).read_text()))
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, following in zip(body, body[1:]):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
+                and isinstance(following.value.value, str)):
+            docs[node.target.id] = " ".join(following.value.value.split())
+    return docs

@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 COLORS = {"pretrained": "tab:gray", "pc": "tab:blue", "rb": "tab:red", "mix": "tab:purple",
-          "ground truth": "black"}
+          "control": "tab:orange", "ground-truth": "black", "perfect-boxes": "tab:green"}
 
 
 def training_losses(runs: Sequence[tuple[str, str, list[dict]]], path: Path) -> Path:
@@ -63,16 +63,21 @@ def detections_before_after(image: np.ndarray, gt_boxes: np.ndarray, before: np.
 
 
 def violations_per_fog(summary: dict, path: Path) -> Path:
-    """Mean violation per episode (95% CI) of each rule and of the total, against fog density."""
+    """Mean violation per episode (95% seed-level bootstrap CI) of each rule, the total and the collision
+    rate against fog density, one series per arm (stats.summarize_cells' layout)."""
     metrics = [*summary["rules"], "total", "collision_rate"]
-    fogs = [float(f) for f in summary["table"]]
+    fogs = [float(f) for f in summary["fog"]]
+    arms = list(dict.fromkeys(a for per in summary["fog"].values() for a in per["arms"]))
     fig, axes = plt.subplots(1, len(metrics), figsize=(3.0 * len(metrics), 3.2), squeeze=False)
     for ax, metric in zip(axes[0], metrics):
-        for k, setting in enumerate(summary["settings"]):
-            est = np.array([summary["table"][f"{f:g}"][setting][metric] for f in fogs])  # (F, 3)
-            x = np.array(fogs) + (k - len(summary["settings"]) / 2) * 0.8  # side by side, not on top
-            ax.errorbar(x, est[:, 0], yerr=[est[:, 0] - est[:, 1], est[:, 2] - est[:, 0]], marker="o", ms=3,
-                        capsize=2, color=COLORS.get(setting), label=setting)
+        for k, arm in enumerate(arms):
+            rows = [summary["fog"][f"{f:g}"]["arms"].get(arm) for f in fogs]
+            pts = [(f, r[metric]["est"], *r[metric]["ci"]) for f, r in zip(fogs, rows) if r is not None]
+            pts = np.array([[np.nan if v is None else v for v in p] for p in pts], dtype=np.float64).reshape(-1, 4)
+            x = pts[:, 0] + (k - len(arms) / 2) * 0.8  # side by side, not on top
+            est, lo, hi = pts[:, 1], pts[:, 2], pts[:, 3]
+            ax.errorbar(x, est, yerr=[np.nan_to_num(est - lo), np.nan_to_num(hi - est)], marker="o", ms=3,
+                        capsize=2, color=COLORS.get(arm), label=arm)
         ax.set_title(metric.replace("_", " "), fontsize=9)
         ax.set_xlabel("fog density")
         ax.set_xticks(fogs)

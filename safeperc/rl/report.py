@@ -1,127 +1,220 @@
-"""`rulebook eval` end to end: run folders -> driven episodes -> summary, tables and figures in report/.
+"""`rulebook eval` end to end: baselines and run folders -> cells -> seed-level tables, figures, JSON.
 
-Data flow: each run folder's config.json (rule file, reward setting, seed, starting checkpoint) and
-detector.pt -> one `ClosedLoopBook` shared by all runs (they must use the same rule file) -> the
-held-out scenarios (evaluate.eval_scenarios) -> ground truth once, then the starting checkpoint
-("pretrained") and every run at every fog level (evaluate.drive) -> evaluate.outcomes / summarize ->
-results.json + tables.md, and figures: losses.png (Fig. 3), detections.png (Fig. 2),
-violations_per_fog.png.
+Data flow: run folders (config.json + detector.pt, read through runs.py, never through the training
+script) and the requested baselines -> `Model`s -> one `ClosedLoopBook` (`--rules`, else the runs'
+rule file, else rules/paper.rb) -> the held-out scenarios (evaluate.eval_scenarios) -> per model and
+fog level a cell (evaluate.cached_or_driven: reused when its content key matches) ->
+stats.summarize_cells -> OUT/tables.json, OUT/tables.md, figures (losses.png: Fig. 3,
+detections.png: Fig. 2, violations_per_fog.png) -> evaluate.baseline_json on stdout with --json.
+`from_cells` recomputes the tables from committed cells alone (no model, no simulator).
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from safeperc.detector.checkpoint import load_policy
-from safeperc.rl import figures
+from safeperc.rl import figures, stats
 from safeperc.rl.books import closed_loop_book
-from safeperc.rl.config import TrainConfig
+from safeperc.rl.config import DEFAULT_CONTROLLER_RULES, TrainConfig
 from safeperc.rl.evaluate import (
-    EVAL_SEED,
+    BASELINES,
     GROUND_TRUTH,
     PRETRAINED,
-    drive,
+    Model,
+    cached_or_driven,
     eval_scenarios,
-    outcomes,
-    summarize,
-    write_report,
+    read_cells,
 )
-from safeperc.rl.train import COLLISION_GAP, CONFIG, DETECTOR, init_path, read_metrics
+from safeperc.rl.runs import CONFIG, DETECTOR, init_path, read_metrics, write_json_atomic, write_text_atomic
 from safeperc.world.loop import Episode
+
+DEFAULT_RULES = "rules/paper.rb"
 
 
 @dataclass(frozen=True)
 class EvalRequest:
-    runs: tuple[Path, ...]
-    fogs: tuple[float, ...]
-    episodes: int
-    out: Path
+    runs: tuple[Path, ...] = ()
+    fogs: tuple[float, ...] = (0.0, 20.0, 40.0, 60.0)
+    episodes: int = 50
+    out: Path = Path("report")
     steps: int = 100
+    baselines: tuple[str, ...] = (GROUND_TRUTH, PRETRAINED)
+    rules: str | None = None
+    """Rule file of the reward and (if it declares one) the controller; None: the runs' own."""
+    figures: bool = True
+    names: tuple[str, ...] = field(default=())
+    """Optional names of the runs (default: each folder's name)."""
 
 
-def _read_runs(runs: tuple[Path, ...]) -> list[tuple[Path, TrainConfig]]:
+def read_runs(runs: Sequence[Path], names: Sequence[str] = ()) -> list[tuple[Model, TrainConfig]]:
+    """Run folders -> (Model, config); refuses unfinished folders, two runs with one name, mixed rule files."""
     found = []
-    for run in runs:
+    for i, run in enumerate(runs):
+        run = Path(run)
         if not (run / CONFIG).is_file() or not (run / DETECTOR).is_file():
             raise FileNotFoundError(f"{run} is not a finished run folder (needs {CONFIG} and {DETECTOR})")
-        found.append((run, TrainConfig.load(run / CONFIG)))
+        config = TrainConfig.load(run / CONFIG)
+        name = names[i] if names else run.name
+        found.append((Model(name, config.reward, config.seed, run / DETECTOR), config))
+    taken = [m.name for m, _ in found]
+    dup = sorted({n for n in taken if taken.count(n) > 1} | (set(taken) & set(BASELINES)))
+    if dup:
+        raise ValueError(f"two models would share the name(s) {', '.join(dup)}; rename a run folder")
     rules = {c.rules for _, c in found}
     if len(rules) > 1:
         raise ValueError(f"runs were trained on different rule files ({', '.join(sorted(rules))}); evaluate them apart")
     return found
 
 
-def evaluate_runs(request: EvalRequest, progress: bool = True) -> dict:
-    """Evaluate every run (and ground truth and the starting checkpoints); write the report; return the summary."""
+def models_of(request: EvalRequest) -> tuple[list[Model], list[TrainConfig]]:
+    unknown = [b for b in request.baselines if b not in BASELINES]
+    if unknown:
+        raise ValueError(f"unknown baseline(s) {', '.join(unknown)}; choose from {', '.join(BASELINES)}")
+    runs = read_runs(request.runs, request.names)
+    if not runs and not request.baselines:
+        raise ValueError("nothing to evaluate: give run folders and/or --baselines")
+    models = []
+    for b in request.baselines:
+        if b == PRETRAINED:
+            inits = sorted({str(init_path(c.init)) for _, c in runs}) or [str(init_path(None))]
+            if len(inits) > 1:
+                raise ValueError(f"the runs started from different detectors ({', '.join(inits)}); evaluate them apart")
+            models.append(Model(PRETRAINED, PRETRAINED, -1, Path(inits[0])))
+        else:
+            models.append(Model(b, b, -1, None))
+    return models + [m for m, _ in runs], [c for _, c in runs]
+
+
+def evaluate(request: EvalRequest, progress: bool = True) -> tuple[list[dict], dict]:
+    """Drive (or reuse) every cell, write tables and figures into request.out; returns (cells, summary)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    runs = _read_runs(request.runs)
-    first = runs[0][1]
-    book = closed_loop_book(first.rules, first.controller_rules)
+    models, configs = models_of(request)
+    rules = request.rules or (configs[0].rules if configs else DEFAULT_RULES)
+    controller = configs[0].controller_rules if configs else DEFAULT_CONTROLLER_RULES
+    book = closed_loop_book(rules, controller)
+    rule_files = [rules] if book.controller is book.reward else [rules, controller]
     scenarios = eval_scenarios(book, request.episodes)
-    inits = sorted({str(init_path(c)) for _, c in runs})
-    models = [(PRETRAINED, path, -1, load_policy(Path(path))) for path in inits]
-    models += [(c.reward, str(run), c.seed, load_policy(run / DETECTOR)) for run, c in runs]
-    rows = []
+    cells = []
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, disable=not progress) as bar:
-        gt = drive(None, book, scenarios, 0.0, request.steps)
-        for fog in request.fogs:
-            rows += outcomes(GROUND_TRUTH, GROUND_TRUTH, -1, fog, scenarios, gt, gt, book)
         task = bar.add_task("eval", total=len(models) * len(request.fogs) * request.steps)
-        for setting, name, seed, policy in models:
+        for model in models:
             for fog in request.fogs:
-                bar.update(task, description=f"eval {setting} {Path(name).name} fog {fog:g}")
-                cell = request.out / "cells" / f"{_cell_key(name, first.rules, fog, request)}.json"
-                if cell.is_file():  # this model was already driven on these episodes: reuse (eval resumes)
-                    results = json.loads(cell.read_text())
+                bar.update(task, description=f"eval {model.name} fog {fog:g}")
+                cell, driven = cached_or_driven(
+                    request.out, model, lambda m=model: load_policy(m.detector) if m.detector else None, book,
+                    rule_files, scenarios, fog, request.steps, on_step=lambda: bar.advance(task))
+                if not driven:
                     bar.advance(task, request.steps)
-                else:
-                    results = drive(policy, book, scenarios, fog, request.steps, on_step=lambda: bar.advance(task))
-                    results = [{k: v for k, v in r.items() if k != "realization"} for r in results]
-                    _write_json_atomic(cell, results)
-                rows += outcomes(setting, name, seed, fog, scenarios, results, gt, book)
-    summary = summarize(rows, book.rule_names)
-    summary["episodes_per_fog"] = request.episodes
-    summary["runs"] = [str(r) for r, _ in runs]
-    write_report(rows, summary, request.out)
-    _figures(request, runs, models, scenarios, summary, book)
+                cells.append(cell)
+    summary = write_tables(cells, request.out)
+    if request.figures:
+        _figures(request, models, configs, scenarios, summary, book)
+    return cells, summary
+
+
+def write_tables(cells: Sequence[dict], out: Path, n_boot: int = stats.N_BOOT) -> dict:
+    summary = stats.summarize_cells(cells, n_boot=n_boot)
+    write_json_atomic(Path(out) / "tables.json", summary, indent=1)
+    write_text_atomic(Path(out) / "tables.md", markdown_tables(summary))
     return summary
 
 
-def _cell_key(model: str, rules: str, fog: float, request: EvalRequest) -> str:
-    """Content hash of what a (model, fog) cell depends on: the detector's bytes, the rule file's text,
-    fog, episodes, steps and the evaluation seed."""
-    path = Path(model) / DETECTOR if Path(model).is_dir() else Path(model)
-    h = hashlib.sha256(path.read_bytes())
-    h.update(Path(rules).read_bytes())
-    h.update(f"{fog:g}/{request.episodes}/{request.steps}/{EVAL_SEED}/collision<{COLLISION_GAP}".encode())
-    return h.hexdigest()[:20]
+def from_cells(root: Path, n_boot: int = stats.N_BOOT, write: bool = False) -> dict:
+    """The study's tables recomputed from the cells under root/cells alone (`--from-cells`)."""
+    cells = read_cells(root)
+    return write_tables(cells, root, n_boot) if write else stats.summarize_cells(cells, n_boot=n_boot)
 
 
-def _write_json_atomic(path: Path, data) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data))
-    os.replace(tmp, path)
+# =====================================================================================================
+# Markdown
+# =====================================================================================================
+def _num(x: float | None, digits: int = 2) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
 
 
-def _figures(request: EvalRequest, runs, models, scenarios, summary: dict, book) -> None:
+def _ci(entry: dict, key: str = "ci", digits: int = 2) -> str:
+    lo, hi = entry[key]
+    return f"[{_num(lo, digits)}, {_num(hi, digits)}]"
+
+
+TABLE_METRICS = ("total", "collision_rate", "impact_speed", "distance", "mean_speed", "capped_total")
+RECALL_METRICS = ("prioritized_recall", "prioritized_precision", "non_prioritized_recall",
+                  "non_prioritized_precision")
+
+
+def markdown_tables(summary: dict) -> str:
+    """Per fog level: Tables I/II (per-rule violations), outcomes, Table III (recall, precision) per arm,
+    and every pair's difference and ratio of the total with both seed-level intervals."""
+    rules, lines = summary["rules"], []
+    boot = "two-level bootstrap (seeds, then episodes paired)"
+    for fog, per in summary["fog"].items():
+        arms = per["arms"]
+        lines += [f"## Fog {fog} ({per['episodes']} held-out episodes per model)", "",
+                  f"Estimate, 95% {boot} interval, and t-interval over seed means (– with one model).", "",
+                  "| arm | seeds | " + " | ".join(rules) + " |", "|---" * (len(rules) + 2) + "|"]
+        for a, e in arms.items():
+            lines.append(f"| {a} | {e['seeds']} | " + " | ".join(f"{_num(e[r]['est'])} {_ci(e[r])}" for r in rules)
+                         + " |")
+        lines += ["", "| arm | " + " | ".join(TABLE_METRICS) + " | t-interval of total |",
+                  "|---" * (len(TABLE_METRICS) + 2) + "|"]
+        for a, e in arms.items():
+            lines.append(f"| {a} | " + " | ".join(f"{_num(e[m]['est'])} {_ci(e[m])}" for m in TABLE_METRICS)
+                         + f" | {_ci(e['total'], 't_ci')} |")
+        lines += ["", "| arm | " + " | ".join(m.replace("_", " ") for m in RECALL_METRICS) + " |",
+                  "|---" * (len(RECALL_METRICS) + 1) + "|"]
+        for a, e in arms.items():
+            if a == GROUND_TRUTH:
+                continue
+            lines.append(f"| {a} | " + " | ".join(f"{_num(e[m]['est'], 3)} {_ci(e[m], digits=3)}"
+                                                 for m in RECALL_METRICS) + " |")
+        lines += ["", "Total violation, arm a against arm b (diff = a - b, ratio = a / b):", "",
+                  "| a-b | diff | bootstrap | t-interval | ratio | bootstrap | both diff intervals exclude 0 |",
+                  "|---|---|---|---|---|---|---|"]
+        for pair, p in per["pairs"].items():
+            t = p["total"]
+            lines.append(f"| {pair} | {_num(t['diff'])} | {_ci(t, 'diff_ci')} | {_ci(t, 'diff_t_ci')} | "
+                         f"{_num(t['ratio'], 3)} | {_ci(t, 'ratio_ci', 3)} | {_excludes_zero(t)} |")
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def _excludes_zero(t: dict) -> str:
+    """"yes" only when both intervals exist and exclude 0; "no" otherwise (an absent interval is not a yes)."""
+    def out(ci):
+        return ci[0] is not None and ci[1] is not None and (ci[0] > 0 or ci[1] < 0)
+    return "yes" if out(t["diff_ci"]) and out(t["diff_t_ci"]) else "no"
+
+
+def _figures(request: EvalRequest, models: list[Model], configs: list[TrainConfig], scenarios, summary: dict,
+             book) -> None:
     out = request.out
-    figures.training_losses([(f"{c.reward} s{c.seed}", c.reward, read_metrics(run)) for run, c in runs],
+    runs = [(m, c) for m, c in zip(models[len(models) - len(configs):], configs)]
+    figures.training_losses([(f"{c.reward} s{c.seed}", c.reward, read_metrics(m.detector.parent)) for m, c in runs],
                             out / "losses.png")
     figures.violations_per_fog(summary, out / "violations_per_fog.png")
+    detectors = [m for m in models if m.detector is not None]
+    if not detectors:
+        return
     # Fig. 2: one held-out scene with something in the ego's lane, before and after fine-tuning
     scene = next((s for s in scenarios if s.family in ("lead_brake", "stopped_vehicle")), scenarios[0])
-    tuned = next((m for m in models if m[0] == "rb"), models[-1])
+    first = detectors[0]
+    tuned = next((m for m in detectors if m.arm == "rb"), detectors[-1])
     with Episode(book, scene, fog=0.0) as ep:
         frame = ep.observe()
-    before = models[0][3].detect(frame.rgb[None])[0]
-    after = tuned[3].detect(frame.rgb[None])[0]
+    before = load_policy(first.detector).detect(frame.rgb[None])[0]
+    after = load_policy(tuned.detector).detect(frame.rgb[None])[0]
     figures.detections_before_after(
         frame.rgb, frame.boxes, before.boxes[before.scores >= 0.5], after.boxes[after.scores >= 0.5],
-        out / "detections.png", (f"{PRETRAINED} ({Path(models[0][1]).name})", f"{tuned[0]} ({Path(tuned[1]).name})"))
+        out / "detections.png", (first.name, tuned.name))
+
+
+def print_json(obj: dict) -> None:
+    print(json.dumps(obj, allow_nan=False, default=lambda x: float(x) if isinstance(x, np.floating) else None))

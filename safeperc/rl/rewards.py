@@ -12,10 +12,17 @@ The paper's design (V-D), as implemented by `corrected_sequence`:
   false positives are left out (the ground truth there is "no object"), at most `max_objects` objects;
 * perception reward r_pc = w_percp on every token of the corrected sequence (kept or replaced: "assign
   the same reward"), EOS included (stopping is what removes false positives);
-* rulebook reward r_rb: a missed object's five tokens carry the violation attributed to it; a false
+* rulebook reward r_rb: a missed object's five tokens carry the violation attributed to it (the
+  sampled tokens when a box below the score threshold found it: raising their probability raises
+  the box's score; else the ground-truth tokens); a false
   positive that was the m-th sampled object charges its violation to what replaces it, the m-th
   object of the corrected sequence (or its EOS when there is none); correct boxes carry 0.
 So with beta = 0 only wrong boxes that triggered a violation carry weight: rb's targets are sparse.
+
+The control arm (`permute_box_weights`): the epoch's per-box rulebook weights (one per object slot
+and per EOS of every corrected sequence) shuffled over all those slots by a seeded permutation. The
+update keeps rb's number of weighted boxes, their sizes and their sum (so the same step size), and
+loses which box earned which charge: what rb gains over it is the reward's information.
 
 REINFORCE with a leave-one-out baseline (`loo_advantages`, Pinto et al. 2023): the sampled tokens are
 the targets; each step's weight is its return-to-go minus the mean return-to-go of the other rollouts
@@ -53,7 +60,9 @@ def corrected_sequence(tokenizer: Tokenizer, max_objects: int, length: int, samp
         if g in gt_of_pred:
             s = int(token_start[gt_of_pred[g]])
             chunks.append(np.asarray(sampled[s:s + TOKENS_PER_OBJECT], dtype=np.int64))
-            w_rb_obj.append(0.0)
+            # 0 for a correct detection; a box that found the object below the score threshold is a
+            # miss for the controller (attribution.py) and carries its charge on its own tokens
+            w_rb_obj.append(float(blame.missed_rb[g].sum()))
         else:
             chunks.append(tokenizer.encode(gt_boxes[g:g + 1], gt_classes[g:g + 1]))
             w_rb_obj.append(float(blame.missed_rb[g].sum()))
@@ -91,6 +100,28 @@ def mix_weights(w_pc: np.ndarray, w_rb: np.ndarray, beta: float, normalize: bool
         return w / total if normalize and total > 0 else w
 
     return beta * scale(w_pc), (1.0 - beta) * scale(w_rb)
+
+
+def box_slots(tokens: np.ndarray, eos: int) -> list[int]:
+    """First token of every box slot of one corrected sequence (L,): each object's five tokens, then its EOS."""
+    end = int(np.flatnonzero(np.asarray(tokens) == eos)[0])
+    assert end % TOKENS_PER_OBJECT == 0, f"EOS at {end} is not at an object boundary"
+    return list(range(0, end + 1, TOKENS_PER_OBJECT))
+
+
+def permute_box_weights(w_rb: np.ndarray, tokens: np.ndarray, eos: int, rng: np.random.Generator) -> np.ndarray:
+    """The control arm's weights (module docstring): (B, L) rulebook weights of B corrected sequences
+    -> the same per-slot weights in a random order over every slot of the B sequences.
+
+    A slot's weight is constant over its tokens (five for an object, one for EOS): it moves whole."""
+    slots = [(i, s) for i in range(len(tokens)) for s in box_slots(tokens[i], eos)]
+    values = np.array([w_rb[i, s] for i, s in slots], dtype=np.float64)
+    shuffled = values[rng.permutation(len(values))]
+    out = np.zeros_like(w_rb, dtype=np.float64)
+    for (i, s), v in zip(slots, shuffled):
+        width = 1 if tokens[i, s] == eos else TOKENS_PER_OBJECT
+        out[i, s:s + width] = v
+    return out
 
 
 def perception_step_reward(blame: BoxBlame, w_percp: float) -> float:

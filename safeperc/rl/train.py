@@ -9,16 +9,26 @@ Data flow, one epoch (Algorithm 1):
   Loss = -(1/N) sum_i sum_j log pi(A_ij | T_i) R_ij, gradients accumulated over every image of every
   rollout, one Adam step (lr 1e-4, clip 1.0) -> checkpoint + one JSONL line, written atomically.
 
-The run folder (`--out`): config.json, metrics.jsonl (one object per finished epoch), last.pt
-(weights, optimizer, epochs done), detector.pt (the fine-tuned detector, loadable by load_policy).
-`--resume` continues after the last finished epoch; every epoch's scenarios, token samples and
-mini-batch order derive from (seed, epoch), so a resumed run repeats an uninterrupted one.
+The run folder (`--out`, runs.py): config.json, metrics.jsonl (one object per finished epoch), last.pt
+(weights, optimizer, epochs done), detector.pt (the fine-tuned detector, loadable by load_policy),
+provenance.json (code commit, starting checkpoint's sha256). `--resume` continues after the last
+finished epoch; every epoch's scenarios, token samples and mini-batch order derive from (seed, epoch),
+so a resumed run repeats an uninterrupted one; a detector.pt older than last.pt (a kill between the
+two writes) is re-exported from last.pt.
+
+Per-update diagnostics in metrics.jsonl (is the update in a useful regime?):
+* grad_norm: global L2 norm of the accumulated gradient before clipping;
+* update_norm: L2 norm of theta_after - theta_before over all weights; updated_fraction: the share
+  of weights the step changed;
+* kl: KL(pi_before || pi_after) on `kl_images` of the epoch's images (a seeded subset), per image
+  summed over tokens, with the unbiased "k3" estimator on the rollout's own sampled tokens
+  (sampled from pi_before at `temperature`): per token r - 1 - log r with r = pi_after / pi_before.
+  Exact in expectation when temperature = 1; two forward passes over the subset, no extra sampling.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,28 +36,39 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from safeperc.detector.checkpoint import SHIPPED_CHECKPOINT, export_detector, load_policy, save_atomic
-from safeperc.detector.fusion import FusionConfig, fuse
+from safeperc.detector.checkpoint import export_detector, load_policy, save_atomic
+from safeperc.detector.fusion import FusionConfig
 from safeperc.detector.policy import DetectorPolicy
 from safeperc.rl.attribution import BoxBlame, StepPerception, attribute
 from safeperc.rl.books import ClosedLoopBook, closed_loop_book
 from safeperc.rl.config import TrainConfig
+from safeperc.rl.outcomes import collided, rule_totals
+from safeperc.rl.perception import perceive
 from safeperc.rl.rewards import (
     corrected_sequence,
     loo_advantages,
     mix_weights,
     perception_step_reward,
+    permute_box_weights,
     returns_to_go,
+)
+from safeperc.rl.runs import (
+    CONFIG,
+    DETECTOR,
+    LAST,
+    METRICS,
+    RunFolderError,
+    provenance,
+    read_metrics,
+    write_json_atomic,
+    write_text_atomic,
 )
 from safeperc.world.loop import Episode, step_lockstep
 from safeperc.world.scenarios import Scenario, make_scenario
 
-LAST, DETECTOR, METRICS, CONFIG = "last.pt", "detector.pt", "metrics.jsonl", "config.json"
 RESUMABLE_CHANGES = ("epochs", "threads")  # settings a resumed run may change
-
-
-class RunFolderError(ValueError):
-    """The run folder cannot be used as asked (exists without --resume, other settings, ...)."""
+PROVENANCE = "provenance.json"
+__all__ = ["CONFIG", "DETECTOR", "LAST", "METRICS", "RunFolderError", "read_metrics", "train"]
 
 
 # =====================================================================================================
@@ -78,16 +99,6 @@ def scenario_for(config: TrainConfig, book: ClosedLoopBook, epoch: int, rollout:
     return make_scenario(family, config.map_name, int(rng.integers(1 << 30)), book.params)
 
 
-COLLISION_GAP = -0.01  # m; CTRL creeps up to a standing obstacle until the gap is ~-3e-15 (docs/world.md,
-# Exception 3): floating-point contact at standstill, not a collision
-
-
-def collided(realization: dict[str, np.ndarray]) -> bool:
-    """Whether the ego's front passed an in-path object's rear by more than 1 cm in some state."""
-    hit = (realization["obj.d"] < COLLISION_GAP) & realization["obj.in_path"] & realization["obj.valid"]
-    return bool(hit.any())
-
-
 def sample_rollouts(policy: DetectorPolicy, episodes: list[Episode], scenarios: list[Scenario], steps: int,
                     temperature: float, generator: torch.Generator, fusion: FusionConfig,
                     on_step=None) -> list[Rollout]:
@@ -104,7 +115,7 @@ def sample_rollouts(policy: DetectorPolicy, episodes: list[Episode], scenarios: 
         batch = np.stack([f.rgb for f in frames])  # (R, H, W, 3)
         samples = policy.sample(batch, temperature=temperature, generator=generator)
         detections = policy.detections(samples)
-        perceived = [fuse(d, f, fusion) for d, f in zip(detections, frames)]
+        perceived = perceive(episodes, frames, detections, fusion)
         truths = [tuple(ep.true_boxes()) for ep in episodes]
         speeds = [ep.ego_v for ep in episodes]
         done = step_lockstep(episodes, perceived)
@@ -140,6 +151,7 @@ class EpochTargets:
     raw_pc: float  # sums of the unscaled weights (how much signal the epoch had)
     raw_rb: float
     charged_boxes: int  # boxes (wrong detections or misses) charged with a violation
+    sampled: torch.Tensor | None = None  # (B, L) the rollouts' sampled tokens (the KL estimate's samples)
 
 
 def reward_score(book: ClosedLoopBook, config: TrainConfig):
@@ -151,7 +163,7 @@ def reward_score(book: ClosedLoopBook, config: TrainConfig):
 
 
 def paper_targets(policy: DetectorPolicy, rollouts: list[Rollout], blames: list[list[BoxBlame]],
-                  config: TrainConfig) -> EpochTargets:
+                  config: TrainConfig, epoch: int = 0) -> EpochTargets:
     tok, L, max_obj = policy.tokenizer, policy.rules.length, policy.rules.max_objects
     seqs, w_pc, w_rb, charged = [], [], [], 0
     for ro, bl in zip(rollouts, blames):
@@ -162,11 +174,15 @@ def paper_targets(policy: DetectorPolicy, rollouts: list[Rollout], blames: list[
             w_pc.append(target.w_pc)
             w_rb.append(target.w_rb)
             charged += int((blame.pred_rb.sum(axis=1) > 0).sum() + (blame.missed_rb.sum(axis=1) > 0).sum())
-    return _finish(rollouts, np.stack(seqs), np.stack(w_pc), np.stack(w_rb), config, charged)
+    seqs_arr, w_rb_arr = np.stack(seqs), np.stack(w_rb)
+    if config.reward == "control":  # rb's weights on random boxes of the epoch (rewards.py, control arm)
+        rng = np.random.default_rng([config.seed, epoch, 11])
+        w_rb_arr = permute_box_weights(w_rb_arr, seqs_arr, tok.eos, rng)
+    return _finish(rollouts, seqs_arr, np.stack(w_pc), w_rb_arr, config, charged)
 
 
 def loo_targets(policy: DetectorPolicy, rollouts: list[Rollout], blames: list[list[BoxBlame]],
-                config: TrainConfig) -> EpochTargets:
+                config: TrainConfig, epoch: int = 0) -> EpochTargets:
     """REINFORCE: sampled tokens weighted by leave-one-out advantages of the returns-to-go."""
     r_pc = np.array([[perception_step_reward(b, config.w_percp) for b in bl] for bl in blames])  # (R, T)
     cap = np.inf if config.state_cap is None else config.state_cap
@@ -195,17 +211,21 @@ def _finish(rollouts: list[Rollout], tokens: np.ndarray, w_pc: np.ndarray, w_rb:
 
     return EpochTargets(np.concatenate([ro.images for ro in rollouts]), torch.as_tensor(tokens),
                         torch.as_tensor(s_pc, dtype=torch.float32), torch.as_tensor(s_rb, dtype=torch.float32),
-                        unit(w_pc), unit(w_rb), float(np.abs(w_pc).sum()), float(np.abs(w_rb).sum()), charged)
+                        unit(w_pc), unit(w_rb), float(np.abs(w_pc).sum()), float(np.abs(w_rb).sum()), charged,
+                        torch.as_tensor(np.concatenate([ro.tokens for ro in rollouts])))
 
 
 # =====================================================================================================
 # Update (Algorithm 1: gradients accumulated over all rollouts, one Adam step)
 # =====================================================================================================
 def update(policy: DetectorPolicy, optimizer: torch.optim.Optimizer, targets: EpochTargets,
-           config: TrainConfig) -> dict[str, float]:
+           config: TrainConfig, kl_index: np.ndarray | None = None) -> dict[str, float]:
     """One epoch's step. Returns the losses (total, and perception / rulebook parts each normalised to
-    unit weight, as the paper's Fig. 3 plots them) and the gradient norm before clipping."""
+    unit weight, as the paper's Fig. 3 plots them) and the diagnostics of the module docstring:
+    grad_norm (before clipping), update_norm, updated_fraction, and kl on the images `kl_index`."""
     model = policy.model
+    before = [p.detach().clone() for p in model.parameters()]
+    kl_old = _kl_log_probs(policy, targets, kl_index, config.temperature)
     model.train()
     optimizer.zero_grad(set_to_none=True)
     w = targets.w_pc + targets.w_rb  # (B, L)
@@ -226,7 +246,32 @@ def update(policy: DetectorPolicy, optimizer: torch.optim.Optimizer, targets: Ep
     if params:
         optimizer.step()
     model.eval()
-    return {"loss_total": total, "loss_pc": part_pc, "loss_rb": part_rb, "grad_norm": grad_norm}
+    with torch.no_grad():
+        deltas = [p.detach() - b for p, b in zip(model.parameters(), before)]
+        update_norm = float(torch.sqrt(sum((d.double() ** 2).sum() for d in deltas)))
+        changed = sum(int((d != 0).sum()) for d in deltas) / max(1, sum(d.numel() for d in deltas))
+    out = {"loss_total": total, "loss_pc": part_pc, "loss_rb": part_rb, "grad_norm": grad_norm,
+           "update_norm": update_norm, "updated_fraction": changed}
+    if kl_old is not None:
+        kl_new = _kl_log_probs(policy, targets, kl_index, config.temperature)
+        log_ratio = (kl_new - kl_old).double()  # (n, L): log pi_after - log pi_before, 0 at PAD
+        out["kl"] = float((torch.expm1(log_ratio) - log_ratio).sum(dim=1).mean())
+    return out
+
+
+def _kl_log_probs(policy: DetectorPolicy, targets: EpochTargets, index: np.ndarray | None,
+                  temperature: float) -> torch.Tensor | None:
+    """(n, L) log pi of the sampled tokens of images `index` (no gradient), or None without a subset."""
+    if index is None or len(index) == 0 or targets.sampled is None:
+        return None
+    with torch.no_grad():
+        return policy.log_prob(targets.images[index], targets.sampled[torch.as_tensor(index)], temperature)
+
+
+def kl_subset(config: TrainConfig, epoch: int, n_images: int) -> np.ndarray:
+    """The images of an epoch the KL is estimated on: `kl_images` of them, seeded by (seed, epoch)."""
+    rng = np.random.default_rng([config.seed, epoch, 13])
+    return np.sort(rng.choice(n_images, size=min(config.kl_images, n_images), replace=False))
 
 
 def _log_probs(policy: DetectorPolicy, targets: EpochTargets, index: torch.Tensor,
@@ -251,20 +296,9 @@ def _log_probs(policy: DetectorPolicy, targets: EpochTargets, index: torch.Tenso
 # The run folder: config, checkpoints, metrics, resume
 # =====================================================================================================
 def init_path(config: TrainConfig) -> Path:
-    return Path(config.init) if config.init else SHIPPED_CHECKPOINT
+    from safeperc.rl.runs import init_path as _init_path
 
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def read_metrics(out: Path) -> list[dict]:
-    path = Path(out) / METRICS
-    if not path.is_file():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return _init_path(config.init)
 
 
 def _prepare_folder(config: TrainConfig, out: Path, resume: bool) -> int:
@@ -275,7 +309,8 @@ def _prepare_folder(config: TrainConfig, out: Path, resume: bool) -> int:
     if not last.is_file():
         out.mkdir(parents=True, exist_ok=True)
         config.save(out / CONFIG)
-        _write_text_atomic(out / METRICS, "")
+        write_json_atomic(out / PROVENANCE, provenance(config.init), indent=2)
+        write_text_atomic(out / METRICS, "")
         return 0
     stored = TrainConfig.load(out / CONFIG)
     changed = [k for k, v in config.to_dict().items() if k not in RESUMABLE_CHANGES and stored.to_dict()[k] != v]
@@ -287,8 +322,16 @@ def _prepare_folder(config: TrainConfig, out: Path, resume: bool) -> int:
     # keep exactly the finished epochs' metrics: a kill between the metrics line and the checkpoint
     # would otherwise leave a line for an epoch that is about to be redone
     kept = [m for m in read_metrics(out) if m["epoch"] < done]
-    _write_text_atomic(out / METRICS, "".join(json.dumps(m) + "\n" for m in kept))
+    write_text_atomic(out / METRICS, "".join(json.dumps(m) + "\n" for m in kept))
     return done
+
+
+def _detector_epochs(out: Path) -> int | None:
+    """epochs_done recorded in the run's detector.pt (None when missing or unreadable)."""
+    try:
+        return int(torch.load(out / DETECTOR, map_location="cpu", weights_only=True)["meta"]["epochs_done"])
+    except Exception:  # missing, torn by a kill, or written by an older version
+        return None
 
 
 def train(config: TrainConfig, out: Path | str, resume: bool = False, progress: bool = True,
@@ -305,16 +348,19 @@ def train(config: TrainConfig, out: Path | str, resume: bool = False, progress: 
     start = _prepare_folder(config, out, resume)
     torch.manual_seed(config.seed)
     optimizer = torch.optim.Adam(policy.model.parameters(), lr=config.lr)
+    meta = {"init": str(init_path(config)), "rules": config.rules, "reward": config.reward,
+            "beta": config.effective_beta, "estimator": config.estimator, "seed": config.seed}
     if start > 0:
         state = torch.load(out / LAST, map_location="cpu", weights_only=True)
         policy.model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
+        if _detector_epochs(out) != start:  # killed between last.pt and detector.pt: detector.pt is stale
+            export_detector(policy.model, policy.tokenizer, policy.rules.max_objects,
+                            {**meta, "epochs_done": start}, out / DETECTOR)
     policy.model.eval()
     fusion = FusionConfig()
     lane_book = book
     episodes: list[Episode] = []
-    meta = {"init": str(init_path(config)), "rules": config.rules, "reward": config.reward,
-            "beta": config.effective_beta, "estimator": config.estimator, "seed": config.seed}
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
@@ -340,9 +386,10 @@ def train(config: TrainConfig, out: Path | str, resume: bool = False, progress: 
                 blames = [attribute(reward_score(book, config), book.control, book.overs, ro.steps, lane, max_objects,
                                     config.iou_threshold, config.control_tol, config.horizon) for ro in rollouts]
                 make = loo_targets if config.estimator == "loo" else paper_targets
-                targets = make(policy, rollouts, blames, config)
+                targets = make(policy, rollouts, blames, config, epoch)
                 # ---- update
-                losses = update(policy, optimizer, targets, config)
+                kl_index = kl_subset(config, epoch, len(targets.images)) if config.kl_images else None
+                losses = update(policy, optimizer, targets, config, kl_index)
                 metrics = _epoch_metrics(epoch, book, rollouts, blames, targets, losses, t_roll,
                                          time.perf_counter() - t0)
                 # metrics line first, then the checkpoint: resume drops lines of unfinished epochs
@@ -361,10 +408,11 @@ def train(config: TrainConfig, out: Path | str, resume: bool = False, progress: 
 
 def _epoch_metrics(epoch: int, book: ClosedLoopBook, rollouts: list[Rollout], blames: list[list[BoxBlame]],
                    targets: EpochTargets, losses: dict[str, float], t_roll: float, seconds: float) -> dict:
-    matched = sum(int((b.match >= 0).sum()) for bl in blames for b in bl)
+    matched = sum(int((~b.missed).sum()) for bl in blames for b in bl)  # found by a box the controller used
     visible = sum(len(b.missed) for bl in blames for b in bl)
-    predicted = sum(len(b.match) for bl in blames for b in bl)
-    totals = np.stack([ro.violations.sum(axis=0) for ro in rollouts]).mean(axis=0)
+    predicted = sum(int(np.count_nonzero(st.used)) for ro in rollouts for st in ro.steps)  # used boxes
+    below = sum(int((b.match >= 0).sum() - (~b.missed).sum()) for bl in blames for b in bl)
+    totals = np.array([rule_totals(ro.violations, book.overs) for ro in rollouts]).mean(axis=0)
     return {
         "epoch": epoch, **{k: round(v, 6) for k, v in losses.items()},
         "weight_pc": round(targets.raw_pc, 4), "weight_rb": round(targets.raw_rb, 4),
@@ -373,6 +421,7 @@ def _epoch_metrics(epoch: int, book: ClosedLoopBook, rollouts: list[Rollout], bl
         "violation_total": round(float(totals.sum()), 4),
         "collisions": int(sum(ro.collided for ro in rollouts)),
         "recall": round(matched / max(visible, 1), 4), "precision": round(matched / max(predicted, 1), 4),
+        "matched_below_threshold": below,
         "families": [ro.scenario.family for ro in rollouts],
         "rollout_seconds": round(t_roll, 2), "seconds": round(seconds, 2),
     }

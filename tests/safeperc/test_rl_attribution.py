@@ -106,3 +106,58 @@ def test_another_rule_file_is_scored_and_the_paper_controller_drives():
     assert book.rule_names == ("headway", "closing_fast")
     assert book.score(world).shape == (1, 2) and book.score(world)[0, 0] > 0
     assert book.control(world).shape == (1,) and "dt" in book.params
+
+
+def _with_low_score_pedestrian_box(steps):
+    """The same rollout, with the pedestrian found every step by a box that stays below the score
+    threshold (used=False): the controller sees exactly what it saw before."""
+    out = []
+    for s in steps:
+        out.append(StepPerception(
+            pred_boxes=np.concatenate([s.pred_boxes, PED_PX]), pred_classes=np.array([CAR, PED]),
+            used=np.array([True, False]), perceived=s.perceived, gt_boxes=s.gt_boxes, gt_classes=s.gt_classes,
+            gt_boxes3d=s.gt_boxes3d, gt_actor=s.gt_actor, true_boxes=s.true_boxes, ego_v=s.ego_v,
+            command=s.command))
+    return out
+
+
+def test_an_object_found_only_below_the_score_threshold_is_a_miss_and_charged(book):
+    """A box under the threshold never reached the controller: its object is missed, charged exactly as
+    an undetected one, and the box keeps its match (V-D keeps its sampled tokens)."""
+    overs = [r.over for r in book.rules]
+    plain = attribute(book.score, book.control, overs, missed_pedestrian_rollout(book), LANE, M)
+    low = attribute(book.score, book.control, overs, _with_low_score_pedestrian_box(missed_pedestrian_rollout(book)),
+                    LANE, M)
+    assert low[0].match.tolist() == [1, 0], "car box -> car, low-score box -> pedestrian"
+    assert low[0].missed.tolist() == [True, False]
+    assert low[0].missed_rb[0].sum() > 0
+    for a, b in zip(plain, low):
+        np.testing.assert_array_equal(a.missed_rb, b.missed_rb)
+        assert b.pred_rb.sum() == 0, "the low-score box is not a false positive"
+
+
+def test_a_used_box_takes_its_object_before_a_low_score_duplicate():
+    from safeperc.rl.attribution import match_used_first
+
+    gt = np.array([[10.0, 20.0, 10.0, 20.0]])
+    # the unused box overlaps better, but the used one also matches: the object is not missed
+    pred = np.array([[10.0, 20.0, 10.0, 20.0], [11.0, 20.0, 10.0, 20.0]])
+    match, missed = match_used_first(pred, np.array([CAR, CAR]), np.array([False, True]), gt, np.array([CAR]), 0.5)
+    assert match.tolist() == [-1, 0] and missed.tolist() == [False]
+    match, missed = match_used_first(pred, np.array([CAR, CAR]), np.array([False, False]), gt, np.array([CAR]), 0.5)
+    assert match.tolist() == [0, -1] and missed.tolist() == [True]
+
+
+def test_the_corrected_sequence_puts_a_low_score_miss_on_the_boxs_own_tokens():
+    from safeperc.detector.tokenizer import TOKENS_PER_OBJECT, Tokenizer
+    from safeperc.rl.attribution import BoxBlame
+    from safeperc.rl.rewards import corrected_sequence
+
+    tok = Tokenizer(CLASSES)
+    sampled = np.concatenate([tok.encode(PED_PX, np.array([PED])), [tok.eos], np.full(4, tok.pad)])
+    blame = BoxBlame(match=np.array([0]), missed=np.array([True]), pred_rb=np.zeros((1, 4)),
+                     missed_rb=np.array([[7.0, 0.0, 0.5, 0.0]]))
+    target = corrected_sequence(tok, 4, len(sampled), sampled, np.array([0]), PED_PX, np.array([PED]), blame, 1.0)
+    np.testing.assert_array_equal(target.tokens[:TOKENS_PER_OBJECT], sampled[:TOKENS_PER_OBJECT])
+    np.testing.assert_allclose(target.w_rb[:TOKENS_PER_OBJECT], 7.5)
+    assert target.w_rb[TOKENS_PER_OBJECT:].sum() == 0

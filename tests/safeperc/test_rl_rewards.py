@@ -62,3 +62,25 @@ def test_leave_one_out_advantages_by_hand():
     a = loo_advantages(g)
     assert a[:, 0].tolist() == [3.0 - 1.5, 1.0 - 2.5, 2.0 - 2.0]
     assert a[:, 1].tolist() == [2.0 - 0.5, 1.0 - 1.0, 0.0 - 1.5]
+
+
+def test_the_control_arm_moves_whole_box_weights_and_keeps_their_sum():
+    from safeperc.rl.rewards import box_slots, permute_box_weights
+
+    eos, pad = 99, 100
+    # image 0: two objects then EOS; image 1: EOS only
+    tokens = np.array([[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, eos, pad], [eos] + [pad] * 11])
+    w = np.zeros(tokens.shape)
+    w[0, 5:10] = 3.0  # the second object of image 0 carries 3 on each of its tokens
+    w[1, 0] = 0.5  # image 1's EOS carries 0.5
+    assert box_slots(tokens[0], eos) == [0, 5, 10] and box_slots(tokens[1], eos) == [0]
+    seen = set()
+    for seed in range(20):
+        out = permute_box_weights(w, tokens, eos, np.random.default_rng(seed))
+        slot_values = sorted([out[0, 0], out[0, 5], out[0, 10], out[1, 0]])
+        assert slot_values == [0.0, 0.0, 0.5, 3.0], "the same weights, each on one slot"
+        for s in (0, 5):
+            assert len(set(out[0, s:s + 5])) == 1, "an object's five tokens move together"
+        assert out[:, 11].sum() == 0 and out[1, 1:].sum() == 0, "nothing lands on padding"
+        seen.add(tuple(out[0, [0, 5, 10]]) + (out[1, 0],))
+    assert len(seen) > 3, "the permutation depends on the seed"

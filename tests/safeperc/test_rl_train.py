@@ -11,7 +11,7 @@ from safeperc.detector.checkpoint import export_detector
 from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
 from safeperc.detector.tokenizer import Tokenizer
 from safeperc.rl.config import TrainConfig
-from safeperc.rl.report import EvalRequest, evaluate_runs
+from safeperc.rl.report import EvalRequest, evaluate
 from safeperc.rl.train import LAST, read_metrics, train
 from safeperc.world.actors import CLASSES
 
@@ -56,8 +56,12 @@ def _weights(run):
 def test_training_writes_one_metrics_line_per_epoch(runs):
     rows = read_metrics(runs["rb"])
     assert [r["epoch"] for r in rows] == [0, 1]
-    for key in ("loss_total", "loss_pc", "loss_rb", "grad_norm", "violation", "collisions", "charged_boxes"):
+    for key in ("loss_total", "loss_pc", "loss_rb", "grad_norm", "violation", "collisions", "charged_boxes",
+                "update_norm", "updated_fraction", "kl", "matched_below_threshold"):
         assert key in rows[0]
+    pc = read_metrics(runs["pc"])[0]  # pc always has weight: the step moves the weights
+    assert pc["grad_norm"] > 0 and pc["update_norm"] > 0 and 0 < pc["updated_fraction"] <= 1
+    assert pc["kl"] >= 0
     assert json.loads((runs["rb"] / "config.json").read_text())["reward"] == "rb"
 
 
@@ -86,22 +90,21 @@ def test_cli_errors_are_one_line_and_exit_2(runs, capsys):
 
 
 def test_eval_on_a_tiny_budget_writes_every_table_and_figure(runs, tmp_path):
-    summary = evaluate_runs(EvalRequest((runs["pc"], runs["rb"]), (0.0, 40.0), episodes=2, out=tmp_path, steps=5),
-                            progress=False)
+    request = EvalRequest((runs["pc"], runs["rb"]), (0.0, 40.0), episodes=2, out=tmp_path, steps=5)
+    cells, summary = evaluate(request, progress=False)
     tables = (tmp_path / "tables.md").read_text()
-    for title in ("Violations at fog 0", "Violations at fog 40", "Accuracy on prioritized", "rb - pc"):
+    for title in ("Fog 0", "Fog 40", "prioritized recall", "rb-pc", "t-interval"):
         assert title in tables
-    assert set(summary["table"]["0"]) == {"pretrained", "pc", "rb", "ground truth"}
-    gt = summary["table"]["40"]["ground truth"]
-    assert gt["regret"][0] == 0 and gt["episodes"] == 2
+    assert set(summary["fog"]["0"]["arms"]) == {"ground-truth", "pretrained", "pc", "rb"}
+    gt = summary["fog"]["40"]["arms"]["ground-truth"]
+    assert gt["seeds"] == 1 and summary["fog"]["40"]["episodes"] == 2
     for png in ("losses.png", "detections.png", "violations_per_fog.png"):
         assert (tmp_path / png).stat().st_size > 5_000, png
-    episodes = json.loads((tmp_path / "results.json").read_text())["episodes"]
-    assert len(episodes) == 2 * 2 * 4  # episodes x fogs x (pretrained, pc, rb, ground truth)
-    assert len(list((tmp_path / "cells").glob("*.json"))) == 3 * 2  # one cached cell per (model, fog)
-    again = evaluate_runs(EvalRequest((runs["pc"], runs["rb"]), (0.0, 40.0), episodes=2, out=tmp_path, steps=5),
-                          progress=False)
-    assert json.dumps(again["table"]) == json.dumps(summary["table"]), "a rerun reuses the cached cells"
+    assert len(list((tmp_path / "cells").glob("*/fog*.json"))) == 4 * 2  # one cached cell per (model, fog)
+    stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*/fog*.json")}
+    again, summary2 = evaluate(request, progress=False)
+    assert json.dumps(summary2) == json.dumps(summary), "a rerun reuses the cached cells"
+    assert stamps == {p: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*/fog*.json")}
 
 
 def test_attribution_rescores_exactly_the_rollouts_violations(tiny_detector):
@@ -172,3 +175,76 @@ def test_update_with_sparse_weights_equals_full_autograd(tiny_detector):
     assert logged["loss_total"] == pytest.approx(float(loss.detach()), rel=1e-5)
     for a, b in zip(sparse.model.parameters(), full.model.parameters()):
         assert torch.allclose(a, b, atol=1e-6)
+
+
+def test_the_update_diagnostics_measure_the_step(tiny_detector):
+    """update_norm is the L2 distance between the weights before and after; KL is 0 for a step of size 0
+    and positive for a real one."""
+    import copy
+
+    import numpy as np
+
+    from safeperc.detector.checkpoint import load_policy
+    from safeperc.rl.train import EpochTargets, update
+
+    policy = load_policy(tiny_detector)
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 255, size=(6, 96, 96, 3), dtype=np.uint8)
+    tokens = policy.sample(images, 1.0, torch.Generator().manual_seed(0)).tokens
+    w = torch.full(tokens.shape, 1.0 / tokens.numel())
+    targets = EpochTargets(images, tokens, w, torch.zeros(tokens.shape), w, w, 1.0, 0.0, 0, tokens)
+    stepped = copy.deepcopy(policy)
+    before = [p.detach().clone() for p in stepped.model.parameters()]
+    logged = update(stepped, torch.optim.SGD(stepped.model.parameters(), lr=0.5), targets, TrainConfig(),
+                    np.arange(6))
+    by_hand = torch.sqrt(sum(((p.detach() - b) ** 2).sum() for p, b in zip(stepped.model.parameters(), before)))
+    assert logged["update_norm"] == pytest.approx(float(by_hand), rel=1e-6) and logged["update_norm"] > 0
+    assert logged["kl"] > 0
+    still = copy.deepcopy(policy)
+    zero = update(still, torch.optim.SGD(still.model.parameters(), lr=0.0), targets, TrainConfig(), np.arange(6))
+    assert zero["update_norm"] == 0 and zero["kl"] == pytest.approx(0.0, abs=1e-12)
+    assert zero["updated_fraction"] == 0
+
+
+def test_a_kill_between_last_and_the_export_leaves_no_stale_detector(tiny_detector, tmp_path):
+    """Simulate the kill: last.pt holds epoch 2, detector.pt still epoch 1. Resuming re-exports it."""
+    config = TrainConfig(reward="pc", init=str(tiny_detector), **TOY)
+    run = tmp_path / "run"
+    train(config, run, progress=False, stop_after=1)
+    stale = (run / "detector.pt").read_bytes()
+    train(config, run, resume=True, progress=False)
+    fresh = (run / "detector.pt").read_bytes()
+    (run / "detector.pt").write_bytes(stale)  # as if killed right after last.pt of epoch 2
+    train(config, run, resume=True, progress=False)  # nothing left to train: only the export
+    det = torch.load(run / "detector.pt", map_location="cpu", weights_only=True)
+    assert det["meta"]["epochs_done"] == 2
+    for name, w in _weights(run).items():
+        assert torch.equal(w, det["state_dict"][name]), name
+    assert len(fresh) > 0
+
+
+def test_every_train_config_field_is_a_flag_with_its_default(tmp_path):
+    import argparse
+    from dataclasses import fields
+
+    from safeperc.rl.cli import add_train_config_flags
+
+    parser = argparse.ArgumentParser()
+    add_train_config_flags(parser)
+    defaults = parser.parse_args([])
+    assert TrainConfig(**{f.name: getattr(defaults, f.name) for f in fields(TrainConfig)}) == TrainConfig()
+    args = parser.parse_args(["--kl-images", "3", "--no-normalize", "--families", "lead_brake,empty_road",
+                              "--state-cap", "none", "--horizon", "7", "--lr", "3e-4", "--reward", "control",
+                              "--families-weights", "1,3"])
+    config = TrainConfig(**{f.name: getattr(args, f.name) for f in fields(TrainConfig)})
+    assert (config.kl_images, config.normalize, config.families, config.state_cap, config.horizon, config.lr,
+            config.reward, config.families_weights) == (3, False, ("lead_brake", "empty_road"), None, 7, 3e-4,
+                                                         "control", (1.0, 3.0))
+    help_text = parser.format_help()
+    assert "KL between the policy before and after" in help_text, "a field's docstring is its flag's help"
+
+
+def test_the_control_arm_needs_the_paper_estimator():
+    with pytest.raises(ValueError, match="control"):
+        TrainConfig(reward="control", estimator="loo")
+    assert TrainConfig(reward="control").effective_beta == 0.0
