@@ -248,3 +248,35 @@ def test_the_control_arm_needs_the_paper_estimator():
     with pytest.raises(ValueError, match="control"):
         TrainConfig(reward="control", estimator="loo")
     assert TrainConfig(reward="control").effective_beta == 0.0
+
+
+def test_eval_baselines_need_no_run_folder_and_print_the_contract(runs, tmp_path, capsys):
+    """Issue 13's contract: --baselines without runs; keys fog -> model -> collision_rate, totals, by_family;
+    run folders given as arguments appear keyed by their name."""
+    from safeperc.rl.evaluate import read_cells
+
+    args = ["eval", "--baselines", "ground-truth,perfect-boxes,pretrained", "--fog", "0,40", "--episodes", "3",
+            "--steps", "4", "--json", "--no-figures", "--out", str(tmp_path / "a")]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"fog"} and set(out["fog"]) == {"0", "40"}
+    for fog in ("0", "40"):
+        assert set(out["fog"][fog]) == {"ground-truth", "perfect-boxes", "pretrained"}
+        for entry in out["fog"][fog].values():
+            assert set(entry) == {"collision_rate", "totals", "by_family"}
+            assert set(entry["totals"]) == {"collision", "clearance", "unnecessary_brake", "progress"}
+            assert set(entry["by_family"]) == {"lead_brake", "ped_crossing", "stopped_vehicle"}
+            assert all(set(v) == {"collision_rate"} for v in entry["by_family"].values())
+    perfect = [c for c in read_cells(tmp_path / "a") if c["name"] == "perfect-boxes"]
+    found = sum(r["prio_hit"] for c in perfect for r in c["episodes"])
+    visible = sum(r["prio_total"] for c in perfect for r in c["episodes"])
+    assert visible > 0 and found == visible, "perfect boxes find every prioritized object"
+    boxes = sum(r["prio_pred"] + r["other_pred"] for c in perfect for r in c["episodes"])
+    hits = sum(r["prio_pred_hit"] + r["other_pred_hit"] for c in perfect for r in c["episodes"])
+    assert boxes > 0 and hits == boxes, "and every perfect box is a true positive"
+    assert main(["eval", str(runs["rb"]), "--baselines", "ground-truth", "--fog", "0", "--episodes", "2",
+                 "--steps", "3", "--json", "--no-figures", "--out", str(tmp_path / "b")]) == 0
+    assert set(json.loads(capsys.readouterr().out)["fog"]["0"]) == {"ground-truth", "rb"}
+    assert main(["eval", "--baselines", "ground-truth,oracle", "--out", str(tmp_path / "c")]) == 2
+    assert "oracle" in capsys.readouterr().err
+    assert main(["eval", "--from-cells", str(tmp_path / "nothing"), "--json"]) == 2

@@ -1,0 +1,131 @@
+"""The study driver at a toy budget, end to end: train every arm x seed, evaluate, recompute from cells."""
+
+import json
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from rulebook.cli import main
+from safeperc.detector.augment import sequence_length
+from safeperc.detector.checkpoint import export_detector
+from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
+from safeperc.detector.tokenizer import Tokenizer
+from safeperc.rl import evaluate as evaluate_module
+from safeperc.rl.runs import sha256_file
+from safeperc.rl.study import StudySpec, run_study
+from safeperc.world.actors import CLASSES
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def toy_study(tmp_path_factory):
+    torch.manual_seed(0)
+    tok = Tokenizer(CLASSES)
+    model = Pix2SeqDetector(DetectorConfig(vocab_size=tok.vocab_size, max_len=sequence_length(4), d_model=32,
+                                           n_heads=2, n_decoder_layers=1, stem_channels=(8, 16)))
+    root = tmp_path_factory.mktemp("study")
+    init = root / "init.pt"
+    export_detector(model, tok, 4, {"note": "random"}, init)
+    spec = StudySpec(name="TOY", seeds=(0, 1), epochs=2, rollouts=2, steps=6, init=str(init), fogs=(40.0,),
+                     episodes=3, eval_steps=4, families=("lead_brake", "empty_road"),
+                     results=str(root / "results"), work=str(root / "work"))
+    t0 = time.perf_counter()
+    summary = run_study(spec, progress=False, n_boot=300)
+    return spec, summary, time.perf_counter() - t0
+
+
+def test_the_toy_study_records_every_run_and_cell(toy_study):
+    spec, summary, _ = toy_study
+    root = spec.root
+    for arm in ("pc", "rb", "mix", "control"):
+        for seed in (0, 1):
+            run = root / "runs" / f"{arm}_s{seed}"
+            assert json.loads((run / "config.json").read_text())["reward"] == arm
+            assert len((run / "metrics.jsonl").read_text().splitlines()) == 2
+            prov = json.loads((run / "provenance.json").read_text())
+            assert prov["init_sha256"] == sha256_file(spec.init) and len(prov["source_sha256"]) == 64
+            assert (root / "cells" / f"{arm}_s{seed}" / "fog40.json").is_file()
+            assert not (run / "last.pt").exists(), "checkpoints stay out of the results folder"
+    for base in ("ground-truth", "perfect-boxes", "pretrained"):
+        assert (root / "cells" / base / "fog40.json").is_file()
+    study = json.loads((root / "study.json").read_text())
+    assert study["provenance"]["init_sha256"] == sha256_file(spec.init)
+    arms = summary["fog"]["40"]["arms"]
+    assert arms["rb"]["seeds"] == 2 and arms["pretrained"]["seeds"] == 1
+    assert (root / "tables.md").is_file() and (root / "tables.json").is_file()
+    # perfect boxes are found exactly: recall and precision 1 wherever there is something to find
+    pb = arms["perfect-boxes"]
+    assert pb["prioritized_recall"]["est"] in (1.0, None) and pb["prioritized_precision"]["est"] in (1.0, None)
+    assert pb["non_prioritized_recall"]["est"] in (1.0, None)
+
+
+def test_from_cells_prints_the_contract_and_matches_the_study(toy_study, capsys):
+    spec, summary, _ = toy_study
+    t0 = time.perf_counter()
+    assert main(["eval", "--from-cells", str(spec.root), "--json"]) == 0
+    assert time.perf_counter() - t0 < 60
+    out = json.loads(capsys.readouterr().out)
+    fog = out["fog"]["40"]
+    assert set(fog) == {"arms", "pairs"}
+    assert list(fog["arms"]) == ["pretrained", "pc", "rb", "mix", "control"]
+    for arm, entry in fog["arms"].items():
+        assert set(entry) == {"total", "total_ci", "seeds", "collision_rate"}
+        # the stats default to 4000 resamples, the study was written with 300: the estimates agree exactly
+        assert entry["total"] == pytest.approx(summary["fog"]["40"]["arms"][arm]["total"]["est"])
+        assert entry["seeds"] == (1 if arm == "pretrained" else 2)
+    assert set(fog["pairs"]["rb-pc"]) == {"ratio", "ratio_ci"}
+    assert {"rb-control", "control-rb", "mix-pc", "rb-pretrained"} <= set(fog["pairs"])
+    assert len(fog["pairs"]) == 5 * 4
+
+
+def test_a_rerun_of_the_study_trains_and_drives_nothing(toy_study, monkeypatch):
+    spec, summary, _ = toy_study
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a finished study was driven again")
+
+    monkeypatch.setattr(evaluate_module, "drive", refuse)
+    monkeypatch.setattr("safeperc.rl.train.train", refuse)
+    again = run_study(spec, progress=False, n_boot=300)
+    assert json.dumps(again) == json.dumps(summary)
+
+
+def test_a_changed_scenario_set_or_rule_file_invalidates_a_cell(toy_study, tmp_path):
+    from safeperc.rl.books import closed_loop_book
+    from safeperc.rl.evaluate import Model, cell_key, eval_scenarios
+
+    book = closed_loop_book("rules/paper.rb", "rules/paper.rb")
+    model = Model("ground-truth", "ground-truth", -1, None)
+    scenarios = eval_scenarios(book, 3)
+    key = cell_key(model, ["rules/paper.rb"], 40.0, scenarios, 4)
+    assert key == cell_key(model, ["rules/paper.rb"], 40.0, eval_scenarios(book, 3), 4)
+    assert key != cell_key(model, ["rules/paper.rb"], 40.0, eval_scenarios(book, 3, seed=5), 4)
+    assert key != cell_key(model, ["rules/paper.rb"], 20.0, scenarios, 4)
+    other = tmp_path / "paper.rb"
+    other.write_text(Path("rules/paper.rb").read_text() + "\n# a comment changes the text\n")
+    assert key != cell_key(model, [str(other)], 40.0, scenarios, 4)
+    assert key != cell_key(model, ["rules/paper.rb", "rules/paper.rb"], 40.0, scenarios, 4)
+
+
+def test_a_study_refuses_other_settings_under_its_name(toy_study):
+    spec, _, _ = toy_study
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="other settings"):
+        run_study(replace(spec, episodes=4), progress=False, n_boot=10)
+    with pytest.raises(ValueError, match="unknown arm"):
+        StudySpec(arms=("rb", "rbb"))
+
+
+def test_the_toy_study_fits_the_test_budget(toy_study):
+    _, _, seconds = toy_study
+    assert seconds < 120, f"the toy study took {seconds:.0f} s"
