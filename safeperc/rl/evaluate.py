@@ -156,7 +156,20 @@ def cell_path(root: Path, name: str, fog: float) -> Path:
     return Path(root) / "cells" / name / f"fog{fog:g}.json"
 
 
+def _compact(value):
+    """Floats to 9 significant digits (the cells are committed: about half the bytes, no number changes
+    beyond 1e-9 relative)."""
+    if isinstance(value, float):
+        return float(f"{value:.9g}")
+    if isinstance(value, list):
+        return [_compact(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _compact(v) for k, v in value.items()}
+    return value
+
+
 def make_cell(model: Model, fog: float, key: str, book: ClosedLoopBook, records: list[dict]) -> dict:
+    records = [_compact(r) for r in records]
     return {"format": CELL_FORMAT, "key": key, "name": model.name, "arm": model.arm, "seed": model.seed,
             "fog": float(fog), "detector_sha256": sha256_file(model.detector) if model.detector else None,
             "rule_names": list(book.rule_names), "overs": list(book.overs), "episodes": records}

@@ -122,7 +122,7 @@ def evaluate(request: EvalRequest, progress: bool = True) -> tuple[list[dict], d
 
 def write_tables(cells: Sequence[dict], out: Path, n_boot: int = stats.N_BOOT) -> dict:
     summary = stats.summarize_cells(cells, n_boot=n_boot)
-    write_json_atomic(Path(out) / "tables.json", summary, indent=1)
+    write_json_atomic(Path(out) / "tables.json", summary)
     write_text_atomic(Path(out) / "tables.md", markdown_tables(summary))
     return summary
 

@@ -24,6 +24,7 @@ docs/results.md calls a difference "excluding 0" only when both intervals exclud
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -37,18 +38,19 @@ N_BOOT = 4000
 # Intervals
 # =====================================================================================================
 def t_cdf(x: float, df: float) -> float:
-    """Student's t CDF by Simpson's rule on the density over [0, |x|] (no scipy dependency; error < 1e-9
-    for df >= 1 and |x| <= 100, tested against tabulated quantiles)."""
+    """Student's t CDF by Simpson's rule on the density over [0, |x|] (no scipy dependency; tested
+    against tabulated quantiles to 1e-4 for df 1-30)."""
     if x == 0:
         return 0.5
     log_c = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
-    grid = np.linspace(0.0, abs(x), 20_001)
+    grid = np.linspace(0.0, abs(x), 4_001)
     dens = np.exp(log_c - (df + 1) / 2 * np.log1p(grid**2 / df))
     h = grid[1] - grid[0]
     area = h / 3 * (dens[0] + dens[-1] + 4 * dens[1:-1:2].sum() + 2 * dens[2:-1:2].sum())
     return 0.5 + math.copysign(area, x)
 
 
+@lru_cache(maxsize=4096)
 def t_quantile(p: float, df: float) -> float:
     """The p-quantile of Student's t with df degrees of freedom (bisection on `t_cdf`), 0.5 < p < 1."""
     if not 0.5 < p < 1:
@@ -56,7 +58,7 @@ def t_quantile(p: float, df: float) -> float:
     lo, hi = 0.0, 1.0
     while t_cdf(hi, df) < p:
         lo, hi = hi, hi * 2
-    for _ in range(60):
+    for _ in range(48):
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if t_cdf(mid, df) < p else (lo, mid)
     return (lo + hi) / 2

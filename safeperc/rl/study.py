@@ -131,11 +131,15 @@ def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, disable=not progress) as bar:
         t_runs = bar.add_task("study: runs trained", total=len(runs))
+        t_epochs = bar.add_task("  epochs of this run", total=spec.epochs)
         for arm, seed in runs:
             folder = work / spec.run_name(arm, seed)
             bar.update(t_runs, description=f"study: training {spec.run_name(arm, seed)}")
+            bar.reset(t_epochs, total=spec.epochs)
             if not run_finished(folder, spec.epochs):
-                train(spec.train_config(arm, seed), folder, resume=(folder / LAST).is_file(), progress=progress)
+                train(spec.train_config(arm, seed), folder, resume=(folder / LAST).is_file(), progress=False,
+                      on_epoch=lambda epoch: bar.update(t_epochs, completed=epoch + 1))
+            bar.update(t_epochs, completed=spec.epochs)
             for name in SMALL_FILES:
                 if (folder / name).is_file():
                     write_text_atomic(root / "runs" / spec.run_name(arm, seed) / name, (folder / name).read_text())
@@ -147,13 +151,16 @@ def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None)
         scenarios = eval_scenarios(book, spec.episodes)
         models = [Model(b, b, -1, init_path(spec.init) if b == PRETRAINED else None) for b in spec.baselines]
         models += [Model(spec.run_name(a, s), a, s, work / spec.run_name(a, s) / DETECTOR) for a, s in runs]
-        t_cells = bar.add_task("study: cells", total=len(models) * len(spec.fogs))
+        t_cells = bar.add_task("study: cells evaluated", total=len(models) * len(spec.fogs))
+        t_steps = bar.add_task("  steps of this cell", total=spec.eval_steps)
         cells = []
         for model in models:
             for fog in spec.fogs:
                 bar.update(t_cells, description=f"study: cell {model.name} fog {fog:g}")
+                bar.reset(t_steps, total=spec.eval_steps * -(-spec.episodes // 50))  # lockstep batches of 50
                 cell, _ = cached_or_driven(root, model, lambda m=model: load_policy(m.detector) if m.detector else None,
-                                           book, rule_files, scenarios, fog, spec.eval_steps)
+                                           book, rule_files, scenarios, fog, spec.eval_steps,
+                                           on_step=lambda: bar.advance(t_steps))
                 cells.append(cell)
                 bar.advance(t_cells)
     return write_tables(cells, root, n_boot or N_BOOT)

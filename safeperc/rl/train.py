@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -335,11 +336,12 @@ def _detector_epochs(out: Path) -> int | None:
 
 
 def train(config: TrainConfig, out: Path | str, resume: bool = False, progress: bool = True,
-          stop_after: int | None = None) -> Path:
+          stop_after: int | None = None, on_epoch: Callable[[int], None] | None = None) -> Path:
     """Fine-tune per `config` into the run folder `out`; returns the path of the fine-tuned detector.
 
     `stop_after` ends the process's work after that many epochs of this call (tests use it to simulate
-    a kill between epochs).
+    a kill between epochs); `on_epoch(epoch)` is called after each finished epoch (the study driver's
+    progress bar: rich allows one live display, so the driver passes progress=False).
     """
     out = Path(out)
     torch.set_num_threads(config.threads)  # deliberately: see TrainConfig.threads
@@ -400,6 +402,8 @@ def train(config: TrainConfig, out: Path | str, resume: bool = False, progress: 
                 export_detector(policy.model, policy.tokenizer, policy.rules.max_objects,
                                 {**meta, "epochs_done": epoch + 1}, out / DETECTOR)
                 bar.advance(epochs_task)
+                if on_epoch is not None:
+                    on_epoch(epoch)
         finally:
             for ep in episodes:
                 ep.close()
