@@ -24,9 +24,9 @@ docs/results.md calls a difference "excluding 0" only when both intervals exclud
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 

@@ -20,10 +20,10 @@ Per-update diagnostics in metrics.jsonl (is the update in a useful regime?):
 * grad_norm: global L2 norm of the accumulated gradient before clipping;
 * update_norm: L2 norm of theta_after - theta_before over all weights; updated_fraction: the share
   of weights the step changed;
-* kl: KL(pi_before || pi_after) on `kl_images` of the epoch's images (a seeded subset), per image
-  summed over tokens, with the unbiased "k3" estimator on the rollout's own sampled tokens
-  (sampled from pi_before at `temperature`): per token r - 1 - log r with r = pi_after / pi_before.
-  Exact in expectation when temperature = 1; two forward passes over the subset, no extra sampling.
+* kl: KL(pi_before || pi_after) of the sampling policies (at `temperature`) on `kl_images` of the
+  epoch's images (a seeded subset), per image summed over tokens, with the unbiased "k3" estimator
+  on the rollout's own tokens (sampled from pi_before): per token r - 1 - log r with
+  r = pi_after / pi_before, >= 0 and exact in expectation; two forward passes over the subset.
 """
 
 from __future__ import annotations
