@@ -31,8 +31,8 @@ class TrainConfig:
     reward: str = "rb"
     """"pc" (beta = 1), "rb" (beta = 0) or "mix" (beta = `beta`): r = beta r_pc + (1 - beta) r_rb (V-D);
     "control": rb's weights, each box's rulebook weight moved to a random box of the epoch (a seeded
-    permutation over every box and EOS slot of the epoch's corrected sequences): the same number, size
-    and sum of weights as rb, without the information of which box earned them."""
+    permutation of object slots among object slots and EOS among EOS of the epoch's corrected
+    sequences): the same number, size and sum of weights as rb, without which box earned them."""
     beta: float = 0.5
     """Weight of the perception reward in "mix"; ignored by pc and rb."""
     estimator: str = "paper"

@@ -19,10 +19,11 @@ The paper's design (V-D), as implemented by `corrected_sequence`:
   object of the corrected sequence (or its EOS when there is none); correct boxes carry 0.
 So with beta = 0 only wrong boxes that triggered a violation carry weight: rb's targets are sparse.
 
-The control arm (`permute_box_weights`): the epoch's per-box rulebook weights (one per object slot
-and per EOS of every corrected sequence) shuffled over all those slots by a seeded permutation. The
-update keeps rb's number of weighted boxes, their sizes and their sum (so the same step size), and
-loses which box earned which charge: what rb gains over it is the reward's information.
+The control arm (`permute_box_weights`): the epoch's per-box rulebook weights shuffled by a seeded
+permutation — each object slot's weight to a random object slot of the epoch's corrected sequences,
+each EOS weight (a phantom's charge) to a random EOS. The update keeps rb's number of weighted boxes,
+their sizes and the total weight on tokens (so the same step size), and loses which box earned which
+charge: what rb gains over it is the reward's information.
 
 REINFORCE with a leave-one-out baseline (`loo_advantages`, Pinto et al. 2023): the sampled tokens are
 the targets; each step's weight is its return-to-go minus the mean return-to-go of the other rollouts
@@ -115,12 +116,13 @@ def permute_box_weights(w_rb: np.ndarray, tokens: np.ndarray, eos: int, rng: np.
 
     A slot's weight is constant over its tokens (five for an object, one for EOS): it moves whole."""
     slots = [(i, s) for i in range(len(tokens)) for s in box_slots(tokens[i], eos)]
-    values = np.array([w_rb[i, s] for i, s in slots], dtype=np.float64)
-    shuffled = values[rng.permutation(len(values))]
     out = np.zeros_like(w_rb, dtype=np.float64)
-    for (i, s), v in zip(slots, shuffled):
-        width = 1 if tokens[i, s] == eos else TOKENS_PER_OBJECT
-        out[i, s:s + width] = v
+    for is_eos in (False, True):  # objects among objects, EOS among EOS: the tokens' total weight is kept
+        kind = [(i, s) for i, s in slots if (tokens[i, s] == eos) == is_eos]
+        values = np.array([w_rb[i, s] for i, s in kind], dtype=np.float64)
+        width = 1 if is_eos else TOKENS_PER_OBJECT
+        for (i, s), v in zip(kind, values[rng.permutation(len(values))]):
+            out[i, s:s + width] = v
     return out
 
 

@@ -77,10 +77,11 @@ def test_the_control_arm_moves_whole_box_weights_and_keeps_their_sum():
     seen = set()
     for seed in range(20):
         out = permute_box_weights(w, tokens, eos, np.random.default_rng(seed))
-        slot_values = sorted([out[0, 0], out[0, 5], out[0, 10], out[1, 0]])
-        assert slot_values == [0.0, 0.0, 0.5, 3.0], "the same weights, each on one slot"
+        assert sorted([out[0, 0], out[0, 5]]) == [0.0, 3.0], "object weights stay on object slots"
+        assert sorted([out[0, 10], out[1, 0]]) == [0.0, 0.5], "EOS weights stay on EOS"
+        assert out.sum() == w.sum(), "the tokens' total weight is kept"
         for s in (0, 5):
             assert len(set(out[0, s:s + 5])) == 1, "an object's five tokens move together"
         assert out[:, 11].sum() == 0 and out[1, 1:].sum() == 0, "nothing lands on padding"
         seen.add(tuple(out[0, [0, 5, 10]]) + (out[1, 0],))
-    assert len(seen) > 3, "the permutation depends on the seed"
+    assert len(seen) == 4, "every placement occurs over 20 seeds"

@@ -280,3 +280,50 @@ def test_eval_baselines_need_no_run_folder_and_print_the_contract(runs, tmp_path
     assert main(["eval", "--baselines", "ground-truth,oracle", "--out", str(tmp_path / "c")]) == 2
     assert "oracle" in capsys.readouterr().err
     assert main(["eval", "--from-cells", str(tmp_path / "nothing"), "--json"]) == 2
+
+
+def test_control_targets_are_rbs_weights_on_other_boxes(tiny_detector):
+    """The same rollouts and blames: control's rulebook weights are rb's, slot for slot permuted
+    (same sum, same multiset of slot weights), and the perception part and targets are unchanged."""
+    import numpy as np
+
+    from safeperc.detector.checkpoint import load_policy
+    from safeperc.detector.tokenizer import TOKENS_PER_OBJECT
+    from safeperc.rl.attribution import BoxBlame, StepPerception
+    from safeperc.rl.train import Rollout, paper_targets
+
+    policy = load_policy(tiny_detector)
+    tok, L = policy.tokenizer, policy.rules.length
+    car = CLASSES.index("car")
+    gt = np.array([[10.0, 20.0, 40.0, 50.0], [60.0, 70.0, 40.0, 52.0]], dtype=np.float32)
+    steps, blames, seqs = [], [], []
+    for t in range(6):
+        seq = np.full(L, tok.pad, dtype=np.int64)
+        seq[0] = tok.eos  # nothing detected: both objects missed
+        seqs.append(seq)
+        steps.append(StepPerception(np.zeros((0, 4)), np.zeros(0, np.int64), np.zeros(0, bool), (), gt,
+                                    np.array([car, car]), (), np.array([0, 1]), (), 10.0, 0.0))
+        missed_rb = np.zeros((2, 4))
+        missed_rb[t % 2, 0] = float(t + 1)  # one charged miss per step, of size t + 1
+        blames.append(BoxBlame(np.zeros(0, np.int64), np.ones(2, bool), np.zeros((0, 4)), missed_rb))
+    no_boxes = tuple(np.zeros(0, np.int64) for _ in range(6))
+    ro = Rollout(None, np.zeros((6, 96, 96, 3), np.uint8), np.stack(seqs), no_boxes, tuple(steps), np.zeros((6, 4)),
+                 False)
+    rb = paper_targets(policy, [ro], [blames], TrainConfig(reward="rb", normalize=False), epoch=0)
+    ctrl = paper_targets(policy, [ro], [blames], TrainConfig(reward="control", normalize=False), epoch=0)
+    assert torch.equal(rb.tokens, ctrl.tokens) and torch.equal(rb.w_pc, ctrl.w_pc)
+    assert float(rb.w_rb.sum()) == pytest.approx(float(ctrl.w_rb.sum()))
+
+    def slot_weights(w, tokens):
+        out = []
+        for i in range(len(tokens)):
+            end = int((tokens[i] == tok.eos).nonzero()[0])
+            out += [float(w[i, s]) for s in range(0, end + 1, TOKENS_PER_OBJECT)]
+        return sorted(out)
+
+    assert slot_weights(rb.w_rb, rb.tokens) == pytest.approx(slot_weights(ctrl.w_rb, ctrl.tokens))
+    assert not torch.equal(rb.w_rb, ctrl.w_rb), "the weights moved"
+    again = paper_targets(policy, [ro], [blames], TrainConfig(reward="control", normalize=False), epoch=0)
+    assert torch.equal(again.w_rb, ctrl.w_rb), "seeded by (seed, epoch)"
+    other = paper_targets(policy, [ro], [blames], TrainConfig(reward="control", normalize=False), epoch=1)
+    assert not torch.equal(other.w_rb, ctrl.w_rb)
