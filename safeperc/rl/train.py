@@ -22,8 +22,9 @@ Per-update diagnostics in metrics.jsonl (is the update in a useful regime?):
   of weights the step changed;
 * kl: KL(pi_before || pi_after) of the sampling policies (at `temperature`) on `kl_images` of the
   epoch's images (a seeded subset), per image summed over tokens, with the unbiased "k3" estimator
-  on the rollout's own tokens (sampled from pi_before): per token r - 1 - log r with
-  r = pi_after / pi_before, >= 0 and exact in expectation; two forward passes over the subset.
+  on the rollout's own tokens (sampled from pi_before, whose log-probs sampling recorded): per token
+  r - 1 - log r with r = pi_after / pi_before, >= 0 and exact in expectation; one forward pass over
+  the subset after the step.
 """
 
 from __future__ import annotations
@@ -82,6 +83,7 @@ class Rollout:
     scenario: Scenario
     images: np.ndarray  # (T, H, W, 3) uint8 frames s_t
     tokens: np.ndarray  # (T, L) sampled token sequences A_t
+    log_probs: np.ndarray  # (T, L) their log-probs under the sampling policy (0 after EOS)
     token_starts: tuple[np.ndarray, ...]  # (T) first token of each decoded box
     steps: tuple[StepPerception, ...]  # (T) boxes, ground truth, command
     violations: np.ndarray  # (T, K) per-step violations of x_t
@@ -109,6 +111,7 @@ def sample_rollouts(policy: DetectorPolicy, episodes: list[Episode], scenarios: 
     R = len(episodes)
     images = [[] for _ in range(R)]
     tokens = [[] for _ in range(R)]
+    log_probs = [[] for _ in range(R)]
     starts = [[] for _ in range(R)]
     records: list[list[StepPerception]] = [[] for _ in range(R)]
     for _ in range(steps):
@@ -130,10 +133,12 @@ def sample_rollouts(policy: DetectorPolicy, episodes: list[Episode], scenarios: 
                 ego_v=float(speeds[r]), command=float(done[r].command)))
             images[r].append(f.rgb)
             tokens[r].append(samples.tokens[r].numpy())
+            log_probs[r].append(samples.log_probs[r].detach().numpy())
             starts[r].append(d.token_start)
         if on_step is not None:
             on_step()
-    return [Rollout(sc, np.stack(images[r]), np.stack(tokens[r]), tuple(starts[r]), tuple(records[r]),
+    return [Rollout(sc, np.stack(images[r]), np.stack(tokens[r]), np.stack(log_probs[r]), tuple(starts[r]),
+                    tuple(records[r]),
                     ep.violations(), collided(ep.realization()))
             for r, (ep, sc) in enumerate(zip(episodes, scenarios))]
 
@@ -153,6 +158,7 @@ class EpochTargets:
     raw_rb: float
     charged_boxes: int  # boxes (wrong detections or misses) charged with a violation
     sampled: torch.Tensor | None = None  # (B, L) the rollouts' sampled tokens (the KL estimate's samples)
+    sampled_log_probs: torch.Tensor | None = None  # (B, L) their log-probs when sampled (None: recomputed)
 
 
 def reward_score(book: ClosedLoopBook, config: TrainConfig):
@@ -213,7 +219,8 @@ def _finish(rollouts: list[Rollout], tokens: np.ndarray, w_pc: np.ndarray, w_rb:
     return EpochTargets(np.concatenate([ro.images for ro in rollouts]), torch.as_tensor(tokens),
                         torch.as_tensor(s_pc, dtype=torch.float32), torch.as_tensor(s_rb, dtype=torch.float32),
                         unit(w_pc), unit(w_rb), float(np.abs(w_pc).sum()), float(np.abs(w_rb).sum()), charged,
-                        torch.as_tensor(np.concatenate([ro.tokens for ro in rollouts])))
+                        torch.as_tensor(np.concatenate([ro.tokens for ro in rollouts])),
+                        torch.as_tensor(np.concatenate([ro.log_probs for ro in rollouts])))
 
 
 # =====================================================================================================
@@ -226,7 +233,10 @@ def update(policy: DetectorPolicy, optimizer: torch.optim.Optimizer, targets: Ep
     grad_norm (before clipping), update_norm, updated_fraction, and kl on the images `kl_index`."""
     model = policy.model
     before = [p.detach().clone() for p in model.parameters()]
-    kl_old = _kl_log_probs(policy, targets, kl_index, config.temperature)
+    kl_old = None
+    if kl_index is not None and len(kl_index):
+        kl_old = (targets.sampled_log_probs[torch.as_tensor(kl_index)] if targets.sampled_log_probs is not None
+                  else _kl_log_probs(policy, targets, kl_index, config.temperature))
     model.train()
     optimizer.zero_grad(set_to_none=True)
     w = targets.w_pc + targets.w_rb  # (B, L)

@@ -204,6 +204,13 @@ def test_the_update_diagnostics_measure_the_step(tiny_detector):
     zero = update(still, torch.optim.SGD(still.model.parameters(), lr=0.0), targets, TrainConfig(), np.arange(6))
     assert zero["update_norm"] == 0 and zero["kl"] == pytest.approx(0.0, abs=1e-12)
     assert zero["updated_fraction"] == 0
+    # training passes the log-probs recorded while sampling: the same estimate without the first pass
+    samples = policy.sample(images, 1.0, torch.Generator().manual_seed(0))
+    recorded = EpochTargets(images, tokens, w, torch.zeros(tokens.shape), w, w, 1.0, 0.0, 0, tokens,
+                            samples.log_probs)
+    again = copy.deepcopy(policy)
+    logged2 = update(again, torch.optim.SGD(again.model.parameters(), lr=0.5), recorded, TrainConfig(), np.arange(6))
+    assert logged2["kl"] == pytest.approx(logged["kl"], rel=1e-4, abs=1e-7)
 
 
 def test_a_kill_between_last_and_the_export_leaves_no_stale_detector(tiny_detector, tmp_path):
@@ -307,8 +314,8 @@ def test_control_targets_are_rbs_weights_on_other_boxes(tiny_detector):
         missed_rb[t % 2, 0] = float(t + 1)  # one charged miss per step, of size t + 1
         blames.append(BoxBlame(np.zeros(0, np.int64), np.ones(2, bool), np.zeros((0, 4)), missed_rb))
     no_boxes = tuple(np.zeros(0, np.int64) for _ in range(6))
-    ro = Rollout(None, np.zeros((6, 96, 96, 3), np.uint8), np.stack(seqs), no_boxes, tuple(steps), np.zeros((6, 4)),
-                 False)
+    ro = Rollout(None, np.zeros((6, 96, 96, 3), np.uint8), np.stack(seqs), np.zeros((6, L)), no_boxes, tuple(steps),
+                 np.zeros((6, 4)), False)
     rb = paper_targets(policy, [ro], [blames], TrainConfig(reward="rb", normalize=False), epoch=0)
     ctrl = paper_targets(policy, [ro], [blames], TrainConfig(reward="control", normalize=False), epoch=0)
     assert torch.equal(rb.tokens, ctrl.tokens) and torch.equal(rb.w_pc, ctrl.w_pc)
