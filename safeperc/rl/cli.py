@@ -93,15 +93,28 @@ def _print_tables(path: Path) -> None:
     Console().print(Markdown(path.read_text()))
 
 
-def _flag_type(annotation: str, default):
-    """argparse `type` of a TrainConfig field from its annotation (a string: postponed annotations)."""
+def flag_type(annotation: str):
+    """argparse `type` of a dataclass field from its annotation (a string: postponed annotations):
+    tuples are comma-separated, `X | None` takes "none"; the function's name is what argparse's error
+    message shows."""
     if annotation.startswith("tuple"):
-        item = float if "float" in annotation else str
-        return lambda text: tuple(item(x) for x in text.split(",") if x.strip())
-    if "None" in annotation:
-        inner = float if "float" in annotation else int if "int" in annotation else str
-        return lambda text: None if text.lower() == "none" else inner(text)
-    return {"int": int, "float": float, "str": str}[annotation]
+        item = float if "float" in annotation else int if "int" in annotation else str
+
+        def comma_separated(text: str) -> tuple:
+            return tuple(item(x) for x in text.split(",") if x.strip())
+
+        comma_separated.__name__ = f"comma-separated {item.__name__}"
+        return comma_separated
+    base = annotation.replace("| None", "").strip()
+    inner = {"int": int, "float": float, "str": str}[base]
+    if "None" not in annotation:
+        return inner
+
+    def or_none(text: str):
+        return None if text.lower() == "none" else inner(text)
+
+    or_none.__name__ = f"{base} or none"
+    return or_none
 
 
 def add_train_config_flags(p: argparse.ArgumentParser) -> None:
@@ -118,7 +131,7 @@ def add_train_config_flags(p: argparse.ArgumentParser) -> None:
         if f.type == "bool":
             p.add_argument(flag, dest=f.name, default=default, action=argparse.BooleanOptionalAction, help=help_text)
         else:
-            p.add_argument(flag, dest=f.name, default=default, type=_flag_type(f.type, default),
+            p.add_argument(flag, dest=f.name, default=default, type=flag_type(f.type),
                            choices=choices.get(f.name), help=help_text)
 
 

@@ -216,5 +216,16 @@ def _figures(request: EvalRequest, models: list[Model], configs: list[TrainConfi
         out / "detections.png", (first.name, tuned.name))
 
 
+def _finite(value):
+    """JSON has no NaN or infinity: a number that is not finite (an undefined ratio) becomes null."""
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
 def print_json(obj: dict) -> None:
-    print(json.dumps(obj, allow_nan=False, default=lambda x: float(x) if isinstance(x, np.floating) else None))
+    print(json.dumps(_finite(obj), allow_nan=False))

@@ -174,6 +174,7 @@ def _jsonable(d: dict) -> dict:
 # Command line (rulebook study, scripts/study.py): one flag per StudySpec field
 # =====================================================================================================
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from safeperc.rl.cli import flag_type
     from safeperc.rl.config import _field_docs
 
     docs = _field_docs(StudySpec)
@@ -181,21 +182,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default = getattr(StudySpec, f.name)
         flag = "--" + f.name.replace("_", "-")
         help_text = docs.get(f.name, "").replace("%", "%%") + f" (default {_show(default)})"
-        p.add_argument(flag, dest=f.name, default=default, type=_parser_of(f.type, default), help=help_text)
+        p.add_argument(flag, dest=f.name, default=default, type=flag_type(f.type), help=help_text)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def _show(v) -> str:
     return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v) if isinstance(v, tuple) else str(v)
-
-
-def _parser_of(annotation: str, default):
-    if annotation.startswith("tuple"):
-        item = float if "float" in annotation else int if "int" in annotation else str
-        return lambda text: tuple(item(x) for x in text.split(",") if x.strip())
-    if "None" in annotation:
-        return lambda text: None if text.lower() == "none" else text
-    return type(default)
 
 
 def spec_from_args(args: argparse.Namespace) -> StudySpec:
