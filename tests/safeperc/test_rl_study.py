@@ -129,3 +129,46 @@ def test_a_study_refuses_other_settings_under_its_name(toy_study):
 def test_the_toy_study_fits_the_test_budget(toy_study):
     _, _, seconds = toy_study
     assert seconds < 120, f"the toy study took {seconds:.0f} s"
+
+
+class Killed(Exception):
+    """Stands for a kill of the study process."""
+
+
+def test_a_study_killed_mid_run_and_mid_cells_resumes_to_the_same_tables(toy_study, tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    import safeperc.rl.study as study_module
+    import safeperc.rl.train as train_module
+
+    spec, summary, _ = toy_study
+    spec = replace(spec, results=str(tmp_path / "results"), work=str(tmp_path / "work"))
+    real_train, real_cell = train_module.train, study_module.cached_or_driven
+    calls = {"train": 0, "cells": 0}
+
+    def killed_in_third_run(config, out, **kw):
+        calls["train"] += 1
+        if calls["train"] == 3:  # killed after the first epoch of the third run
+            kw["on_epoch"] = lambda epoch: (_ for _ in ()).throw(Killed())
+        return real_train(config, out, **kw)
+
+    monkeypatch.setattr(train_module, "train", killed_in_third_run)
+    with pytest.raises(Killed):
+        run_study(spec, progress=False, n_boot=300)
+    third = tmp_path / "work" / "TOY" / "rb_s0"  # runs go arm by arm: pc_s0, pc_s1, rb_s0
+    assert (third / "last.pt").is_file() and len((third / "metrics.jsonl").read_text().splitlines()) == 1
+    monkeypatch.setattr(train_module, "train", real_train)
+
+    def killed_at_fifth_cell(*args, **kw):
+        calls["cells"] += 1
+        if calls["cells"] == 5:
+            raise Killed()
+        return real_cell(*args, **kw)
+
+    monkeypatch.setattr(study_module, "cached_or_driven", killed_at_fifth_cell)
+    with pytest.raises(Killed):
+        run_study(spec, progress=False, n_boot=300)
+    assert len(list((spec.root / "cells").glob("*/fog*.json"))) == 4
+    monkeypatch.setattr(study_module, "cached_or_driven", real_cell)
+    resumed = run_study(spec, progress=False, n_boot=300)
+    assert json.dumps(resumed) == json.dumps(summary), "the resumed study equals the uninterrupted one"
