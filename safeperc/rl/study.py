@@ -187,7 +187,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _show(v) -> str:
-    return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v) if isinstance(v, tuple) else str(v)
+    if isinstance(v, tuple):
+        return ",".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v) or "empty"
+    return str(v)
 
 
 def spec_from_args(args: argparse.Namespace) -> StudySpec:
