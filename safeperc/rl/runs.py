@@ -17,6 +17,7 @@ from typing import Any
 from safeperc.detector.checkpoint import SHIPPED_CHECKPOINT
 
 LAST, DETECTOR, METRICS, CONFIG = "last.pt", "detector.pt", "metrics.jsonl", "config.json"
+PROVENANCE = "provenance.json"
 REPO_ROOT = Path(__file__).resolve().parents[2]
 CODE_DIRS = ("rulebook", "safeperc")  # the packages whose source decides every number of a cell
 

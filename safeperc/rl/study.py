@@ -30,6 +30,7 @@ from safeperc.rl.runs import (
     DETECTOR,
     LAST,
     METRICS,
+    PROVENANCE,
     init_path,
     provenance,
     write_json_atomic,
@@ -37,7 +38,7 @@ from safeperc.rl.runs import (
 )
 
 STUDY_ARMS = ("pc", "rb", "mix", "control")
-SMALL_FILES = (CONFIG, METRICS, "provenance.json")
+SMALL_FILES = (CONFIG, METRICS, PROVENANCE)
 
 
 @dataclass(frozen=True)

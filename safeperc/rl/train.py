@@ -59,6 +59,7 @@ from safeperc.rl.runs import (
     DETECTOR,
     LAST,
     METRICS,
+    PROVENANCE,
     RunFolderError,
     provenance,
     read_metrics,
@@ -69,7 +70,6 @@ from safeperc.world.loop import Episode, step_lockstep
 from safeperc.world.scenarios import Scenario, make_scenario
 
 RESUMABLE_CHANGES = ("epochs", "threads")  # settings a resumed run may change
-PROVENANCE = "provenance.json"
 __all__ = ["CONFIG", "DETECTOR", "LAST", "METRICS", "RunFolderError", "read_metrics", "train"]
 
 
