@@ -211,15 +211,19 @@ def _fill_unread(arrays: dict, program: ir.Program) -> dict:
     return full
 
 
-def compile_file(path: str | Path) -> ir.Program:
-    """Parse and type-check a rule file (with its includes) into IR."""
-    return check_program(parse_file(path), str(path))
+def compile_file(path: str | Path, include_paths: Sequence[str | Path] = ()) -> ir.Program:
+    """Parse and type-check a rule file (with its includes) into IR.
+
+    An include must resolve under the working directory, the directory of `path`, or one of
+    `include_paths` (docs/language.md, "Includes")."""
+    return check_program(parse_file(path, include_paths), str(path))
 
 
-def load(path: str | Path, params: Mapping[str, Any] | None = None, verify: bool = True) -> Rulebook:
+def load(path: str | Path, params: Mapping[str, Any] | None = None, verify: bool = True,
+         include_paths: Sequence[str | Path] = ()) -> Rulebook:
     """Load a rule file. `params` override defaults (SI units). `verify` runs the z3 proof that every
     rule's score is >= 0 (cached per program); a rule that can go negative raises NonNegativityError."""
-    program = compile_file(path)
+    program = compile_file(path, include_paths)
     book = Rulebook(program, params)
     if verify:
         from rulebook.nonneg import require_nonnegative

@@ -38,7 +38,7 @@ def cmd_lint(args: argparse.Namespace) -> int:
     failed = False
     for path in args.files:
         try:
-            program = compile_file(path)
+            program = compile_file(path, args.include_path)
             Rulebook(program)  # defaults must satisfy the constraints
             results = require_nonnegative(program)
         except RulebookError as e:
@@ -61,7 +61,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     from rulebook.api import load
     from rulebook.backends.sympy_backend import display, latex
 
-    book = load(args.file, verify=False)
+    book = load(args.file, verify=False, include_paths=args.include_path)
     program = book.program
     if args.latex:
         for name, body in program.defs:
@@ -106,7 +106,7 @@ def load_world_npz(path: str) -> dict[str, np.ndarray]:
 def cmd_score(args: argparse.Namespace) -> int:
     from rulebook.api import load
 
-    book = load(args.file, params=_parse_params(args.param))
+    book = load(args.file, params=_parse_params(args.param), include_paths=args.include_path)
     world = load_world_npz(args.world)
     totals = book.total(world, backend=args.backend)
     n = len(world["obj.valid"])
@@ -196,6 +196,11 @@ def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--save", metavar="DIR", default=None, help="write each counterexample as a JSON fixture")
     p.add_argument("--json", action="store_true", help="one JSON object per lemma and model")
     p.set_defaults(func=cmd_check)
+
+    for name in ("lint", "show", "score"):  # `check` reads its file through check/run.py (issue 11)
+        sub.choices[name].add_argument(
+            "--include-path", action="append", default=[], metavar="DIR",
+            help="a directory includes may resolve into (besides the working directory and the file's own)")
 
     if with_safeperc:  # simulation and learning subcommands live in safeperc (PyBullet, torch models)
         try:

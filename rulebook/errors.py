@@ -41,10 +41,7 @@ class RulebookError(Exception):
         lines = [f"{self.span}: {self.message}"]
         text = self.source
         if text is None:
-            try:
-                text = Path(self.span.file).read_text()
-            except OSError:
-                text = None
+            text = _source_text(self.span.file)
         if text is not None:
             source_lines = text.splitlines()
             if 1 <= self.span.line <= len(source_lines):
@@ -55,6 +52,17 @@ class RulebookError(Exception):
                     width = max(1, self.span.end_column - self.span.column)
                 lines.append("    " + " " * (self.span.column - 1) + "^" * width)
         return "\n".join(lines)
+
+
+def _source_text(file: str) -> str | None:
+    """The text of a rule file for a caret, or None: never a non-regular, huge or undecodable file."""
+    try:
+        path = Path(file)
+        if not path.is_file() or path.stat().st_size > (1 << 20):
+            return None
+        return path.read_text(encoding="utf-8")
+    except (OSError, ValueError):
+        return None
 
 
 class RuleSyntaxError(RulebookError, SyntaxError):

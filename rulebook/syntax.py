@@ -7,6 +7,8 @@ A rule file can never run Python: the grammar has no escape hatch and nothing he
 
 from __future__ import annotations
 
+import stat
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -492,6 +494,14 @@ def _describe_expected(expected: set[str]) -> str:
 
 def parse_text(text: str, file: str = "<string>") -> list[Decl]:
     """Parse one file's text (includes are NOT resolved). Raises RuleSyntaxError with a position."""
+    if len(text) > MAX_FILE_BYTES:
+        raise RuleSyntaxError(f"{file} has {len(text)} characters; a rule file may have at most {MAX_FILE_BYTES}",
+                              Span(file, 1, 1), "")
+    nul = text.find("\0")
+    if nul >= 0:
+        line = text.count("\n", 0, nul) + 1
+        col = nul - (text.rfind("\n", 0, nul) + 1) + 1
+        raise RuleSyntaxError("a NUL byte: a rule file is text", Span(file, line, col), text)
     try:
         tree = _parser().parse(text)
     except lark.exceptions.UnexpectedCharacters as e:
@@ -527,25 +537,139 @@ def parse_text(text: str, file: str = "<string>") -> list[Decl]:
         raise
 
 
-def parse_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> list[Decl]:
-    """Parse a file and, recursively, the files it includes (relative to the including file)."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        from rulebook.errors import RulebookError
+# Limits on what a rule file may be (docs/language.md, "Limits"): a rule file is text a person writes.
+MAX_FILE_BYTES = 1 << 20  # 1 MiB per file
+MAX_INCLUDED_FILES = 256  # files in one program, the root included
 
-        raise RulebookError(f"cannot read rule file {path}: {e.strerror or e}") from None
+
+def read_rule_text(path: Path, shown: str | None = None) -> str:
+    """The text of one rule file: a regular file of at most MAX_FILE_BYTES, UTF-8, without NUL bytes.
+
+    Errors never quote the file's bytes (an include of a secret must not print it); a decoding error
+    or a NUL byte is reported at its line:col.
+    """
+    from rulebook.errors import RulebookError
+
+    shown = shown or str(path)
+    try:
+        info = path.stat()
+    except OSError as e:
+        raise RulebookError(f"cannot read rule file {shown}: {e.strerror or e}") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise RulebookError(f"{shown} is not a regular file; a rule file is a plain .rb file")
+    if info.st_size > MAX_FILE_BYTES:
+        raise RulebookError(f"{shown} has {info.st_size} bytes; a rule file may have at most {MAX_FILE_BYTES}")
+    try:
+        with path.open("rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as e:
+        raise RulebookError(f"cannot read rule file {shown}: {e.strerror or e}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise RulebookError(f"{shown} has more than {MAX_FILE_BYTES} bytes; a rule file may have at most that")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line, col = _line_col(data, e.start)
+        raise RuleSyntaxError(f"{shown} is not UTF-8 text (byte 0x{data[e.start]:02x} at line {line}, "
+                              f"column {col})", Span(shown, line, col), "") from None
+    nul = data.find(b"\0")
+    if nul >= 0:
+        line, col = _line_col(data, nul)
+        raise RuleSyntaxError("a NUL byte: a rule file is text", Span(shown, line, col), text)
+    return text
+
+
+def _line_col(data: bytes, offset: int) -> tuple[int, int]:
+    """1-based line and column (in characters of the decodable prefix) of a byte offset."""
+    before = data[:offset]
+    line = before.count(b"\n") + 1
+    last = before[before.rfind(b"\n") + 1:]
+    return line, len(last.decode("utf-8", errors="replace")) + 1
+
+
+def include_roots(main: str | Path, include_paths: Iterable[str | Path] = ()) -> tuple[Path, ...]:
+    """The directories an include may resolve into: the working directory, the directory of the file
+    being compiled, and each `--include-path` (symlinks resolved)."""
+    roots = [Path.cwd(), Path(main).parent, *(Path(p) for p in include_paths)]
+    out: list[Path] = []
+    for r in roots:
+        resolved = r.resolve()
+        if resolved not in out:
+            out.append(resolved)
+    return tuple(out)
+
+
+def _under(path: Path, roots: tuple[Path, ...]) -> bool:
+    return any(path == root or root in path.parents for root in roots)
+
+
+def _include_target(decl: Include, including: Path, roots: tuple[Path, ...], text: str) -> Path:
+    """The resolved file an include names, or a RuleSyntaxError at the include (never its content)."""
+    written = decl.path
+    if not written or "\0" in written:
+        raise RuleSyntaxError("an include needs a file name", decl.span, text)
+    if Path(written).is_absolute() or written.startswith("~"):
+        raise RuleSyntaxError(f"include `{written}`: an include is relative to the including file, not an "
+                              "absolute path", decl.span, text)
+    if not written.endswith(".rb"):
+        raise RuleSyntaxError(f"include `{written}`: only `.rb` rule files can be included", decl.span, text)
+    target = including.parent / written
+    try:
+        resolved = target.resolve(strict=True)
+    except (OSError, RuntimeError):
+        raise RuleSyntaxError(f"included file `{written}` not found next to {including}", decl.span,
+                              text) from None
+    if not _under(resolved, roots):
+        shown = ", ".join(str(r) for r in roots)
+        raise RuleSyntaxError(f"include `{written}` resolves outside the include roots ({shown}); add a "
+                              "root with --include-path (or include_paths=)", decl.span, text)
+    if resolved.suffix != ".rb":
+        raise RuleSyntaxError(f"include `{written}` is a link to a file that is not a `.rb` rule file",
+                              decl.span, text)
+    if not resolved.is_file():
+        raise RuleSyntaxError(f"include `{written}` is not a regular file", decl.span, text)
+    return resolved
+
+
+def parse_file(path: str | Path, include_paths: Iterable[str | Path] = ()) -> list[Decl]:
+    """Parse a file and, recursively, the files it includes (relative to the including file).
+
+    Each include must resolve (symlinks followed) under one of `include_roots(path, include_paths)`,
+    name a regular `.rb` file, and is read once: a file included again (a shared schema included by
+    two files) adds nothing the second time. A file that includes itself, directly or not, is a cycle.
+    """
+    path = Path(path)
+    roots = include_roots(path, include_paths)
     decls: list[Decl] = []
-    resolved = path.resolve()
-    for decl in parse_text(text, str(path)):
-        if isinstance(decl, Include):
-            target = (path.parent / decl.path)
-            if target.resolve() in (*_seen, resolved):
-                raise RuleSyntaxError(f"include cycle: `{decl.path}` includes itself", decl.span, text)
-            if not target.is_file():
-                raise RuleSyntaxError(f"included file `{decl.path}` not found next to {path}", decl.span, text)
-            decls.extend(parse_file(target, (*_seen, resolved)))
-        else:
+    done: set[Path] = set()
+    # Iterative (an explicit stack of files being read), so include depth costs no Python stack.
+    stack: list[tuple[Path, Path, str, list[Decl]]] = []
+
+    def open_file(real: Path, shown: Path) -> None:
+        text = read_rule_text(shown if not stack else real, str(shown))
+        stack.append((real, shown, text, list(reversed(parse_text(text, str(shown))))))
+
+    try:
+        main_real = path.resolve()
+    except (OSError, RuntimeError):
+        main_real = path.absolute()
+    open_file(main_real, path)
+    while stack:
+        real, shown, text, pending = stack[-1]
+        if not pending:
+            done.add(real)
+            stack.pop()
+            continue
+        decl = pending.pop()
+        if not isinstance(decl, Include):
             decls.append(decl)
+            continue
+        target = _include_target(decl, shown, roots, text)
+        if any(target == r for r, *_ in stack):
+            raise RuleSyntaxError(f"include cycle: `{decl.path}` includes itself", decl.span, text)
+        if target in done:
+            continue  # a diamond: the file's declarations are already in
+        if len(done) + len(stack) >= MAX_INCLUDED_FILES:
+            raise RuleSyntaxError(f"more than {MAX_INCLUDED_FILES} files included", decl.span, text)
+        open_file(target, shown.parent / decl.path)
     return decls

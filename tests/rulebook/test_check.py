@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -71,8 +72,8 @@ lemma short_travel {
 
 def _paper_lemma1_without_its_steps(tmp_path) -> str:
     """The paper's Lemma 1 as one obligation: proofs/paper.rb's statement without its `cite` line."""
-    rules = Path("rules/paper.rb").resolve()
     path = tmp_path / "lemma1_alone.rb"
+    rules = os.path.relpath(Path("rules/paper.rb").resolve(), tmp_path)  # an include is relative
     path.write_text(f"""include "{rules}"
 lemma lemma1 {{
   for o in O
