@@ -148,17 +148,31 @@ class Rulebook:
             out = out.reshape(len(states), len(self.rule_names))
         else:
             out = self._run(lambda ev: ev.rules, world, backend, None, chunk_size, device)
-        self._check_nan(out)
+        self._check_values(out, world)
         return out
 
-    def _check_nan(self, out) -> None:
-        nan = np.isnan(out.detach().cpu().numpy() if hasattr(out, "detach") else out)
-        if nan.any():
-            i, k = (int(x) for x in np.argwhere(nan)[0])
-            raise EvaluationError(
-                f"rule `{self.rule_names[k]}` is NaN at state {i} (a 0/0 or inf - inf in a taken branch)",
-                self.program.rules[k].span,
-            )
+    def _check_values(self, out, world: Mapping[str, Any]) -> None:
+        """Every score is >= 0 (the static proof is over the reals; rounding, overflow and NaN are not):
+        one comparison per score, and a named rule, state and world values when one is not."""
+        if hasattr(out, "detach"):
+            bad_any = not bool((out >= 0).all())
+            values = out.detach().cpu().numpy() if bad_any else None
+        else:
+            with np.errstate(invalid="ignore"):
+                bad_any = not bool((out >= 0).all())
+            values = out
+        if not bad_any:
+            return
+        with np.errstate(invalid="ignore"):
+            bad = ~(values >= 0)
+        i, k = (int(x) for x in np.argwhere(bad)[0])
+        value = float(values[i, k])
+        what = (f"NaN at state {i} (a 0/0 or inf - inf in a taken branch)" if math.isnan(value)
+                else f"{value:.6g} < 0 at state {i} (a rule scores >= 0)")
+        raise EvaluationError(
+            f"rule `{self.rule_names[k]}` is {what}; the state: {_state_values(world, i)}",
+            self.program.rules[k].span,
+        )
 
     def total(self, world: Mapping[str, Any], backend: str = "numpy") -> np.ndarray:
         """Each rule aggregated over the realization (sum, or max where the rule says `over max`): (K,)."""
@@ -191,6 +205,26 @@ class Rulebook:
 
     def __repr__(self) -> str:
         return f"Rulebook({self.program.source!r}, rules={self.rule_names})"
+
+
+def _state_values(world: Mapping[str, Any], i: int, limit: int = 8) -> str:
+    """The world's values at state i, for an error message (valid objects only, at most `limit`)."""
+    def row(key):
+        v = world[key]
+        return (v.detach().cpu().numpy() if hasattr(v, "detach") else np.asarray(v))[i]
+
+    def fmt(x) -> str:
+        return f"{x:.6g}" if isinstance(x, float) else str(x)
+
+    valid = row("obj.valid") if "obj.valid" in world else np.zeros(0, dtype=bool)
+    members = np.flatnonzero(valid)[:limit]
+    parts = []
+    for key in sorted(k for k in world if k != "obj.valid" and k[:4] in ("ego.", "obj.")):
+        v = row(key)
+        shown = fmt(v.item()) if key.startswith("ego.") else "[" + ", ".join(fmt(x) for x in v[members].tolist()) + "]"
+        parts.append(f"{key} = {shown}")
+    more = f" (first {limit} of {int(valid.sum())} objects)" if valid.sum() > limit else ""
+    return ", ".join(parts) + more
 
 
 def aggregate_realization(scores: np.ndarray, overs: Sequence[str]) -> np.ndarray:

@@ -45,11 +45,14 @@ def cmd_lint(args: argparse.Namespace) -> int:
             print(e, file=sys.stderr)
             failed = True
             continue
-        notes = [f"  warning: rule `{r.rule}`: {r.detail}" for r in results if r.status != "proved"]
-        print(f"{path}: ok ({len(program.rules)} rules, {len(program.controllers)} controllers, every rule "
-              f"proved >= 0{' with warnings' if notes else ''})")
-        for n in notes:
-            print(n)
+        unproved = [r.rule for r in results if r.status != "proved"]  # only `unproved` rules get here
+        proof = "every rule proved >= 0" if not unproved else (
+            f"{len(results) - len(unproved)} rules proved >= 0, NOT proved (declared unproved): "
+            + ", ".join(unproved))
+        print(f"{path}: ok ({len(program.rules)} rules, {len(program.controllers)} controllers, {proof})")
+        for r in results:
+            if r.status != "proved":
+                print(f"  rule `{r.rule}` unproved: {r.detail}")
     return 2 if failed else 0
 
 
@@ -82,7 +85,8 @@ def cmd_show(args: argparse.Namespace) -> int:
     for name, body in program.defs:
         console.print(f"[bold]def[/bold] {name} = {sp.sstr(display(program, body))}", soft_wrap=True)
     for r in program.rules:
-        console.print(f"[bold]rule[/bold] {r.name} (over {r.over}) = {sp.sstr(display(program, r.body))}",
+        mark = ", unproved: accepted without a proof of >= 0" if r.unproved else ""
+        console.print(f"[bold]rule[/bold] {r.name} (over {r.over}{mark}) = {sp.sstr(display(program, r.body))}",
                       soft_wrap=True)
     for c in program.controllers:
         console.print(f"[bold]controller[/bold] {c.name} = {sp.sstr(display(program, c.body))}", soft_wrap=True)

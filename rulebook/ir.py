@@ -227,6 +227,7 @@ class RuleIR:
     over: str  # "sum" | "max" over the states of a realization
     body: Node
     span: Span
+    unproved: bool = False  # declared `unproved`: accepted if the non-negativity proof is unknown
 
 
 @dataclass(frozen=True)

@@ -1,68 +1,160 @@
 """The static proof that every rule's per-state score is >= 0 (a rule is a map to R>=0).
 
-For every world and every parameter value the constraints allow. Two tactics, in order:
-1. *Any number of objects* (sound): aggregates and definitions inside the rule are replaced by fresh
-   unconstrained symbols (an over-approximation), except that a top-level `sum`/`min` over a set is
-   split into its body for one generic member: if every term is >= 0, so is the sum.
-2. *Counterexample search*: the full encoding over two symbolic objects. A model is replayed through
-   the reference interpreter; if the replay is negative too, the rule is rejected with that world.
-   If tactic 1 failed and this finds nothing, the rule is accepted as proved for up to two objects.
+Runs on the IR (typecheck.py) when a file is linted or loaded; `require_nonnegative` turns the
+verdicts into errors. The claim is: for every world with any number of objects and every parameter
+valuation the constraints allow, the rule's score is >= 0, in real arithmetic, where a quotient by
+zero may be any value, `inf` is some positive number, an empty `min` is some positive number and an
+empty `max` some negative one (docs/language.md, "The non-negativity contract"). Floating-point
+rounding, overflow and NaN are not modelled: the scorers check every state's value (api.py).
+
+1. *Proof for any number of objects*: each aggregate is encoded through one generic *witness*
+   member (a fresh symbolic object): `min`/`max` equal their witness's body when the set is not
+   empty; `sum` is >= 0 when its body is proved >= 0 for a generic member (a sub-query); `count` is
+   a natural number, >= 1 exactly when a witness satisfies it; `all` false / `any` true have a
+   witness. Whatever holds for every value of these symbols holds for every world: unsat is a proof.
+2. *Counterexample search*: the exact encoding over 0, 1, ... SEARCH_MAX_OBJECTS symbolic objects,
+   first with every divisor non-zero, then without; each model is replayed through the reference
+   interpreter and only a negative replay is a counterexample.
+A rule neither proved nor refuted is `unknown`: an error unless the rule is declared `unproved`.
 """
 
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import z3
 
 from rulebook import ir
+from rulebook.backends.reference import BINARY as REF_BINARY
 from rulebook.backends.reference import Interpreter, State
 from rulebook.backends.z3_backend import Z3Encoder, value_of
-from rulebook.errors import NonNegativityError
+from rulebook.errors import BackendError, NonNegativityError
 
 TIMEOUT_MS = 5000
-SEARCH_OBJECTS = 2
+SUB_TIMEOUT_MS = 2000  # a `sum`'s "body >= 0" sub-query
+SEARCH_MAX_OBJECTS = 3
+MAX_EXPANDED_POWER = 64  # x^k with a larger constant |k| is not expanded into k products
 
 
 @dataclass(frozen=True)
 class NonnegResult:
     rule: str
-    status: str  # "proved" | "proved-bounded" | "counterexample" | "unknown"
+    status: str  # "proved" | "counterexample" | "unknown"
     detail: str = ""
 
 
-class _AbstractEncoder(Z3Encoder):
-    """Aggregates and definitions become fresh symbols: whatever holds for all their values holds."""
+def _constant(node: ir.Node) -> float | None:
+    """The value of a subtree made of numbers and arithmetic only (`3 ^ 2` in `2 ^ 3 ^ 2`), else None."""
+    if isinstance(node, ir.Const) and isinstance(node.value, float | int) and not isinstance(node.value, bool):
+        return float(node.value)
+    if isinstance(node, ir.Unary) and node.op == "neg":
+        v = _constant(node.operand)
+        return None if v is None else -v
+    if isinstance(node, ir.Binary) and node.op in ("add", "sub", "mul", "div", "pow"):
+        a, b = _constant(node.left), _constant(node.right)
+        return None if a is None or b is None else float(REF_BINARY[node.op](a, b))
+    return None
 
-    def encode(self, node, env=None):
+
+class _RealEncoder(Z3Encoder):
+    """The shared z3 encoding, with the language's infinities and powers made total.
+
+    `inf` (a literal, or a constant that evaluates to it) is a fresh positive real, `-inf` a fresh
+    negative one: every comparison `inf` satisfies with a finite number it satisfies with some large
+    one. A power with a non-constant or non-integer exponent (other than 1/2) is an unconstrained
+    value: sound, only less precise. Divisors are recorded for the counterexample search.
+    """
+
+    def __init__(self, program: ir.Program, params, n_objects: int, prefix: str = ""):
+        self.divisors: list[z3.ArithRef] = []
+        super().__init__(program, params, n_objects, prefix)
+
+    def _encode(self, node: ir.Node, env):
+        if isinstance(node, ir.Const) and isinstance(node.value, float) and math.isinf(node.value):
+            return self.infinity(node.value > 0)
+        if isinstance(node, ir.Param):
+            v = self.params[node.name]
+            if not isinstance(v, z3.ExprRef) and math.isinf(v):
+                return self.infinity(v > 0)
+        return super()._encode(node, env)
+
+    def infinity(self, positive: bool) -> z3.ArithRef:
+        v = self.fresh("inf" if positive else "neginf")
+        self.side.append(v > 0 if positive else v < 0)
+        return v
+
+    def divide(self, a, b):
+        self.divisors.append(b)
+        return super().divide(a, b)
+
+    def _pow(self, node: ir.Binary, env):
+        k = _constant(node.right)
+        if k is None or math.isnan(k) or not (k == 0.5 or (k.is_integer() and abs(k) <= MAX_EXPANDED_POWER)):
+            self.encode(node.left, env)
+            return self.fresh("pow")
+        return super()._pow(replace(node, right=ir.Const(node.right.ty, k)), env)
+
+
+class _AbstractEncoder(_RealEncoder):
+    """Aggregates through one generic witness member each: sound for any number of objects."""
+
+    def __init__(self, program: ir.Program, params, n_objects: int, prefix: str = "",
+                 assumptions: tuple = ()):
+        super().__init__(program, params, n_objects, prefix)
+        self.assumptions = list(assumptions)  # parameter constraints, for the sub-queries
+
+    def _encode(self, node: ir.Node, env):
         if isinstance(node, ir.Aggregate):
-            if isinstance(node.ty, ir.BoolT):
-                self._fresh += 1
-                return z3.Bool(f"agg!{self._fresh}")
-            v = self.fresh("agg")
-            if node.op == "count":
-                self.side.append(v >= 0)
+            return self._aggregate_abstract(node, env)
+        return super()._encode(node, env)
+
+    def _aggregate_abstract(self, node: ir.Aggregate, env):
+        j = self.add_object()
+        inner = {**env, node.var: j}
+        member = z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
+        body = self.encode(node.body, inner)
+        self._fresh += 1
+        nonempty = z3.Bool(f"{self.prefix}nonempty!{self._fresh}")  # a witness exists (see each op)
+        side = self.side
+        if node.op in ("all", "any"):
+            self._fresh += 1
+            b = z3.Bool(f"{self.prefix}{node.op}!{self._fresh}")
+            if node.op == "any":  # true: some member satisfies the body
+                side.append(z3.Implies(b, z3.And(member, body)))
+            else:  # false: some member violates it
+                side.append(z3.Implies(z3.Not(b), z3.And(member, z3.Not(body))))
+            return b
+        if node.op == "count":
+            self._fresh += 1
+            v = z3.ToReal(z3.Int(f"{self.prefix}count!{self._fresh}"))
+            side.extend([v >= 0, z3.Implies(v >= 1, z3.And(member, body))])
             return v
-        if isinstance(node, ir.DefRef):
-            if node.name not in self._defs:
-                ty = node.ty
-                self._defs[node.name] = z3.Bool(f"def!{node.name}") if isinstance(ty, ir.BoolT) else z3.Real(
-                    f"def!{node.name}")
-            return self._defs[node.name]
-        return super().encode(node, env)
+        v = self.fresh(node.op)
+        if node.op in ("min", "max"):
+            side.append(z3.Implies(nonempty, z3.And(member, v == body)))
+            side.append(z3.Implies(z3.Not(nonempty), v > 0 if node.op == "min" else v < 0))  # +-inf
+            return v
+        # sum: >= 0 when every member's term is; 0 when the set is empty
+        side.append(z3.Implies(z3.Not(nonempty), v == 0))
+        verdict, _ = _check([*self.assumptions, *side, *self.world_constraints(), member], body < 0,
+                            SUB_TIMEOUT_MS)
+        if verdict == "unsat":
+            side.append(v >= 0)
+        return v
 
 
-def _param_symbols(program: ir.Program, enc_cls=Z3Encoder) -> tuple[dict, list]:
+def _param_symbols(program: ir.Program, enc_cls=_RealEncoder) -> tuple[dict, list]:
     symbols = {p.name: z3.Real(f"param.{p.name}") for p in program.params}
     enc = enc_cls(program, symbols, 0)
     constraints = [enc.encode(p.constraint) for p in program.params if p.constraint is not None]
     return symbols, constraints + enc.side
 
 
-def _check(solver_facts: list, goal_negated) -> tuple[str, z3.ModelRef | None]:
+def _check(solver_facts: list, goal_negated, timeout_ms: int = TIMEOUT_MS) -> tuple[str, z3.ModelRef | None]:
     s = z3.Solver()
-    s.set("timeout", TIMEOUT_MS)
+    s.set("timeout", timeout_ms)
     s.add(*solver_facts)
     s.add(goal_negated)
     r = s.check()
@@ -73,37 +165,39 @@ def _check(solver_facts: list, goal_negated) -> tuple[str, z3.ModelRef | None]:
     return "unknown", None
 
 
-def _obligations(body: ir.Node) -> list[tuple[ir.Node, tuple[ir.Node, ...], int]]:
-    """(term, membership conditions, objects bound) whose non-negativity implies the rule's."""
-    if isinstance(body, ir.Aggregate) and body.op in ("sum", "min") and isinstance(body.ty, ir.FloatT):
-        return [(t, (*body.conds, *conds), k + 1) for t, conds, k in _obligations(body.body)]
-    return [(body, (), 0)]
-
-
 def _prove_any_objects(program: ir.Program, rule: ir.RuleIR) -> str:
+    """"unsat" (proved for every world), "sat" (not proved) or "unknown" (z3 gave up)."""
     symbols, facts = _param_symbols(program)
-    for term, conds, k in _obligations(rule.body):
-        enc = _AbstractEncoder(program, symbols, k)
-        env = {f"o{i + 1}": i for i in range(k)}
-        value = enc.encode(term, env)
-        member = [enc.objects[i]["valid"] for i in range(k)] + [enc.encode(c, env) for c in conds]
-        verdict, _ = _check([*facts, *enc.side, *enc.world_constraints(), *member], value < 0)
-        if verdict != "unsat":
-            return verdict
-    return "unsat"
-
-
-def _search(program: ir.Program, rule: ir.RuleIR) -> tuple[str, dict | None]:
-    symbols, facts = _param_symbols(program)
-    enc = Z3Encoder(program, symbols, SEARCH_OBJECTS)
+    enc = _AbstractEncoder(program, symbols, 0, assumptions=tuple(facts))
     value = enc.encode(rule.body)
-    verdict, model = _check([*facts, *enc.side, *enc.world_constraints()], value < 0)
-    if verdict != "sat":
-        return verdict, None
-    params = {n: float(value_of(model, s)) for n, s in symbols.items()}
-    ego = {f.name: value_of(model, enc.ego[f.name]) for f in program.ego}
-    objects = [{k: value_of(model, v) for k, v in obj.items()} for obj in enc.objects]
-    return "sat", {"params": params, "ego": ego, "objects": objects}
+    return _check([*facts, *enc.side, *enc.world_constraints()], value < 0)[0]
+
+
+def _search(program: ir.Program, rule: ir.RuleIR) -> tuple[str, dict | None, float]:
+    """A replayed counterexample over 0..SEARCH_MAX_OBJECTS objects: ("sat", world, score), or the
+    last verdict ("unsat" / "unknown" / "spurious") with None."""
+    last = "unsat"
+    for n in range(SEARCH_MAX_OBJECTS + 1):
+        symbols, facts = _param_symbols(program)
+        enc = _RealEncoder(program, symbols, n)
+        value = enc.encode(rule.body)
+        base = [*facts, *enc.side, *enc.world_constraints()]
+        # exact models first (no quotient by zero), then models that divide by zero
+        for extra in ([b != 0 for b in enc.divisors], []) if enc.divisors else ([],):
+            verdict, model = _check([*base, *extra], value < 0)
+            if verdict == "unknown":
+                last = "unknown"
+            if verdict != "sat":
+                continue
+            cex = {"params": {name: float(value_of(model, s)) for name, s in symbols.items()},
+                   "ego": {f.name: value_of(model, enc.ego[f.name]) for f in program.ego},
+                   "objects": [{k: value_of(model, v) for k, v in obj.items()} for obj in enc.objects]}
+            score = _replay(program, rule, cex)
+            if score < 0 or math.isnan(score):
+                return "sat", cex, score
+            if last != "unknown":
+                last = "spurious"
+    return last, None, 0.0
 
 
 def _replay(program: ir.Program, rule: ir.RuleIR, cex: dict) -> float:
@@ -114,34 +208,35 @@ def _replay(program: ir.Program, rule: ir.RuleIR, cex: dict) -> float:
 def _describe(cex: dict, score: float) -> str:
     parts = [f"{k} = {v:.6g}" for k, v in cex["params"].items()]
     parts += [f"ego.{k} = {v:.6g}" if isinstance(v, float) else f"ego.{k} = {v}" for k, v in cex["ego"].items()]
-    for j, obj in enumerate(cex["objects"]):
-        if obj.get("valid"):
-            parts += [f"obj[{j}].{k} = {v:.6g}" if isinstance(v, float) else f"obj[{j}].{k} = {v}"
-                      for k, v in obj.items() if k != "valid"]
-    return f"score {score:.6g} < 0 at " + ", ".join(parts)
+    members = [obj for obj in cex["objects"] if obj.get("valid")]
+    for j, obj in enumerate(members):
+        parts += [f"obj[{j}].{k} = {v:.6g}" if isinstance(v, float) else f"obj[{j}].{k} = {v}"
+                  for k, v in obj.items() if k != "valid"]
+    world = f"{len(members)} object{'s' if len(members) != 1 else ''}"
+    return f"score {score:.6g} < 0 with {world} at " + ", ".join(parts) if parts else \
+        f"score {score:.6g} < 0 with {world}"
+
+
+def prove_rule(program: ir.Program, rule: ir.RuleIR) -> NonnegResult:
+    try:
+        verdict = _prove_any_objects(program, rule)
+        if verdict == "unsat":
+            return NonnegResult(rule.name, "proved")
+        found, cex, score = _search(program, rule)
+    except BackendError as e:  # an encoding this proof cannot make: not proved, said by name
+        return NonnegResult(rule.name, "unknown", f"the z3 encoding failed: {e.message}")
+    if found == "sat":
+        return NonnegResult(rule.name, "counterexample", _describe(cex, score))
+    why = "z3 gave up" if "unknown" in (verdict, found) else "no proof"
+    return NonnegResult(rule.name, "unknown",
+                        f"{why} for every number of objects, and no counterexample with up to "
+                        f"{SEARCH_MAX_OBJECTS} objects")
 
 
 @functools.lru_cache(maxsize=64)
 def _prove_cached(key: tuple, program_ref: tuple) -> tuple[NonnegResult, ...]:
     program = program_ref[0]
-    results = []
-    for rule in program.rules:
-        if _prove_any_objects(program, rule) == "unsat":
-            results.append(NonnegResult(rule.name, "proved"))
-            continue
-        verdict, cex = _search(program, rule)
-        if verdict == "unsat":
-            results.append(NonnegResult(rule.name, "proved-bounded",
-                                        f"proved for up to {SEARCH_OBJECTS} objects only"))
-        elif verdict == "sat":
-            score = _replay(program, rule, cex)
-            if score < 0:
-                results.append(NonnegResult(rule.name, "counterexample", _describe(cex, score)))
-            else:
-                results.append(NonnegResult(rule.name, "unknown", "z3 found a model the replay does not confirm"))
-        else:
-            results.append(NonnegResult(rule.name, "unknown", f"z3 gave up after {TIMEOUT_MS} ms"))
-    return tuple(results)
+    return tuple(prove_rule(program, rule) for rule in program.rules)
 
 
 class _Ref(tuple):
@@ -156,15 +251,20 @@ class _Ref(tuple):
 
 def prove_nonnegative(program: ir.Program) -> tuple[NonnegResult, ...]:
     """One result per rule; cached per program content."""
-    key = (program.rules, program.defs, program.params)
+    key = (program.rules, program.defs, program.params, program.ego, program.objects)
     return _prove_cached(key, _Ref((program,)))
 
 
 def require_nonnegative(program: ir.Program) -> tuple[NonnegResult, ...]:
-    """Raise NonNegativityError (at the rule) for the first rule with a confirmed negative score."""
+    """Raise NonNegativityError at the first rule that is refuted, or unknown and not declared
+    `unproved`. Returns every result (an accepted unknown stays "unknown")."""
     results = prove_nonnegative(program)
     for res in results:
+        rule = next(r for r in program.rules if r.name == res.rule)
         if res.status == "counterexample":
-            rule = next(r for r in program.rules if r.name == res.rule)
             raise NonNegativityError(f"rule `{res.rule}` can be negative: {res.detail}", rule.span)
+        if res.status == "unknown" and not rule.unproved:
+            raise NonNegativityError(
+                f"rule `{res.rule}` is not proved >= 0 ({res.detail}); declare `rule {res.rule} unproved = ...` "
+                "to accept it without a proof (the scorers still check every state)", rule.span)
     return results

@@ -157,6 +157,7 @@ class RuleDecl(Decl):
     doc: str | None
     over: str  # aggregation over a realization: "sum" | "max"
     body: Expr
+    unproved: bool = False  # `rule r unproved = ...`: accepted without a non-negativity proof
 
 
 @dataclass(frozen=True)
@@ -191,6 +192,7 @@ class LemmaDecl(Decl):
 
 # ---------------------------------------------------------------- parse tree -> syntax tree
 
+_UNPROVED = object()  # the `unproved` marker of a rule, as the transformer passes it up
 _COMPARE = {"<": "lt", "<=": "le", ">": "gt", ">=": "ge", "==": "eq", "!=": "ne"}
 
 
@@ -386,8 +388,13 @@ class _ToSyntax(Transformer):
         filt = rest[1] if len(rest) > 1 else None
         return SetDecl(self._span(meta), str(name), doc, "o", source, filt)
 
+    def unproved(self, meta, children):
+        return _UNPROVED
+
     def rule_decl(self, meta, children):
         name, *rest = children
+        unproved = _UNPROVED in rest
+        rest = [c for c in rest if c is not _UNPROVED]
         doc = rest.pop(0) if isinstance(rest[0], str) and not isinstance(rest[0], Token) else None
         over = "sum"
         if isinstance(rest[0], Token):
@@ -397,7 +404,7 @@ class _ToSyntax(Transformer):
                     f"a rule aggregates over a realization with `sum` or `max`, not `{over}`",
                     self._tok_span(children[1 if doc is None else 2]),
                 )
-        return RuleDecl(self._span(meta), str(name), doc, over, rest[0])
+        return RuleDecl(self._span(meta), str(name), doc, over, rest[0], unproved)
 
     def controller_decl(self, meta, children):
         name, *rest = children

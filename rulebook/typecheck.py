@@ -487,7 +487,7 @@ class _Checker:
         for r in self.rules.values():
             body = self.lower(r.body, _Scope({}))
             self.expect_float(body, r.body.span, f"rule `{r.name}`")
-            rules.append(ir.RuleIR(r.name, r.doc, r.over, body, r.span))
+            rules.append(ir.RuleIR(r.name, r.doc, r.over, body, r.span, r.unproved))
         controllers = []
         for c in self.controllers.values():
             body = self.lower(c.body, _Scope({}))

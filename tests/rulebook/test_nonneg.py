@@ -27,9 +27,71 @@ def test_a_rule_that_can_go_negative_is_rejected_with_a_counterexample(rule):
         rulebook.loads(HEAD + rule, name="neg.rb")
     message = str(info.value)
     assert message.startswith("neg.rb:4:1:")
-    assert "< 0 at" in message
+    assert "< 0 with" in message
 
 
 def test_constraints_are_assumed():
     """k - d is negative for some worlds, but max(0, .) and a constraint-bounded param are fine."""
     rulebook.loads(HEAD + "rule ok = sum(max(0, k - o.d) for o in O) + k")
+
+
+# The issue's reproductions: each was accepted ("every rule proved >= 0") and each is negative somewhere.
+REFUTED = [
+    ("rule r = sum(1 [m] / o.d for o in objects)", "obj[0].d = -"),  # -0.5 at d = -2 m
+    ("rule r = 2 - count(objects)", "with 3 objects"),  # a search over 2 objects is not a proof
+    ("rule r = 1 [m/s] / ego.v", "ego.v = -"),
+    ("rule r = if count(O) >= 3 then -1 else 0", "with 3 objects"),
+    ("rule r = if ego.v == 0 [m/s] then -1 [m/s] / ego.v else 0", "score -inf < 0"),  # divides by zero
+    ("rule r = max(abs(o.d) for o in O)", "score -inf < 0 with 0 objects"),  # empty max is -inf
+]
+
+
+@pytest.mark.parametrize("rule, witness", REFUTED)
+def test_the_issue_rules_are_refused_with_their_witness(rule, witness):
+    with pytest.raises(rulebook.NonNegativityError) as info:
+        rulebook.loads(HEAD + rule, name="neg.rb")
+    message = str(info.value)
+    assert message.startswith("neg.rb:4:1: rule `r` can be negative: score ")
+    assert witness in message
+
+
+@pytest.mark.parametrize("rule, witness", REFUTED)
+def test_the_witness_replays_negative(rule, witness):
+    """The counterexample is data: replayed by the reference interpreter, it scores < 0."""
+    from rulebook.nonneg import _replay, _search
+
+    program = rulebook.loads(HEAD + rule, verify=False).program
+    found, cex, score = _search(program, program.rules[0])
+    assert found == "sat" and score < 0 and _replay(program, program.rules[0], cex) == score
+
+
+@pytest.mark.parametrize("rule", [
+    "rule r = clip(ego.v, 0, inf)", "rule r = 2 ^ 3 ^ 2", "rule r = min(abs(o.d) for o in O)",
+    "rule r = sum(sum(abs(p.d - o.d) for p in O) for o in O)", "rule r = if count(O) >= 3 then 1 else 0",
+    "rule r = max(0, max(o.d for o in O if o.d > k))", "rule r = count(objects) * k",
+])
+def test_rules_that_are_nonnegative_for_every_number_of_objects_are_proved(rule):
+    (result,) = prove_nonnegative(rulebook.loads(HEAD + rule, verify=False).program)
+    assert result.status == "proved", result
+
+
+def test_unknown_is_an_error_unless_the_rule_is_declared_unproved(capsys, tmp_path):
+    """(v*v)^0.3 >= 0 holds, but the encoding does not prove it: an error, unless `unproved` says so."""
+    from rulebook.cli import main
+
+    with pytest.raises(rulebook.NonNegativityError, match="not proved >= 0.*declare `rule r unproved"):
+        rulebook.loads(HEAD + "rule r = (ego.v * ego.v / 1 [m^2/s^2]) ^ 0.3", name="u.rb")
+    book = rulebook.loads(HEAD + "rule r unproved = (ego.v * ego.v / 1 [m^2/s^2]) ^ 0.3")
+    assert book.program.rules[0].unproved
+    path = tmp_path / "u.rb"
+    path.write_text(HEAD + "rule r unproved = (ego.v * ego.v / 1 [m^2/s^2]) ^ 0.3\nrule s = k\n")
+    assert main(["lint", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "NOT proved (declared unproved): r" in out and "every rule proved" not in out
+    assert main(["show", str(path)]) == 0
+    assert "unproved: accepted without a proof" in capsys.readouterr().out
+    path.write_text(HEAD + "rule r = (ego.v * ego.v / 1 [m^2/s^2]) ^ 0.3\n")
+    assert main(["lint", str(path)]) == 2
+    path.write_text(HEAD + "rule r unproved = ego.v / 1 [m/s]\n")  # refuted: `unproved` does not excuse
+    assert main(["lint", str(path)]) == 2
+    assert "can be negative" in capsys.readouterr().err

@@ -52,9 +52,10 @@ EMPTY_TABLE = [  # the empty-set identities
 
 
 def _value(expr: str, world, backend: str) -> float:
-    book = rulebook.loads(SCHEMA + f"rule r = {expr}\n", verify=False)
-    out = book.score(world, backend=backend)
-    return float(out[0, 0])
+    """The expression's value, as a controller's command (a rule must score >= 0; a command may not)."""
+    book = rulebook.loads(SCHEMA + f"controller c = ({expr}) * 1 [m/s^2]\n", verify=False)
+    out = book.control(world, backend=backend)
+    return float(out[0])
 
 
 @pytest.mark.parametrize("backend", ["reference", "numpy", "torch"])
@@ -92,3 +93,19 @@ def test_torch_is_differentiable_through_untaken_branches():
              "obj.valid": torch.zeros(3, 0, dtype=torch.bool)}
     book.score(world, backend="torch").sum().backward()
     assert x.grad.tolist() == pytest.approx([6.0, 0.0, -2.0])
+
+
+@pytest.mark.parametrize("backend", ["reference", "numpy", "torch"])
+def test_a_negative_score_is_reported_with_the_rule_the_state_and_its_values(backend):
+    """The static proof is over the reals; the scorers check every value: a rule accepted `unproved`
+    that goes negative is an EvaluationError naming the rule, the state and the world's values."""
+    book = rulebook.loads(SCHEMA + "rule r unproved = ego.x - 2.5\n", verify=False)
+    world = {**WORLD, "ego.x": np.array([3.0])}
+    assert book.score(world, backend=backend)[0, 0] == 0.5
+    world2 = {k: np.concatenate([v, v]) for k, v in WORLD.items()}
+    world2["ego.x"] = np.array([3.0, 2.0])
+    with pytest.raises(rulebook.EvaluationError) as info:
+        book.score(world2, backend=backend)
+    message = str(info.value)
+    assert "rule `r` is -0.5 < 0 at state 1" in message
+    assert "ego.x = 2" in message and "obj.y = [1, 4, -2]" in message  # valid objects only
