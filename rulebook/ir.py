@@ -218,6 +218,8 @@ class FieldInfo:
     name: str
     ty: Type
     span: Span
+    scale: float = 1.0  # SI value of one declared unit (km/h: 1/3.6): world arrays are multiplied on read
+    unit_text: str = ""  # the unit as the file wrote it
 
 
 @dataclass(frozen=True)

@@ -139,6 +139,10 @@ class _Checker:
             return BOOL
         return ir.EnumT(f.members)
 
+    def field_info(self, f: syntax.FieldDecl) -> ir.FieldInfo:
+        scale = resolve_unit(f.unit)[0] if f.kind == "float" else 1.0
+        return ir.FieldInfo(f.name, self.field_type(f), f.span, scale, _unit_text(f.unit) if f.kind == "float" else "")
+
     def param_dim(self, name: str) -> Dim:
         if name not in self.param_dims:
             unit = self.params[name].unit
@@ -475,8 +479,8 @@ class _Checker:
                 ir.ParamInfo(p.name, p.default * scale, self.param_dim(p.name), p.doc, _unit_text(p.unit),
                              constraint, p.span)
             )
-        ego = tuple(ir.FieldInfo(f.name, self.field_type(f), f.span) for f in self.ego.values())
-        objects = tuple(ir.FieldInfo(f.name, self.field_type(f), f.span) for f in self.objects.values())
+        ego = tuple(self.field_info(f) for f in self.ego.values())
+        objects = tuple(self.field_info(f) for f in self.objects.values())
         for name, d in self.state_defs.items():
             self.lower_def(name, d.span)
         for d in self.object_defs.values():  # check bodies once even if never called

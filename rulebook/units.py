@@ -1,7 +1,8 @@
 """Physical dimensions for static unit checking, and the unit names the language knows.
 
 A `Dim` is a vector of rational exponents over the base dimensions (length, time, mass). Values are
-stored in SI: a unit like `km/h` is a scale (1000/3600) applied once, when a literal is read.
+stored in SI: a unit like `km/h` is a scale (1000/3600) applied once, when a literal, a parameter or a
+world field is read (world.py multiplies a scaled field's array). docs/language.md has the table.
 """
 
 from __future__ import annotations
@@ -63,17 +64,24 @@ UNITS: dict[str, tuple[float, Dim]] = {
     "min": (60.0, TIME),
     "h": (3600.0, TIME),
     "kg": (1.0, MASS),
-    "g": (0.001, MASS),
+    "gram": (0.001, MASS),  # not `g`: a reader of AV rules reads `g` as gravity (see REFUSED)
     "t": (1000.0, MASS),
+    "g0": (9.80665, LENGTH / TIME**2),  # standard gravity, so `0.3 [g0]` is a deceleration
     "rad": (1.0, DIMENSIONLESS),
     "deg": (3.141592653589793 / 180.0, DIMENSIONLESS),
 }
+
+
+# Names refused because they read two ways.
+REFUSED = {"g": "`g` reads as the gram or as gravity: write `gram` (0.001 kg) or `g0` (9.80665 m/s^2)"}
 
 
 def resolve_unit(unit: UnitExpr) -> tuple[float, Dim]:
     """SI scale and dimension of a written unit; unknown names are errors with a suggestion."""
     scale, dim = 1.0, DIMENSIONLESS
     for name, exp in unit.factors:
+        if name in REFUSED:
+            raise UnitError(REFUSED[name], unit.span)
         if name not in UNITS:
             raise UnitError(f"unknown unit `{name}`{did_you_mean(name, UNITS)}", unit.span)
         s, d = UNITS[name]

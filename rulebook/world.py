@@ -2,7 +2,9 @@
 
 A world holds one array per schema field: `ego.<field>` of shape (N,), `obj.<field>` of shape (N, M),
 and `obj.valid` (N, M) bool, the presence mask (padded slots are False and may hold anything).
-Every problem is a `WorldError` that names the field.
+Every problem is a `WorldError` that names the field. A float field holds values in the unit its
+declaration names (`v: float km/h` holds km/h); `validate_world` converts them to SI, the one unit
+system every backend computes in.
 """
 
 from __future__ import annotations
@@ -21,6 +23,13 @@ def required_fields(program: ir.Program) -> dict[str, ir.Type]:
     fields.update({f"obj.{f.name}": f.ty for f in program.objects})
     fields["obj.valid"] = ir.BoolT()
     return fields
+
+
+def field_scales(program: ir.Program) -> dict[str, float]:
+    """World key -> the SI value of one declared unit, for the fields whose unit is not SI."""
+    scales = {f"ego.{f.name}": f.scale for f in program.ego if f.scale != 1.0}
+    scales.update({f"obj.{f.name}": f.scale for f in program.objects if f.scale != 1.0})
+    return scales
 
 
 def _is_torch(x: Any) -> bool:
@@ -62,11 +71,14 @@ def validate_world(program: ir.Program, world: Mapping[str, Any], needed: set[st
         raise WorldError(f"`obj.valid` must have shape (N, M), got {tuple(valid.shape)}")
     n, m = valid.shape
     out["obj.valid"] = valid
+    scales = field_scales(program)
     for key, ty in wanted.items():
         if key == "obj.valid":
             continue
         out[key] = _check_field(key, ty, world[key], (n,) if key.startswith("ego.") else (n, m), valid,
                                 use_torch, check_finite)
+        if key in scales:  # declared unit -> SI (a new array: the caller's stays as it was)
+            out[key] = out[key] * scales[key]
     return out
 
 

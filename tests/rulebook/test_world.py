@@ -55,3 +55,36 @@ def test_controller_does_not_need_ego_a():
     world = _world()
     world.pop("ego.a")
     assert BOOK.control(world).shape == (3,)
+
+
+def test_a_field_declared_in_km_per_h_is_converted_to_si_when_the_world_is_read():
+    """The issue's world: a 50 km/h limit and ego.v = 60 (km/h) scores 10 km/h = 2.78 m/s, not 46.1."""
+    import rulebook
+
+    book = rulebook.loads("world { ego { v: float km/h } }\nparam v_lim = 50 km/h\n"
+                          "rule speeding = max(0, ego.v - v_lim)\n")
+    world = {"ego.v": np.array([60.0, 40.0]), "obj.valid": np.zeros((2, 0), bool)}
+    for backend in ("numpy", "torch", "reference"):
+        out = book.score(world, backend=backend)
+        out = out.numpy() if hasattr(out, "numpy") else out
+        np.testing.assert_allclose(out[:, 0], [10 / 3.6, 0.0], rtol=1e-12)
+    assert world["ego.v"][0] == 60.0  # the caller's array is not changed
+
+
+def test_object_fields_and_compound_units_are_converted():
+    import rulebook
+
+    book = rulebook.loads("world { object { d: float km  t: float min } }\n"
+                          "rule far = sum(o.d / o.t for o in objects if o.t > 0 [s])\n", verify=False)
+    world = {"obj.d": np.array([[1.0, 2.0]]), "obj.t": np.array([[1.0, 0.0]]), "obj.valid": np.ones((1, 2), bool)}
+    assert book.score(world)[0, 0] == pytest.approx(1000 / 60)
+    assert book.program.objects[0].unit_text == "km"
+
+
+def test_g_is_refused_for_gram_or_gravity():
+    import rulebook
+
+    with pytest.raises(rulebook.UnitError, match="`gram`.*`g0`"):
+        rulebook.loads("param a = 0.3 g\n")
+    book = rulebook.loads("param a = 0.5 g0\nparam m = 1500 gram\n")
+    assert book.params == {"a": pytest.approx(0.5 * 9.80665), "m": pytest.approx(1.5)}
