@@ -62,19 +62,23 @@ def cmd_show(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from rulebook.api import load
-    from rulebook.backends.sympy_backend import display, latex
+    from rulebook.backends.sympy_backend import display, latex, latex_name
 
     book = load(args.file, verify=False, include_paths=args.include_path)
     program = book.program
-    if args.latex:
+    if args.latex:  # each formula line parses with matplotlib's mathtext (tests/rulebook/test_show.py)
         for name, body in program.defs:
-            print(f"% def {name}\n{name} = {latex(program, body)}\n")
+            print(f"% def {name}\n{latex_name(name)} = {latex(program, body)}\n")
         for r in program.rules:
-            print(f"% rule {r.name}" + (f": {r.doc}" if r.doc else "") + f" (over {r.over})")
-            print(f"\\mathit{{rb}}_{{\\text{{{r.name}}}}}(x) = {latex(program, r.body)}\n")
+            unproved = ", unproved: accepted without a proof of >= 0" if r.unproved else ""
+            print(f"% rule {r.name}" + (f": {r.doc}" if r.doc else "") + f" (over {r.over}{unproved})")
+            print(rf"\mathit{{rb}}_{{{latex_name(r.name)}}}(x) = {latex(program, r.body)}" + "\n")
         for c in program.controllers:
-            print(f"% controller {c.name}\n\\mathrm{{{c.name}}}(x) = {latex(program, c.body)}\n")
+            print(f"% controller {c.name}\n{latex_name(c.name)}(x) = {latex(program, c.body)}\n")
         return 0
+    def formula(node) -> str:  # the display form, operands in the order written
+        return sp.sstr(display(program, node), order="none")
+
     console = Console()
     table = Table(title=f"parameters of {args.file}")
     for col in ("name", "value (SI)", "unit", "meaning"):
@@ -83,15 +87,15 @@ def cmd_show(args: argparse.Namespace) -> int:
         table.add_row(p.name, f"{book.params[p.name]:g}", p.unit_text, p.doc or "")
     console.print(table)
     for name, body in program.defs:
-        console.print(f"[bold]def[/bold] {name} = {sp.sstr(display(program, body))}", soft_wrap=True)
+        console.print(f"[bold]def[/bold] {name} = {formula(body)}", soft_wrap=True)
     for r in program.rules:
         mark = ", unproved: accepted without a proof of >= 0" if r.unproved else ""
-        console.print(f"[bold]rule[/bold] {r.name} (over {r.over}{mark}) = {sp.sstr(display(program, r.body))}",
-                      soft_wrap=True)
+        console.print(f"[bold]rule[/bold] {r.name} (over {r.over}{mark}) = {formula(r.body)}", soft_wrap=True)
     for c in program.controllers:
-        console.print(f"[bold]controller[/bold] {c.name} = {sp.sstr(display(program, c.body))}", soft_wrap=True)
-    if program.priority.levels:
-        console.print("[bold]priority[/bold] " + " > ".join(", ".join(g) for g in program.priority.levels))
+        console.print(f"[bold]controller[/bold] {c.name} = {formula(c.body)}", soft_wrap=True)
+    if program.priority.chains:  # `;` separates chains: printing them joined by `>` would read as one order
+        console.print("[bold]priority[/bold] " + "; ".join(" > ".join(", ".join(g) for g in chain)
+                                                           for chain in program.priority.chains))
     return 0
 
 

@@ -140,6 +140,10 @@ class Aggregate(Node):
     set_name: str  # for display only; the membership test is `conds`
     conds: tuple[Node, ...]
     body: Node
+    # For display only (not compared: equal computations stay equal nodes): the variable as written,
+    # and how many of `conds` are the set's own definition (the rest are the `if` filter).
+    written_var: str = field(default="", compare=False)
+    set_conds: int = field(default=0, compare=False)
 
     def children(self) -> tuple[Node, ...]:
         return (*self.conds, self.body)
@@ -247,6 +251,7 @@ class Priority:
     name: str | None
     above: dict[str, frozenset[str]] = field(default_factory=dict)
     levels: tuple[tuple[str, ...], ...] = ()  # groups as declared, for display
+    chains: tuple[tuple[tuple[str, ...], ...], ...] = ()  # `a > b; c > d`: each chain's groups, for display
 
 
 @dataclass(frozen=True)

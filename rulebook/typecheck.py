@@ -413,8 +413,9 @@ class _Checker:
             unique = f"o{scope.depth + 1}"
             conds = self.set_conditions(args[0].id, unique, args[0].span, scope.depth + 1)
             if fn == "count":
-                return ir.Aggregate(F(DIMENSIONLESS), "count", unique, args[0].id, conds, ir.Const(BOOL, True))
-            anyone = ir.Aggregate(BOOL, "any", unique, args[0].id, conds, ir.Const(BOOL, True))
+                return ir.Aggregate(F(DIMENSIONLESS), "count", unique, args[0].id, conds, ir.Const(BOOL, True),
+                                    "o", len(conds))
+            anyone = ir.Aggregate(BOOL, "any", unique, args[0].id, conds, ir.Const(BOOL, True), "o", len(conds))
             return ir.Unary(BOOL, "not", anyone)
         if fn not in BUILTIN_FUNCTIONS and fn not in AGGREGATES:
             candidates = [*BUILTIN_FUNCTIONS, *self.object_defs, "sum", "all", "any"]
@@ -449,6 +450,7 @@ class _Checker:
         unique = f"o{scope.depth + 1}"
         inner = scope.bind(e.var, unique)
         conds = self.set_conditions(e.set_name, unique, e.span, inner.depth)
+        set_conds = len(conds)
         if e.cond is not None:
             c = self.lower(e.cond, inner)
             self.expect_bool(c, e.cond.span, "the `if` filter")
@@ -459,7 +461,7 @@ class _Checker:
             ty = BOOL if e.op != "count" else F(DIMENSIONLESS)
         else:
             ty = self.expect_float(body, e.body.span, f"`{e.op}`")
-        return ir.Aggregate(ty, e.op, unique, e.set_name, conds, body)
+        return ir.Aggregate(ty, e.op, unique, e.set_name, conds, body, e.var, set_conds)
 
     # ------------------------------------------------------------ declarations
     def program(self) -> ir.Program:
@@ -576,6 +578,7 @@ class _Checker:
         edges: dict[str, set[str]] = {r: set() for r in self.rules}  # rule -> rules directly above it
         spans: dict[str, Span] = {}
         levels = []
+        chains = tuple(tuple(tuple(n for n, _ in group) for group in chain) for chain in rb.chains)
         for chain in rb.chains:
             for group in chain:
                 for name, span in group:
@@ -601,7 +604,7 @@ class _Checker:
             if r in seen:
                 raise PriorityError(f"priority cycle: `{r}` ends up above itself", spans.get(r, rb.span))
             above[r] = frozenset(seen)
-        return ir.Priority(rb.name, above, tuple(levels))
+        return ir.Priority(rb.name, above, tuple(levels), chains)
 
 
 _SYMBOL = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^", "lt": "<", "le": "<=", "gt": ">",

@@ -1,14 +1,18 @@
-"""sympy backend: IR -> sympy expressions with `Piecewise`, for LaTeX and for lambdified scorers.
+"""sympy backend: IR -> sympy expressions, for `rulebook show` / `--latex` and for lambdified scorers.
 
-Two modes. `expand(node, n_objects)` unrolls aggregates over n symbolic objects (symbols named like
-world keys, `obj.d[0]`); `lambdify_rule` turns that into a numpy function, a thin layer tested
-against the reference interpreter. `display(node)` keeps aggregates symbolic (`\\sum_{o \\in O}`) and
-definitions by name, for `rulebook show --latex`.
+Two forms. `SympyTranslator` unrolls aggregates over n symbolic objects (symbols named like world
+keys, `obj.d[0]`); `lambdify_rule` turns that into a numpy function. `display(node)` is what `show`
+prints: aggregates over named sets with their `if` filters and their own variables, definitions by
+name, `if` chains as written, each operator as written (no reordering or folding); `latex` prints it
+in the subset of LaTeX that matplotlib's mathtext parses, names escaped. `evaluate_display` computes
+a display form back from the sympy tree alone: tests compare it with the reference interpreter, so
+what is shown is what is scored.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable, Mapping
 
 import numpy as np
@@ -20,16 +24,42 @@ from rulebook import ir
 from rulebook.errors import BackendError
 
 _REL = {"lt": sp.Lt, "le": sp.Le, "gt": sp.Gt, "ge": sp.Ge}
-_AGG_LATEX = {"sum": r"\sum", "min": r"\min", "max": r"\max", "all": r"\bigwedge", "any": r"\bigvee",
-              "count": r"\#"}
+_AGG_LATEX = {"sum": r"\sum", "min": r"\min", "max": r"\max", "all": r"\bigwedge", "any": r"\bigvee"}
+
+
+def latex_name(name: str) -> str:
+    """A rule-language name as LaTeX that mathtext accepts: one letter italic, else upright, `_` escaped."""
+    if len(name) == 1:
+        return name
+    return r"\mathrm{" + name.replace("\\", "").replace("_", r"\_").replace("{", "").replace("}", "") + "}"
+
+
+class DisplaySymbol(sp.Symbol):
+    """A name of the display form: `k` (parameter), `v_max` (definition), `ego.v`, `o.d` (a field of the
+    object bound as `o`), or an enum member `"truck"#1` (its index after `#`). Printed as LaTeX by
+    `_latex`; evaluated by `evaluate_display`."""
+
+    def _latex(self, printer):
+        name = self.name
+        if name.startswith('"'):  # an enum member
+            return r"\mathrm{" + name[1:name.index('"', 1)].replace("_", r"\_") + "}"
+        if "." in name:
+            base, field = name.split(".", 1)
+            return f"{latex_name(field)}_{{{latex_name(base)}}}"
+        return latex_name(name)
+
+    def _sympystr(self, printer):
+        return self.name.split("#")[0]
 
 
 class _SetAggregate(sp.Function):
-    """An aggregate kept symbolic for display; subclasses carry op, variable and set name."""
+    """An aggregate kept symbolic for display: args are (body, *membership conditions); subclasses
+    carry the op, the variable as written, the set's name and how many conditions are the set's own."""
 
     op = "sum"
     var = "o"
     set_name = "O"
+    set_conds = 0
 
     @classmethod
     def eval(cls, *args):
@@ -37,12 +67,25 @@ class _SetAggregate(sp.Function):
 
     def _latex(self, printer):
         body = printer._print(self.args[0])
-        sub = rf"{self.var} \in {self.set_name}"
-        if len(self.args) > 1:
-            sub += r",\ " + printer._print(self.args[1])
+        filters = [printer._print(c) for c in self.args[1 + self.set_conds:]]
+        sub = rf"{self.var} \in {latex_name(self.set_name)}"
         if self.op == "count":
-            return rf"\left|\left\{{ {self.var} \in {self.set_name} : {body} \right\}}\right|"
+            conds = filters + ([] if self.args[0] is sp.true else [body])
+            cond = r" \wedge ".join(r"\left(" + c + r"\right)" for c in conds) or r"\top"
+            return r"\left|\left\{ " + sub + " : " + cond + r" \right\}\right|"
+        if self.op == "any" and self.args[0] is sp.true:  # not empty(S)
+            return r"\left(\exists\, " + sub + (r" : " + r" \wedge ".join(filters) if filters else "") + r"\right)"
+        if filters:
+            sub += r",\ " + r",\ ".join(filters)
         return rf"{_AGG_LATEX[self.op]}_{{{sub}}} \left({body}\right)"
+
+    def _sympystr(self, printer):
+        body = printer._print(self.args[0])
+        filters = [printer._print(c) for c in self.args[1 + self.set_conds:]]
+        if self.op == "count" and self.args[0] is sp.true and not filters:
+            return f"count({self.set_name})"
+        where = f" if {' and '.join(filters)}" if filters else ""
+        return f"{self.op}({body} for {self.var} in {self.set_name}{where})"
 
 
 class _BoolSetAggregate(BooleanFunction):
@@ -51,16 +94,55 @@ class _BoolSetAggregate(BooleanFunction):
     op = "all"
     var = "o"
     set_name = "O"
+    set_conds = 0
     _latex = _SetAggregate._latex
+    _sympystr = _SetAggregate._sympystr
 
     @classmethod
     def eval(cls, *args):
         return None
 
 
-def _aggregate_class(op: str, var: str, set_name: str) -> type:
+def _aggregate_class(op: str, var: str, set_name: str, set_conds: int) -> type:
     base = _BoolSetAggregate if op in ("all", "any") else _SetAggregate
-    return type(f"Agg_{op}_{set_name}", (base,), {"op": op, "var": var, "set_name": set_name})
+    return type(f"Agg_{op}_{var}_{set_name}_{set_conds}", (base,),
+                {"op": op, "var": var, "set_name": set_name, "set_conds": set_conds})
+
+
+class DisplayPiecewise(sp.Function):
+    """`if c1 then a elif c2 then b else d`, kept exactly as written: args (c1, a, c2, b, ..., d).
+
+    sympy's Piecewise prints as `\\begin{cases}` (not in mathtext) and may fold branches."""
+
+    op = "if"  # the loosest binding: parenthesized as an operand
+
+    @classmethod
+    def eval(cls, *args):
+        return None
+
+    def _latex(self, printer):
+        *pairs, otherwise = self.args
+        parts = [rf"{printer._print(v)}\ \mathrm{{if}}\ {printer._print(c)}" for c, v in zip(pairs[::2], pairs[1::2])]
+        parts.append(rf"{printer._print(otherwise)}\ \mathrm{{otherwise}}")
+        return r"\left\{ " + r";\ ".join(parts) + r" \right."
+
+    def _sympystr(self, printer):
+        *pairs, otherwise = self.args
+        parts = [f"if {printer._print(c)} then {printer._print(v)}" for c, v in zip(pairs[::2], pairs[1::2])]
+        return "(" + " el".join(parts) + f" else {printer._print(otherwise)})"
+
+
+class _BoolPiecewise(BooleanFunction):
+    """A DisplayPiecewise whose branches are conditions."""
+
+    op = "if"
+
+    _latex = DisplayPiecewise._latex
+    _sympystr = DisplayPiecewise._sympystr
+
+    @classmethod
+    def eval(cls, *args):
+        return None
 
 
 class Where(sp.Function):
@@ -84,10 +166,10 @@ def _select(cond, a, b, boolean: bool):
 
 
 class SympyTranslator:
-    """One translation of a program's IR; `n_objects=None` means the display mode."""
+    """The expanded form: aggregates unrolled over `n_objects` symbolic objects (for lambdify)."""
 
     def __init__(self, program: ir.Program, params: Mapping[str, float] | None = None,
-                 n_objects: int | None = None):
+                 n_objects: int = 1):
         self.program = program
         self.params = params
         self.n = n_objects
@@ -95,13 +177,9 @@ class SympyTranslator:
 
     # -- symbols
     def ego(self, name: str, ty: ir.Type) -> sp.Symbol:
-        if self.n is None:
-            return sp.Symbol(f"{name}_{{e}}")
         return sp.Symbol(f"ego.{name}") if isinstance(ty, ir.BoolT) else sp.Symbol(f"ego.{name}", real=True)
 
     def obj(self, var: str | int, name: str, ty: ir.Type) -> sp.Symbol:
-        if self.n is None:
-            return sp.Symbol(f"{name}_{{{var}}}")
         key = f"obj.{name}[{var}]"
         return sp.Symbol(key) if isinstance(ty, ir.BoolT) else sp.Symbol(key, real=True)
 
@@ -115,7 +193,7 @@ class SympyTranslator:
                 return sp.oo
             return sp.Integer(node.value) if float(node.value).is_integer() else sp.Float(node.value, 17)
         if isinstance(node, ir.Param):
-            if self.params is not None and self.n is not None:
+            if self.params is not None:
                 return sp.Float(self.params[node.name], 17)
             return sp.Symbol(node.name, real=True)
         if isinstance(node, ir.EgoField):
@@ -123,8 +201,6 @@ class SympyTranslator:
         if isinstance(node, ir.ObjField):
             return self.obj(env[node.var], node.name, node.ty)
         if isinstance(node, ir.DefRef):
-            if self.n is None:
-                return sp.Symbol(node.name)
             if node.name not in self._defs:
                 self._defs[node.name] = t(self.program.def_body(node.name), {})
             return self._defs[node.name]
@@ -158,9 +234,6 @@ class SympyTranslator:
                 return sp.Min(sp.Max(args[0], args[1]), args[2])
             raise BackendError(f"sympy backend: no function `{node.fn}`")
         if isinstance(node, ir.Piecewise):
-            if self.n is None:
-                pieces = [(t(v, env), t(c, env)) for c, v in node.cases]
-                return sp.Piecewise(*pieces, (t(node.otherwise, env), True))
             result = t(node.otherwise, env)
             for c, v in reversed(node.cases):
                 result = _select(t(c, env), t(v, env), result, isinstance(node.ty, ir.BoolT))
@@ -170,10 +243,6 @@ class SympyTranslator:
         raise BackendError(f"sympy backend: unknown node {type(node).__name__}")
 
     def _aggregate(self, node: ir.Aggregate, env) -> sp.Basic:
-        if self.n is None:
-            inner = {**env, node.var: "o"}
-            body = self.translate(node.body, inner)
-            return _aggregate_class(node.op, "o", node.set_name)(body)
         members, bodies = [], []
         for j in range(self.n):
             inner = {**env, node.var: j}
@@ -210,13 +279,212 @@ class _NumpyPrinter(NumPyPrinter):
                                                    self._module_format("numpy.nan"))
 
 
+class DisplayTranslator:
+    """IR -> the display form: aggregates over named sets with their filters, definitions by name,
+    `if` as written, every name a DisplaySymbol. `evaluate_display` computes it back (the test that the
+    display is the scored formula)."""
+
+    def __init__(self, program: ir.Program):
+        self.program = program
+
+    def translate(self, node: ir.Node, env: Mapping[str, str] | None = None) -> sp.Basic:
+        return getattr(self, "t_" + type(node).__name__.lower())(node, env or {})
+
+    def t_const(self, node: ir.Const, env) -> sp.Basic:
+        if isinstance(node.value, bool):
+            return sp.true if node.value else sp.false
+        if isinstance(node.ty, ir.EnumT):
+            return DisplaySymbol(f'"{node.ty.members[node.value]}"#{node.value}')
+        if node.value == float("inf"):
+            return sp.oo
+        if node.value == float("-inf"):
+            return -sp.oo
+        return sp.Integer(int(node.value)) if float(node.value).is_integer() else sp.Float(node.value, 17)
+
+    def t_param(self, node: ir.Param, env) -> sp.Basic:
+        return DisplaySymbol(node.name, real=True)
+
+    def t_egofield(self, node: ir.EgoField, env) -> sp.Basic:
+        return DisplaySymbol(f"ego.{node.name}", **({} if isinstance(node.ty, ir.BoolT) else {"real": True}))
+
+    def t_objfield(self, node: ir.ObjField, env) -> sp.Basic:
+        return DisplaySymbol(f"{env[node.var]}.{node.name}", **({} if isinstance(node.ty, ir.BoolT) else
+                                                                  {"real": True}))
+
+    def t_defref(self, node: ir.DefRef, env) -> sp.Basic:
+        return DisplaySymbol(node.name, **({} if isinstance(node.ty, ir.BoolT) else {"real": True}))
+
+    def t_unary(self, node: ir.Unary, env) -> sp.Basic:
+        x = self.translate(node.operand, env)
+        return sp.Not(x, evaluate=False) if node.op == "not" else _Neg(x)
+
+    def t_binary(self, node: ir.Binary, env) -> sp.Basic:
+        a, b = self.translate(node.left, env), self.translate(node.right, env)
+        op = node.op
+        if op in _REL:
+            return _REL[op](a, b, evaluate=False)
+        if op in ("eq", "ne"):
+            same = sp.Equivalent(a, b, evaluate=False) if isinstance(node.left.ty, ir.BoolT) else \
+                sp.Eq(a, b, evaluate=False)
+            return same if op == "eq" else sp.Not(same, evaluate=False)
+        if op == "and":
+            return sp.And(a, b, evaluate=False)
+        if op == "or":
+            return sp.Or(a, b, evaluate=False)
+        return {"add": _Add, "sub": _Sub, "mul": _Mul, "div": _Div, "pow": _Pow}[op](a, b)
+
+    def t_call(self, node: ir.Call, env) -> sp.Basic:
+        args = [self.translate(a, env) for a in node.args]
+        fn = {"sqrt": _DisplaySqrt, "abs": _DisplayAbs, "min": _DisplayMin, "max": _DisplayMax, "clip": _DisplayClip}
+        if node.fn not in fn:
+            raise BackendError(f"sympy backend: no function `{node.fn}`")
+        return fn[node.fn](*args)
+
+    def t_piecewise(self, node: ir.Piecewise, env) -> sp.Basic:
+        args = [x for c, v in node.cases for x in (self.translate(c, env), self.translate(v, env))]
+        cls = _BoolPiecewise if isinstance(node.ty, ir.BoolT) else DisplayPiecewise
+        return cls(*args, self.translate(node.otherwise, env))
+
+    def t_aggregate(self, node: ir.Aggregate, env) -> sp.Basic:
+        var = node.written_var or "o"
+        while var in env.values():  # a shadowing variable gets a prime, so the two stay apart
+            var += "'"
+        inner = {**env, node.var: var}
+        body = self.translate(node.body, inner)
+        conds = [self.translate(c, inner) for c in node.conds]
+        return _aggregate_class(node.op, var, node.set_name, min(node.set_conds, len(conds)))(body, *conds)
+
+
+def _display_function(name: str, latex_fmt: str) -> type:
+    """A function of the display form printed as written (sympy's Min/Max/Abs fold and reorder)."""
+
+    def _latex(self, printer):
+        return latex_fmt.format(", ".join(printer._print(a) for a in self.args))
+
+    def _sympystr(self, printer):
+        return f"{name}({', '.join(printer._print(a) for a in self.args)})"
+
+    return type(f"Display_{name}", (sp.Function,), {"eval": classmethod(lambda cls, *a: None), "_latex": _latex,
+                                                     "_sympystr": _sympystr, "fn": name})
+
+
+def _operator(name: str, latex_fmt: str, text_fmt: str) -> type:
+    """An arithmetic operator of the display form, kept as written (sympy's Add/Mul reorder and fold);
+    operands that are themselves operators are parenthesized."""
+
+    def wrap(printer, arg, right: bool, latex_mode: bool):
+        out = printer._print(arg)
+        mine, theirs = _PRECEDENCE[name], _PRECEDENCE.get(getattr(arg, "op", None), 9)
+        if latex_mode and name == "div" or latex_mode and name == "pow" and right:
+            return out  # \frac and a superscript group their operands
+        # a right operand of equal precedence keeps its parentheses: `a - (b - c)`, `a + (b + c)` (rounding)
+        if theirs < mine or (theirs == mine and (right or name == "pow")):
+            return rf"\left({out}\right)" if latex_mode else f"({out})"
+        return out
+
+    def _latex(self, printer):
+        return latex_fmt.format(*(wrap(printer, a, i > 0, True) for i, a in enumerate(self.args)))
+
+    def _sympystr(self, printer):
+        return text_fmt.format(*(wrap(printer, a, i > 0, False) for i, a in enumerate(self.args)))
+
+    return type(f"Display_{name}", (sp.Function,), {"eval": classmethod(lambda cls, *a: None), "_latex": _latex,
+                                                     "_sympystr": _sympystr, "op": name})
+
+
+_Add = _operator("add", "{} + {}", "{} + {}")
+_Sub = _operator("sub", "{} - {}", "{} - {}")
+_Mul = _operator("mul", r"{} \cdot {}", "{}*{}")
+_Div = _operator("div", r"\frac{{{}}}{{{}}}", "{}/{}")
+_Pow = _operator("pow", "{{{}}}^{{{}}}", "{}^{}")
+_Neg = _operator("neg", "-{}", "-{}")
+_OPERATORS = (_Add, _Sub, _Mul, _Div, _Pow, _Neg)
+_PRECEDENCE = {"if": 0, "add": 1, "sub": 1, "mul": 2, "div": 2, "neg": 3, "pow": 4}
+
+_DisplaySqrt = _display_function("sqrt", r"\sqrt{{{}}}")
+_DisplayAbs = _display_function("abs", r"\left|{}\right|")
+_DisplayMin = _display_function("min", r"\min\left({}\right)")
+_DisplayMax = _display_function("max", r"\max\left({}\right)")
+_DisplayClip = _display_function("clip", r"\mathrm{{clip}}\left({}\right)")
+
+
 def display(program: ir.Program, node: ir.Node) -> sp.Basic:
-    """A readable symbolic form: aggregates over named sets, definitions by name."""
-    return SympyTranslator(program).translate(node)
+    """A readable symbolic form: aggregates over named sets (with their filters), definitions by name."""
+    return DisplayTranslator(program).translate(node)
 
 
 def latex(program: ir.Program, node: ir.Node) -> str:
-    return sp.latex(display(program, node))
+    """The display form as LaTeX (matplotlib's mathtext parses it; tests/rulebook/test_show.py)."""
+    return sp.latex(display(program, node), order="none")
+
+
+def evaluate_display(program: ir.Program, expr: sp.Basic, params: Mapping[str, float],
+                     state) -> float | bool:
+    """The value of a display form on one state (a reference.State), computed from the sympy tree alone:
+    the check that what `show` prints is what is scored. Arithmetic in IEEE doubles, as the language's."""
+    from rulebook.backends import reference as ref
+
+    defs = {name: display(program, body) for name, body in program.defs}
+    cache: dict[str, float | bool] = {}
+
+    def ev(e, objs):
+        if isinstance(e, DisplaySymbol):
+            name = e.name
+            if name.startswith('"'):
+                return int(name.split("#")[1])
+            if "." in name:
+                base, field = name.split(".", 1)
+                return state.ego[field] if base == "ego" else objs[base][field]
+            if name in params:
+                return params[name]
+            if name not in cache:
+                cache[name] = ev(defs[name], {})
+            return cache[name]
+        if e is sp.true or e is sp.false:
+            return bool(e)
+        if e is sp.oo:
+            return math.inf
+        if e is sp.S.NegativeInfinity:
+            return -math.inf
+        if isinstance(e, sp.Number):
+            return float(e)
+        if isinstance(e, _SetAggregate | _BoolSetAggregate):
+            identity, combine = ref.AGGREGATE[e.op]
+            values = []
+            for obj in state.objects:
+                if not obj["valid"]:
+                    continue
+                inner = {**objs, e.var: obj}
+                if all(ev(c, inner) for c in e.args[1:]):
+                    values.append(ev(e.args[0], inner))
+            return combine(values) if values else identity
+        if isinstance(e, DisplayPiecewise | _BoolPiecewise):
+            *pairs, otherwise = e.args
+            for c, v in zip(pairs[::2], pairs[1::2]):
+                if ev(c, objs):
+                    return ev(v, objs)
+            return ev(otherwise, objs)
+        args = [ev(a, objs) for a in e.args]
+        if isinstance(e, _OPERATORS):
+            return -args[0] if e.op == "neg" else ref.BINARY[e.op](*args)
+        if hasattr(e, "fn"):
+            return ref.CALL[e.fn](*args)
+        table = {sp.StrictLessThan: "lt", sp.LessThan: "le", sp.StrictGreaterThan: "gt", sp.GreaterThan: "ge",
+                 sp.Equality: "eq"}
+        for cls, op in table.items():
+            if isinstance(e, cls):
+                return ref.BINARY[op](*args)
+        if isinstance(e, sp.Not):
+            return not args[0]
+        if isinstance(e, sp.And):
+            return all(args)
+        if isinstance(e, sp.Or):
+            return any(args)
+        if isinstance(e, sp.Equivalent):
+            return args[0] == args[1]
+        raise BackendError(f"evaluate_display: no value for {type(e).__name__}")
+
+    return ev(expr, {})
 
 
 def lambdify_rule(program: ir.Program, node: ir.Node,

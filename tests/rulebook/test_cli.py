@@ -23,7 +23,7 @@ def test_lint_ok_and_errors(tmp_path, capsys):
 def test_show_latex(capsys):
     assert main(["show", "rules/paper.rb", "--latex"]) == 0
     out = capsys.readouterr().out
-    assert r"\sum_{o \in O}" in out and r"\begin{cases}" in out and "clearance" in out
+    assert r"\sum_{o \in O}" in out and r"\mathrm{otherwise}" in out and "clearance" in out
 
 
 def test_score_json(tmp_path, capsys):

@@ -1,0 +1,115 @@
+"""`rulebook show` prints the scored formula: its display form evaluates to the reference's scores, and
+its LaTeX parses with matplotlib's mathtext."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import rulebook
+from rulebook.api import Rulebook
+from rulebook.backends.reference import states_from_world
+from rulebook.backends.sympy_backend import display, evaluate_display, latex
+from tests.rulebook.worlds import params, worlds
+
+RULE_FILES = sorted(str(p) for p in [*Path("rules").rglob("*.rb"), *Path("proofs").rglob("*.rb")])
+
+# The issue's display bugs: each was printed as a different formula than the one scored.
+SCHEMA = """world { ego { v: float m/s } object { d: float m  kind: enum(car, truck)  vru: bool } }
+param d_zone = 5 m
+set ahead = objects where o.d > 0 [m]
+set vru = p in objects where p.vru
+"""
+ISSUE_RULES = {
+    "filtered": 'rule filtered = if all(o.d > d_zone for o in ahead if o.kind == "truck") then 0 else 1',
+    "nested": "rule nested = sum(min(abs(p.d - o.d) for p in vru) for o in ahead) / 1 [m]",
+    "chain": "rule chain = if ego.v > 3 [m/s] then 1 elif ego.v > 1 [m/s] then 2 else 0",
+    "shadow": "rule shadow = sum(sum(o.d - 1 [m] for o in ahead) for o in vru) / 1 [m] + 100",
+    "under_score": "rule under_score = count(o.d < 2 [m] for o in objects if not o.vru) + count(ahead)",
+    "order": "rule order = max(0, 3 - (2 - ego.v / 1 [m/s]) - 1 + 2 ^ 3 ^ 0.5)",
+}
+ISSUE_FILE = SCHEMA + "\n".join(ISSUE_RULES.values()) + "\nrulebook { filtered > nested; chain > order }\n"
+
+
+def _programs():
+    out = {path: rulebook.compile_file(path) for path in RULE_FILES}
+    out["<issue>"] = rulebook.loads(ISSUE_FILE, verify=False).program
+    return out
+
+
+PROGRAMS = _programs()
+
+
+def _agree(program, book, world) -> None:
+    roots = [*(r.body for r in program.rules), *(c.body for c in program.controllers)]
+    shown = [display(program, root) for root in roots]
+    for state in states_from_world(book._run(None, world, "reference", None, 1)[1], program):
+        for root, form in zip(roots, shown):
+            expected = float(book._reference.eval(root, state))
+            got = float(evaluate_display(program, form, book.params, state))
+            assert (math.isnan(expected) and math.isnan(got)) or got == pytest.approx(expected, rel=1e-12,
+                                                                                       abs=1e-12), form
+
+
+@pytest.mark.parametrize("path", sorted(PROGRAMS))
+def test_the_display_form_of_every_rule_evaluates_to_the_scored_value(path):
+    """Every rule and controller of every shipped file (and the issue's rules): the display form, computed
+    from the sympy tree alone, equals the reference interpreter on random worlds and parameters."""
+    program = PROGRAMS[path]
+
+    @settings(max_examples=60, deadline=None)
+    @given(data=st.data())
+    def check(data):
+        book = Rulebook(program, data.draw(params(program)))
+        _agree(program, book, data.draw(worlds(program, max_states=3, max_objects=3)))
+
+    check()
+
+
+def test_the_issue_displays_keep_filters_variables_and_branches():
+    program = PROGRAMS["<issue>"]
+    shown = {r.name: latex(program, r.body) for r in program.rules}
+    assert r"\mathrm{kind}_{o} = \mathrm{truck}" in shown["filtered"]  # the filter is there
+    assert r"\left|d_{p} - d_{o}\right|" in shown["nested"]  # two variables, not one
+    assert shown["chain"].count(r"\mathrm{if}") == 2 and r"\mathrm{otherwise}" in shown["chain"]
+    assert "o'" in shown["shadow"]  # a shadowing variable is told apart
+    assert r"\neg \mathrm{vru}_{o}" in shown["under_score"]
+
+
+def _mathtext_lines(text: str) -> list[str]:
+    return [line for line in text.splitlines() if line and not line.startswith("%")]
+
+
+@pytest.mark.parametrize("path", RULE_FILES)
+def test_show_latex_parses_with_mathtext(path, capsys):
+    from matplotlib.mathtext import MathTextParser
+
+    from rulebook.cli import main
+
+    assert main(["show", path, "--latex"]) == 0
+    lines = _mathtext_lines(capsys.readouterr().out)
+    assert lines
+    parser = MathTextParser("agg")
+    for line in lines:
+        assert "_" not in line.replace(r"\_", "").replace("_{", ""), line  # names escaped
+        parser.parse(f"${line}$")
+
+
+def test_issue_latex_parses_and_priority_chains_stay_apart(tmp_path, capsys):
+    from matplotlib.mathtext import MathTextParser
+
+    from rulebook.cli import main
+
+    path = tmp_path / "issue.rb"
+    path.write_text(ISSUE_FILE)
+    assert main(["show", str(path), "--latex"]) == 0
+    parser = MathTextParser("agg")
+    for line in _mathtext_lines(capsys.readouterr().out):
+        parser.parse(f"${line}$")
+    assert main(["show", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "filtered > nested; chain > order" in out
