@@ -17,6 +17,7 @@ import numpy as np
 from rulebook import ir
 from rulebook.backends.reference import Interpreter, State, states_from_world
 from rulebook.errors import EvaluationError, ParamError, RulebookError, did_you_mean
+from rulebook.limits import SHALLOW, run_deep
 from rulebook.priority import Comparison, compare_scores
 from rulebook.syntax import parse_file, parse_text
 from rulebook.typecheck import check_program
@@ -68,6 +69,13 @@ class Rulebook:
     @property
     def rules(self) -> tuple[ir.RuleIR, ...]:
         return self.program.rules
+
+    @cached_property
+    def depth(self) -> int:
+        """How deep the program's trees go: a deep one is evaluated with a stack to match (limits.py)."""
+        roots = [*(b for _, b in self.program.defs), *(r.body for r in self.program.rules),
+                 *(c.body for c in self.program.controllers)]
+        return ir.max_depth(roots)
 
     def with_params(self, params: Mapping[str, Any]) -> Rulebook:
         """A copy with more overrides (on top of this book's values)."""
@@ -141,6 +149,9 @@ class Rulebook:
     def score(self, world: Mapping[str, Any], backend: str = "numpy", chunk_size: int = 1 << 14,
               device: Any = None):
         """Per-state violation of every rule: (N, K) float64 (numpy array, or tensor for torch)."""
+        return run_deep(lambda: self._score(world, backend, chunk_size, device), self.depth)
+
+    def _score(self, world: Mapping[str, Any], backend: str, chunk_size: int, device: Any):
         if backend == "reference":
             _, arrays = self._run(None, world, "reference", None, chunk_size)
             states = states_from_world(arrays, self.program)
@@ -183,6 +194,12 @@ class Rulebook:
     def control(self, world: Mapping[str, Any], controller: str | None = None, backend: str = "numpy",
                 chunk_size: int = 1 << 14, device: Any = None):
         """The controller's command for every state: (N,) float64."""
+        if self.depth > SHALLOW:
+            return run_deep(lambda: self._control(world, controller, backend, chunk_size, device), self.depth)
+        return self._control(world, controller, backend, chunk_size, device)
+
+    def _control(self, world: Mapping[str, Any], controller: str | None, backend: str, chunk_size: int,
+                 device: Any):
         ctrl = self._controller(controller)
         if ctrl.name not in self._fields_needed:  # the closed loop calls this every step: walk the IR once
             self._fields_needed[ctrl.name] = ir.fields_read([ctrl.body], dict(self.program.defs))
@@ -250,7 +267,7 @@ def compile_file(path: str | Path, include_paths: Sequence[str | Path] = ()) -> 
 
     An include must resolve under the working directory, the directory of `path`, or one of
     `include_paths` (docs/language.md, "Includes")."""
-    return check_program(parse_file(path, include_paths), str(path))
+    return run_deep(lambda: check_program(parse_file(path, include_paths), str(path)))
 
 
 def load(path: str | Path, params: Mapping[str, Any] | None = None, verify: bool = True,
@@ -262,17 +279,17 @@ def load(path: str | Path, params: Mapping[str, Any] | None = None, verify: bool
     if verify:
         from rulebook.nonneg import require_nonnegative
 
-        require_nonnegative(program)
+        run_deep(lambda: require_nonnegative(program), book.depth)
     return book
 
 
 def loads(text: str, params: Mapping[str, Any] | None = None, verify: bool = True,
           name: str = "<string>") -> Rulebook:
     """Like `load`, from a string (includes are not allowed: there is no file to be relative to)."""
-    program = check_program(parse_text(text, name), name)
+    program = run_deep(lambda: check_program(parse_text(text, name), name))
     book = Rulebook(program, params)
     if verify:
         from rulebook.nonneg import require_nonnegative
 
-        require_nonnegative(program)
+        run_deep(lambda: require_nonnegative(program), book.depth)
     return book

@@ -7,9 +7,11 @@ Exit codes: 0 success, 1 a failed check, 2 usage or input errors. No traceback r
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -33,14 +35,15 @@ def _parse_params(pairs: Sequence[str]) -> dict[str, float]:
 
 def cmd_lint(args: argparse.Namespace) -> int:
     from rulebook.api import Rulebook, compile_file
+    from rulebook.limits import run_deep
     from rulebook.nonneg import require_nonnegative
 
     failed = False
     for path in args.files:
         try:
             program = compile_file(path, args.include_path)
-            Rulebook(program)  # defaults must satisfy the constraints
-            results = require_nonnegative(program)
+            book = Rulebook(program)  # defaults must satisfy the constraints
+            results = run_deep(functools.partial(require_nonnegative, program), book.depth)
         except RulebookError as e:
             print(e, file=sys.stderr)
             failed = True
@@ -57,6 +60,12 @@ def cmd_lint(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
+    from rulebook.limits import run_deep
+
+    return run_deep(lambda: _show(args))  # the display walks each tree recursively
+
+
+def _show(args: argparse.Namespace) -> int:
     import sympy as sp
     from rich.console import Console
     from rich.table import Table
@@ -105,10 +114,13 @@ def load_world_npz(path: str) -> dict[str, np.ndarray]:
     if not p.is_file():
         raise RulebookError(f"world file {path} not found")
     try:
-        with np.load(p, allow_pickle=False) as data:
+        data = np.load(p, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError("an .npy array, not an .npz archive of named arrays")
+        with data:
             return {k: data[k] for k in data.files}
-    except (OSError, ValueError) as e:
-        raise RulebookError(f"cannot read world file {path}: {e}") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # a 0-byte file is an EOFError
+        raise RulebookError(f"cannot read world file {path}: {e or type(e).__name__}") from None
 
 
 def cmd_score(args: argparse.Namespace) -> int:

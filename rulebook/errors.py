@@ -45,13 +45,24 @@ class RulebookError(Exception):
         if text is not None:
             source_lines = text.splitlines()
             if 1 <= self.span.line <= len(source_lines):
-                line = source_lines[self.span.line - 1]
-                lines.append("    " + line.expandtabs(1))
+                line = source_lines[self.span.line - 1].expandtabs(1)
+                column = self.span.column
                 width = 1
                 if self.span.end_line == self.span.line and self.span.end_column:
                     width = max(1, self.span.end_column - self.span.column)
-                lines.append("    " + " " * (self.span.column - 1) + "^" * width)
+                if len(line) > _SHOWN_WIDTH:  # a window around the column, not a 100 kB line
+                    start = max(0, column - 1 - _SHOWN_WIDTH // 2)
+                    shown = line[start:start + _SHOWN_WIDTH]
+                    prefix = "..." if start > 0 else ""
+                    line = prefix + shown + ("..." if start + _SHOWN_WIDTH < len(line) else "")
+                    column = column - start + len(prefix)
+                    width = min(width, _SHOWN_WIDTH)
+                lines.append("    " + line)
+                lines.append("    " + " " * (column - 1) + "^" * width)
         return "\n".join(lines)
+
+
+_SHOWN_WIDTH = 120  # characters of a source line an error shows
 
 
 def _source_text(file: str) -> str | None:

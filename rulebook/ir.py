@@ -149,6 +149,12 @@ class Aggregate(Node):
         return (*self.conds, self.body)
 
 
+_NODE_TYPES = (Const, Param, EgoField, ObjField, DefRef, Unary, Binary, Call, Piecewise, Aggregate)
+_HASHED = {cls: tuple(f.name for f in fields(cls) if f.compare) for cls in _NODE_TYPES}
+for _cls in _NODE_TYPES:
+    _cls.__hash__ = lambda self: _cached_hash(self)  # noqa: B023 (the same function for every class)
+
+
 NEXT = "next:"  # prefix of a field or definition at x_{t+dt} (lemmas only)
 STEP_QUANTITIES = ("acc", "travel")  # lemma-only fields of the step itself: `o.acc`, `o.travel`, `ego.travel`
 
@@ -182,10 +188,45 @@ def _next(name: str) -> str:
 
 
 def walk(node: Node) -> Iterator[Node]:
-    """Every node of a tree, parents first."""
-    yield node
-    for child in node.children():
-        yield from walk(child)
+    """Every distinct node of a tree, parents first (iterative; a subtree shared by several parents,
+    as an inlined per-object function makes them, is visited once)."""
+    stack, seen = [node], set()
+    while stack:
+        n = stack.pop()
+        if id(n) in seen:
+            continue
+        seen.add(id(n))
+        yield n
+        stack.extend(reversed(n.children()))
+
+
+def max_depth(roots: Iterable[Node]) -> int:
+    """The deepest path below any root (iterative, each shared subtree once): what a recursive walk
+    of these trees needs in stack (limits.run_deep)."""
+    depth: dict[int, int] = {}
+    for root in roots:
+        stack = [(root, False)]
+        while stack:
+            n, done = stack.pop()
+            if id(n) in depth:
+                continue
+            kids = n.children()
+            if done or not kids:
+                depth[id(n)] = 1 + max((depth[id(c)] for c in kids), default=0)
+            else:
+                stack.append((n, True))
+                stack.extend((c, False) for c in kids if id(c) not in depth)
+    return max((depth[id(r)] for r in roots), default=0) if depth else 0
+
+
+def _cached_hash(self: Node) -> int:
+    """A node's hash, computed once: the generated one rehashes the whole subtree at every call, which
+    is exponential on the shared subtrees of inlined functions and deep on long sums."""
+    h = self.__dict__.get("_hash")
+    if h is None:
+        h = hash((type(self).__name__, *(getattr(self, name) for name in _HASHED[type(self)])))
+        object.__setattr__(self, "_hash", h)
+    return h
 
 
 def fields_read(nodes: Iterable[Node], defs: Mapping[str, Node]) -> set[str]:

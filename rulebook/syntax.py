@@ -17,6 +17,7 @@ import lark
 from lark import Lark, Token, Transformer, v_args
 
 from rulebook.errors import RuleSyntaxError, Span
+from rulebook.limits import MAX_NESTING, run_deep
 
 # ---------------------------------------------------------------- units (syntax only)
 
@@ -499,6 +500,20 @@ def _describe_expected(expected: set[str]) -> str:
     return ", ".join(words)
 
 
+def _check_nesting(tree: lark.Tree, file: str, text: str) -> None:
+    """The parse tree is at most MAX_NESTING levels deep (an iterative walk), else an error at the
+    deepest place: every later stage walks the tree recursively (limits.py)."""
+    stack = [(tree, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > MAX_NESTING:
+            meta = node.meta
+            span = Span(file, getattr(meta, "line", 1), getattr(meta, "column", 1))
+            raise RuleSyntaxError(f"expressions nested more than {MAX_NESTING} levels deep (a limit of the "
+                                  "language; split the expression into definitions)", span, text)
+        stack.extend((c, depth + 1) for c in node.children if isinstance(c, lark.Tree))
+
+
 def parse_text(text: str, file: str = "<string>") -> list[Decl]:
     """Parse one file's text (includes are NOT resolved). Raises RuleSyntaxError with a position."""
     if len(text) > MAX_FILE_BYTES:
@@ -535,8 +550,9 @@ def parse_text(text: str, file: str = "<string>") -> list[Decl]:
         raise RuleSyntaxError(
             f"unexpected {found}; expected {_describe_expected(set(e.expected))}", span, text
         ) from None
+    _check_nesting(tree, file, text)
     try:
-        return _ToSyntax(file).transform(tree)
+        return run_deep(lambda: _ToSyntax(file).transform(tree))
     except lark.exceptions.VisitError as e:  # unwrap errors raised inside Transformer callbacks
         if isinstance(e.orig_exc, RuleSyntaxError):
             e.orig_exc.source = text

@@ -66,6 +66,7 @@ class _Checker:
         self.lemma_decls: list[syntax.LemmaDecl] = []
         self.lemma_mode = False  # inside a lemma: rule names, `next(...)`, `o.acc` and `travel` are allowed
         self.lowered_defs: dict[str, ir.Node] = {}
+        self.lowered_calls: dict[tuple, ir.Node] = {}  # (per-object function, object, depth, lemma) -> body
         self.def_order: list[str] = []
         self.in_progress: list[str] = []
         self.param_dims: dict[str, Dim] = {}
@@ -394,10 +395,14 @@ class _Checker:
             if fn in self.in_progress:
                 cycle = " -> ".join([*self.in_progress[self.in_progress.index(fn):], fn])
                 raise RuleNameError(f"definitions refer to each other in a cycle: {cycle}", e.span)
-            self.in_progress.append(fn)
-            body = self.lower(d.body, _Scope({d.param: scope.vars[args[0].id]}, scope.depth))
-            self.in_progress.pop()
-            return body
+            # The body depends only on which object it gets and how deep it sits: lowered once per
+            # pair, so `def f2(o) = f1(o) + f1(o)` chained 40 times shares f1's tree, not 2^40 copies.
+            key = (fn, scope.vars[args[0].id], scope.depth, self.lemma_mode)
+            if key not in self.lowered_calls:
+                self.in_progress.append(fn)
+                self.lowered_calls[key] = self.lower(d.body, _Scope({d.param: scope.vars[args[0].id]}, scope.depth))
+                self.in_progress.pop()
+            return self.lowered_calls[key]
         if fn == "next" and self.lemma_mode and fn not in self.object_defs:
             if len(args) != 1:
                 raise RuleTypeError("`next` takes one expression: its value at the next state", e.span)
@@ -485,8 +490,11 @@ class _Checker:
         objects = tuple(self.field_info(f) for f in self.objects.values())
         for name, d in self.state_defs.items():
             self.lower_def(name, d.span)
-        for d in self.object_defs.values():  # check bodies once even if never called
-            self.lower(d.body, _Scope({d.param: "o1"}, 1))
+        for name, d in self.object_defs.items():  # check bodies once even if never called
+            if (name, "o1", 1, False) not in self.lowered_calls:
+                self.in_progress.append(name)
+                self.lowered_calls[(name, "o1", 1, False)] = self.lower(d.body, _Scope({d.param: "o1"}, 1))
+                self.in_progress.pop()
         for name in self.sets:
             self.set_conditions(name, "o1", self.sets[name].span, 1)
         rules = []
@@ -592,6 +600,12 @@ class _Checker:
             for higher, lower in zip(chain, chain[1:]):
                 for lo, _ in lower:
                     edges[lo].update(h for h, _ in higher)
+        left_out = [r for r in self.rules if r not in spans]
+        if left_out:  # it would be incomparable with every rule: silently, the comparison would ignore it
+            raise PriorityError(
+                f"the rulebook{'' if rb.name is None else f' `{rb.name}`'} leaves out rule(s) "
+                + ", ".join(f"`{r}`" for r in left_out)
+                + "; rank every rule (a group `a, b` puts rules on one level)", rb.span)
         above: dict[str, frozenset[str]] = {}
         for r in self.rules:
             seen: set[str] = set()

@@ -36,21 +36,32 @@ class ArrayOps:
     logical_and: Callable[[Any, Any], Any]
 
 
-def intern(node: ir.Node, table: dict[ir.Node, ir.Node] | None = None) -> ir.Node:
-    """Return a tree in which equal subtrees are the same object (hash-consing)."""
+def intern(node: ir.Node, table: dict[ir.Node, ir.Node] | None = None,
+           done: dict[int, tuple[ir.Node, ir.Node]] | None = None) -> ir.Node:
+    """Return a tree in which equal subtrees are the same object (hash-consing).
+
+    `done` maps a node already visited (by identity) to its interned form, so a subtree shared by
+    several parents is walked once."""
     table = {} if table is None else table
+    done = {} if done is None else done
+    hit = done.get(id(node))
+    if hit is not None and hit[0] is node:
+        return hit[1]
+    original = node
     changes = {}
     for f in fields(node):
         value = getattr(node, f.name)
         if isinstance(value, ir.Node):
-            changes[f.name] = intern(value, table)
+            changes[f.name] = intern(value, table, done)
         elif isinstance(value, tuple) and value and isinstance(value[0], ir.Node):
-            changes[f.name] = tuple(intern(v, table) for v in value)
+            changes[f.name] = tuple(intern(v, table, done) for v in value)
         elif isinstance(value, tuple) and value and isinstance(value[0], tuple):
-            changes[f.name] = tuple(tuple(intern(v, table) for v in pair) for pair in value)
-    if changes:
+            changes[f.name] = tuple(tuple(intern(v, table, done) for v in pair) for pair in value)
+    if changes and any(changes[k] is not getattr(node, k) for k in changes):
         node = type(node)(**{**{f.name: getattr(node, f.name) for f in fields(node)}, **changes})
-    return table.setdefault(node, node)
+    out = table.setdefault(node, node)
+    done[id(original)] = (original, out)  # the original is kept, so its id stays its own
+    return out
 
 
 class VectorizedEvaluator:

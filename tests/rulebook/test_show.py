@@ -32,7 +32,8 @@ ISSUE_RULES = {
     "under_score": "rule under_score = count(o.d < 2 [m] for o in objects if not o.vru) + count(ahead)",
     "order": "rule order = max(0, 3 - (2 - ego.v / 1 [m/s]) - 1 + 2 ^ 3 ^ 0.5)",
 }
-ISSUE_FILE = SCHEMA + "\n".join(ISSUE_RULES.values()) + "\nrulebook { filtered > nested; chain > order }\n"
+ISSUE_FILE = (SCHEMA + "\n".join(ISSUE_RULES.values())
+              + "\nrulebook { filtered > nested, shadow; chain > order, under_score }\n")
 
 
 def _programs():
@@ -112,4 +113,4 @@ def test_issue_latex_parses_and_priority_chains_stay_apart(tmp_path, capsys):
         parser.parse(f"${line}$")
     assert main(["show", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "filtered > nested; chain > order" in out
+    assert "filtered > nested, shadow; chain > order, under_score" in out
