@@ -33,6 +33,9 @@ def _div(a: float, b: float) -> float:
 
 
 def _pow(a: float, b: float) -> float:
+    if a == 0 and b < 0:  # IEEE pow: +-inf (the sign of a zero kept for an odd integer exponent)
+        odd = float(b).is_integer() and b % 2 == 1
+        return math.copysign(math.inf, a) if odd else math.inf
     try:
         return math.pow(a, b)
     except ValueError:  # negative base, fractional exponent

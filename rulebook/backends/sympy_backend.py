@@ -269,6 +269,16 @@ class _NumpyPrinter(NumPyPrinter):
     def _print_Where(self, expr):
         return "{}({}, {}, {})".format(self._module_format("numpy.where"), *map(self._print, expr.args))
 
+    def _print_And(self, expr):  # sympy's `logical_and.reduce((a, b))` fails on a scalar beside an array
+        return self._fold("logical_and", expr)
+
+    def _print_Or(self, expr):
+        return self._fold("logical_or", expr)
+
+    def _fold(self, ufunc, expr):
+        return "{}({}, [{}])".format(self._module_format("functools.reduce"), self._module_format(f"numpy.{ufunc}"),
+                                     ", ".join(self._print(a) for a in expr.args))
+
     def _print_ITE(self, expr):
         return "{}({}, {}, {})".format(self._module_format("numpy.where"), *map(self._print, expr.args))
 
