@@ -75,7 +75,14 @@ def _fold_columns(f: np.ufunc, x: np.ndarray) -> np.ndarray:
 def _pow(a, b):
     if np.ndim(b) == 0 and b == 2:  # the common case (v^2): a multiply, not the general power
         return np.multiply(a, a, dtype=np.float64)
-    return np.power(np.asarray(a, dtype=np.float64), b)
+    a = np.asarray(a, dtype=np.float64)
+    out = np.power(a, b)
+    # C99 (and the reference): (-inf)^y is +inf for y > 0 and +0 for y < 0 when y is not an integer;
+    # numpy says NaN there, as for any negative base.
+    fractional = np.not_equal(np.floor(b), b)
+    if np.any(fractional):
+        out = np.where(np.isneginf(a) & fractional, np.where(np.greater(b, 0), np.inf, 0.0), out)
+    return out
 
 
 def _sqrt(x):

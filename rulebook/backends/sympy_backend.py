@@ -161,6 +161,48 @@ class Where(sp.Function):
         return None
 
 
+class Divide(sp.Function):
+    """`a / b` in the expanded form, printed as numpy.true_divide: sympy would fold `x/0` to zoo and
+    `0/0` to nan at translation time, which numpy cannot print and IEEE does not say."""
+
+    is_extended_real = True  # for sympy's Min/Max, which refuse what they cannot order
+
+    @classmethod
+    def eval(cls, a, b):
+        return None
+
+    def _eval_evalf(self, prec):  # never folded to a number: 0/0 stays for numpy to compute
+        return None
+
+
+class Power(sp.Function):
+    """`a ^ b` in the expanded form, printed as the numpy backend's power (sympy folds `0^-1` to zoo)."""
+
+    is_extended_real = True
+
+    @classmethod
+    def eval(cls, a, b):
+        return None
+
+    def _eval_evalf(self, prec):
+        return None
+
+
+class Minimum(sp.Function):
+    """min of the expanded form, printed as numpy.minimum folded (NaN-propagating, as the language's);
+    sympy's Min refuses arguments it cannot order and folds others."""
+
+    @classmethod
+    def eval(cls, *args):
+        return None
+
+
+class Maximum(sp.Function):
+    @classmethod
+    def eval(cls, *args):
+        return None
+
+
 def _select(cond, a, b, boolean: bool):
     return sp.ITE(cond, a, b) if boolean else Where(cond, a, b)
 
@@ -218,20 +260,20 @@ class SympyTranslator:
                 else:
                     same = sp.Eq(a, b, evaluate=False)
                 return same if op == "eq" else sp.Not(same)
-            return {"add": lambda: a + b, "sub": lambda: a - b, "mul": lambda: a * b, "div": lambda: a / b,
-                    "pow": lambda: a**b, "and": lambda: sp.And(a, b), "or": lambda: sp.Or(a, b)}[op]()
+            return {"add": lambda: a + b, "sub": lambda: a - b, "mul": lambda: a * b, "div": lambda: Divide(a, b),
+                    "pow": lambda: Power(a, b), "and": lambda: sp.And(a, b), "or": lambda: sp.Or(a, b)}[op]()
         if isinstance(node, ir.Call):
             args = [t(a, env) for a in node.args]
             if node.fn == "sqrt":
-                return sp.sqrt(sp.Max(args[0], 0))
+                return Power(Maximum(args[0], 0), sp.Rational(1, 2))  # the language's sqrt: 0 below 0
             if node.fn == "abs":
                 return sp.Abs(args[0])
             if node.fn == "min":
-                return sp.Min(*args)
+                return Minimum(*args)
             if node.fn == "max":
-                return sp.Max(*args)
+                return Maximum(*args)
             if node.fn == "clip":
-                return sp.Min(sp.Max(args[0], args[1]), args[2])
+                return Minimum(Maximum(args[0], args[1]), args[2])
             raise BackendError(f"sympy backend: no function `{node.fn}`")
         if isinstance(node, ir.Piecewise):
             result = t(node.otherwise, env)
@@ -260,7 +302,7 @@ class SympyTranslator:
         terms = [Where(m, b, fill) for m, b in zip(members, bodies)]
         if not terms:
             return fill
-        return sp.Min(*terms) if node.op == "min" else sp.Max(*terms)
+        return Minimum(*terms) if node.op == "min" else Maximum(*terms)
 
 
 class _NumpyPrinter(NumPyPrinter):
@@ -268,6 +310,18 @@ class _NumpyPrinter(NumPyPrinter):
 
     def _print_Where(self, expr):
         return "{}({}, {}, {})".format(self._module_format("numpy.where"), *map(self._print, expr.args))
+
+    def _print_Minimum(self, expr):
+        return self._fold("minimum", expr)
+
+    def _print_Maximum(self, expr):
+        return self._fold("maximum", expr)
+
+    def _print_Divide(self, expr):
+        return "{}({}, {})".format(self._module_format("numpy.true_divide"), *map(self._print, expr.args))
+
+    def _print_Power(self, expr):
+        return "language_pow({}, {})".format(*map(self._print, expr.args))  # lambdify_rule passes it
 
     def _print_And(self, expr):  # sympy's `logical_and.reduce((a, b))` fails on a scalar beside an array
         return self._fold("logical_and", expr)
@@ -506,7 +560,10 @@ def lambdify_rule(program: ir.Program, node: ir.Node,
     tr = SympyTranslator(program, None, n_objects)
     expr = tr.translate(node)
     symbols = sorted(expr.free_symbols, key=lambda s: s.name)
-    fn = sp.lambdify(symbols, expr, modules=[{"functools": functools}, "numpy"], printer=_NumpyPrinter)
+    from rulebook.backends.numpy_backend import _pow
+
+    fn = sp.lambdify(symbols, expr, modules=[{"functools": functools, "language_pow": _pow}, "numpy"],
+                     printer=_NumpyPrinter)
 
     def run(world: Mapping[str, np.ndarray], params: Mapping[str, float]) -> np.ndarray:
         args = []

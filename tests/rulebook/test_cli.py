@@ -45,3 +45,18 @@ def test_score_json(tmp_path, capsys):
 def test_console_script_usage_error_exits_2():
     r = subprocess.run([sys.executable, "-m", "rulebook", "lint"], capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_include_path_flag_adds_a_root(tmp_path, capsys, monkeypatch):
+    """`--include-path DIR` lets an include resolve into DIR; without it the include is refused (exit 2)."""
+    monkeypatch.chdir(tmp_path)
+    shared = tmp_path.parent / f"{tmp_path.name}-shared"
+    shared.mkdir()
+    (shared / "schema.rb").write_text("world { ego { v: float m/s } }\n")
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "main.rb").write_text(f'include "../../{shared.name}/schema.rb"\nrule r = max(0, ego.v - 1 [m/s])\n')
+    assert main(["lint", str(work / "main.rb")]) == 2
+    assert "outside the include roots" in capsys.readouterr().err
+    assert main(["lint", "--include-path", str(shared), str(work / "main.rb")]) == 0
+    assert main(["show", str(work / "main.rb"), "--include-path", str(shared)]) == 0
