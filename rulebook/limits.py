@@ -44,7 +44,7 @@ def run_deep(fn: Callable[[], T], depth: int = MAX_NESTING) -> T:
         sys.setrecursionlimit(max(old_limit, depth * _FRAMES_PER_LEVEL + 1000))
         threading.stack_size(_STACK_BYTES)
         try:
-            worker = threading.Thread(target=target, name="rulebook-deep")
+            worker = threading.Thread(target=target, name="rulebook-deep", daemon=True)  # Ctrl-C ends it
             worker.start()
         finally:
             threading.stack_size(old_stack)
