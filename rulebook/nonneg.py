@@ -32,8 +32,9 @@ from rulebook.backends.reference import Interpreter, State
 from rulebook.backends.z3_backend import Z3Encoder, value_of
 from rulebook.errors import BackendError, NonNegativityError
 
-TIMEOUT_MS = 5000
+TIMEOUT_MS = 5000  # the proof for any number of objects
 SUB_TIMEOUT_MS = 2000  # a `sum`'s "body >= 0" sub-query
+SEARCH_TIMEOUT_MS = 2000  # each counterexample query (at most 2 per object count): lint stays bounded
 SEARCH_MAX_OBJECTS = 3
 MAX_EXPANDED_POWER = 64  # x^k with a larger constant |k| is not expanded into k products
 
@@ -184,7 +185,7 @@ def _search(program: ir.Program, rule: ir.RuleIR) -> tuple[str, dict | None, flo
         base = [*facts, *enc.side, *enc.world_constraints()]
         # exact models first (no quotient by zero), then models that divide by zero
         for extra in ([b != 0 for b in enc.divisors], []) if enc.divisors else ([],):
-            verdict, model = _check([*base, *extra], value < 0)
+            verdict, model = _check([*base, *extra], value < 0, SEARCH_TIMEOUT_MS)
             if verdict == "unknown":
                 last = "unknown"
             if verdict != "sat":
