@@ -12,6 +12,8 @@ rounding, overflow and NaN are not modelled: the scorers check every state's val
    empty; `sum` is >= 0 when its body is proved >= 0 for a generic member (a sub-query); `count` is
    a natural number, >= 1 exactly when a witness satisfies it; `all` false / `any` true have a
    witness. Whatever holds for every value of these symbols holds for every world: unsat is a proof.
+0. *Probe*: a fixed, seeded grid of small worlds through the reference interpreter (a NaN, which
+   real arithmetic cannot see, or a plain negative value is refuted at once).
 2. *Counterexample search*: the exact encoding over 0, 1, ... SEARCH_MAX_OBJECTS symbolic objects,
    first with every divisor non-zero, then without; each model is replayed through the reference
    interpreter and only a negative replay is a counterexample.
@@ -214,11 +216,56 @@ def _describe(cex: dict, score: float) -> str:
         parts += [f"obj[{j}].{k} = {v:.6g}" if isinstance(v, float) else f"obj[{j}].{k} = {v}"
                   for k, v in obj.items() if k != "valid"]
     world = f"{len(members)} object{'s' if len(members) != 1 else ''}"
-    return f"score {score:.6g} < 0 with {world} at " + ", ".join(parts) if parts else \
-        f"score {score:.6g} < 0 with {world}"
+    shown = "score NaN (not >= 0: a 0/0 or inf - inf)" if math.isnan(score) else f"score {score:.6g} < 0"
+    return f"{shown} with {world} at " + ", ".join(parts) if parts else f"{shown} with {world}"
+
+
+PROBE_STATES = 32  # per object count, 0..SEARCH_MAX_OBJECTS
+_PALETTE = (0.0, 1.0, -1.0, 2.5, -0.5, 10.0)
+
+
+def _probe(program: ir.Program, rule: ir.RuleIR) -> tuple[dict, float] | None:
+    """A world, from a fixed seeded grid of small ones, where the rule scores < 0 or NaN.
+
+    Real arithmetic cannot see IEEE's NaN (`inf - inf`, `0 * inf`, an empty `min` minus itself): a
+    rule proved over the reals can still be NaN somewhere, and these few worlds find the usual cases.
+    Evaluated by the numpy backend (linear in a program's shared subtrees; the reference interpreter
+    re-evaluates an inlined function at every call); only a refutation comes from here, never a proof."""
+    import numpy as np
+
+    from rulebook.backends import numpy_backend
+
+    rng = np.random.default_rng(0)
+    params = {p.name: p.default for p in program.params}
+    ev = numpy_backend.compile_program(program, params)
+    root = ev.rules[[r.name for r in program.rules].index(rule.name)]
+
+    def column(ty, shape):
+        if isinstance(ty, ir.BoolT):
+            return rng.integers(2, size=shape).astype(bool)
+        if isinstance(ty, ir.EnumT):
+            return rng.integers(len(ty.members), size=shape)
+        return np.asarray(_PALETTE)[rng.integers(len(_PALETTE), size=shape)]
+
+    for n in range(SEARCH_MAX_OBJECTS + 1):
+        world = {f"ego.{f.name}": column(f.ty, (PROBE_STATES,)) for f in program.ego}
+        world.update({f"obj.{f.name}": column(f.ty, (PROBE_STATES, n)) for f in program.objects})
+        world["obj.valid"] = np.ones((PROBE_STATES, n), dtype=bool)
+        scores = numpy_backend.evaluate(ev, [root], world)[:, 0]
+        bad = np.flatnonzero(~(scores >= 0))
+        if len(bad):
+            i = int(bad[0])
+            ego = {f.name: world[f"ego.{f.name}"][i].item() for f in program.ego}
+            objects = [{**{f.name: world[f"obj.{f.name}"][i, j].item() for f in program.objects}, "valid": True}
+                       for j in range(n)]
+            return {"params": params, "ego": ego, "objects": objects}, float(scores[i])
+    return None
 
 
 def prove_rule(program: ir.Program, rule: ir.RuleIR) -> NonnegResult:
+    probed = _probe(program, rule)
+    if probed is not None:
+        return NonnegResult(rule.name, "counterexample", _describe(*probed))
     try:
         verdict = _prove_any_objects(program, rule)
         if verdict == "unsat":

@@ -95,3 +95,23 @@ def test_unknown_is_an_error_unless_the_rule_is_declared_unproved(capsys, tmp_pa
     path.write_text(HEAD + "rule r unproved = ego.v / 1 [m/s]\n")  # refuted: `unproved` does not excuse
     assert main(["lint", str(path)]) == 2
     assert "can be negative" in capsys.readouterr().err
+
+
+# More false statements the proof must refuse (grow this corpus with every feature).
+MORE_REFUTED = [
+    ("rule r = min(o.d for o in O) / 1 [m]", "< 0 with 1 object"),
+    ("rule r = if any(o.d < 0 [m] for o in O) then -1 else 0", "< 0 with 1 object"),
+    ("rule r = if all(o.d > 0 [m] for o in O) then 0 else -1", "< 0 with 1 object"),
+    ("rule r = k - 1 [m]", "k = "),  # the constraint k > 0 allows k < 1 m
+    ("rule r = sum(sum(p.d for p in O) for o in O) / 1 [m]", "< 0 with 1 object"),
+    ("rule r = count(O) - 2 * count(o.d > 0 [m] for o in O)", "< 0 with"),
+    ("rule r = inf - inf", "score NaN"),
+    ("rule r = max(0, ego.v / 1 [m/s]) - min(abs(o.d) for o in O) / 1 [m]", "< 0 with"),
+]
+
+
+@pytest.mark.parametrize("rule, witness", MORE_REFUTED)
+def test_more_false_rules_are_refused(rule, witness):
+    with pytest.raises(rulebook.NonNegativityError) as info:
+        rulebook.loads(HEAD + rule, name="neg.rb")
+    assert witness in str(info.value)
