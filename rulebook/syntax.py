@@ -676,6 +676,13 @@ def parse_file(path: str | Path, include_paths: Iterable[str | Path] = ()) -> li
         main_real = path.resolve()
     except (OSError, RuntimeError):
         main_real = path.absolute()
+    # The named file may be a link (an untrusted checkout can hold `rules/x.rb -> /proc/self/environ`):
+    # its target must lie under the roots too, or its own directory as named.
+    if main_real != path.absolute() and not _under(main_real, (*roots, path.absolute().parent.resolve())):
+        from rulebook.errors import RulebookError
+
+        raise RulebookError(f"{path} is a link to a file outside the include roots; name the file itself, "
+                            "or add its directory with --include-path")
     open_file(main_real, path)
     while stack:
         real, shown, text, pending = stack[-1]

@@ -195,3 +195,15 @@ def test_a_file_over_the_size_limit_and_a_device_are_refused(tmp_path):
         parse_file(tmp_path / "big.rb")
     with pytest.raises(rulebook.RulebookError, match="not a regular file"):
         parse_file("/dev/zero")
+
+
+def test_a_named_rule_file_that_links_out_is_refused_without_its_content(tmp_path, monkeypatch):
+    """`rulebook lint rules/*.rb` on a checkout where rules/x.rb links to /proc/self/environ."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("RULEBOOK_TEST_SECRET", SECRET)
+    (tmp_path / "rules").mkdir()
+    (tmp_path / "rules" / "x.rb").symlink_to("/proc/self/environ")
+    _refused_without_content(tmp_path / "rules" / "x.rb", "a link to a file outside")
+    (tmp_path / "rules" / "real.rb").write_text("rule r = 1\n")
+    (tmp_path / "rules" / "alias.rb").symlink_to(tmp_path / "rules" / "real.rb")  # a link inside: fine
+    assert len(parse_file(tmp_path / "rules" / "alias.rb")) == 1
