@@ -17,6 +17,7 @@ import numpy as np
 from rulebook import ir
 from rulebook.backends.reference import Interpreter, State, states_from_world
 from rulebook.errors import EvaluationError, ParamError, RulebookError, did_you_mean
+from rulebook.limits import SHALLOW, run_deep
 from rulebook.priority import Comparison, compare_scores
 from rulebook.syntax import parse_file, parse_text
 from rulebook.typecheck import check_program
@@ -68,6 +69,13 @@ class Rulebook:
     @property
     def rules(self) -> tuple[ir.RuleIR, ...]:
         return self.program.rules
+
+    @cached_property
+    def depth(self) -> int:
+        """How deep the program's trees go: a deep one is evaluated with a stack to match (limits.py)."""
+        roots = [*(b for _, b in self.program.defs), *(r.body for r in self.program.rules),
+                 *(c.body for c in self.program.controllers)]
+        return ir.max_depth(roots)
 
     def with_params(self, params: Mapping[str, Any]) -> Rulebook:
         """A copy with more overrides (on top of this book's values); compiled fused kernels are shared."""
@@ -157,6 +165,10 @@ class Rulebook:
         `threads` (fused backend only): numba threads over states; None keeps numba's setting."""
         if threads is not None and backend != "fused":
             raise RulebookError(f"`threads` is for backend `fused`, not `{backend}`")
+        return run_deep(lambda: self._score(world, backend, chunk_size, device, threads), self.depth)
+
+    def _score(self, world: Mapping[str, Any], backend: str, chunk_size: int, device: Any,
+               threads: int | None):
         if backend == "reference":
             _, arrays = self._run(None, world, "reference", None, chunk_size)
             states = states_from_world(arrays, self.program)
@@ -164,17 +176,31 @@ class Rulebook:
             out = out.reshape(len(states), len(self.rule_names))
         else:
             out = self._run(lambda ev: ev.rules, world, backend, None, chunk_size, device, threads)
-        self._check_nan(out)
+        self._check_values(out, world)
         return out
 
-    def _check_nan(self, out) -> None:
-        nan = np.isnan(out.detach().cpu().numpy() if hasattr(out, "detach") else out)
-        if nan.any():
-            i, k = (int(x) for x in np.argwhere(nan)[0])
-            raise EvaluationError(
-                f"rule `{self.rule_names[k]}` is NaN at state {i} (a 0/0 or inf - inf in a taken branch)",
-                self.program.rules[k].span,
-            )
+    def _check_values(self, out, world: Mapping[str, Any]) -> None:
+        """Every score is >= 0 (the static proof is over the reals; rounding, overflow and NaN are not):
+        one comparison per score, and a named rule, state and world values when one is not."""
+        if hasattr(out, "detach"):
+            bad_any = not bool((out >= 0).all())
+            values = out.detach().cpu().numpy() if bad_any else None
+        else:
+            with np.errstate(invalid="ignore"):
+                bad_any = not bool((out >= 0).all())
+            values = out
+        if not bad_any:
+            return
+        with np.errstate(invalid="ignore"):
+            bad = ~(values >= 0)
+        i, k = (int(x) for x in np.argwhere(bad)[0])
+        value = float(values[i, k])
+        what = (f"NaN at state {i} (a 0/0 or inf - inf in a taken branch)" if math.isnan(value)
+                else f"{value:.6g} < 0 at state {i} (a rule scores >= 0)")
+        raise EvaluationError(
+            f"rule `{self.rule_names[k]}` is {what}; the state: {_state_values(world, i)}",
+            self.program.rules[k].span,
+        )
 
     def total(self, world: Mapping[str, Any], backend: str = "numpy") -> np.ndarray:
         """Each rule aggregated over the realization (sum, or max where the rule says `over max`): (K,)."""
@@ -185,6 +211,12 @@ class Rulebook:
     def control(self, world: Mapping[str, Any], controller: str | None = None, backend: str = "numpy",
                 chunk_size: int = 1 << 14, device: Any = None):
         """The controller's command for every state: (N,) float64."""
+        if self.depth > SHALLOW:
+            return run_deep(lambda: self._control(world, controller, backend, chunk_size, device), self.depth)
+        return self._control(world, controller, backend, chunk_size, device)
+
+    def _control(self, world: Mapping[str, Any], controller: str | None, backend: str, chunk_size: int,
+                 device: Any):
         ctrl = self._controller(controller)
         if ctrl.name not in self._fields_needed:  # the closed loop calls this every step: walk the IR once
             self._fields_needed[ctrl.name] = ir.fields_read([ctrl.body], dict(self.program.defs))
@@ -209,6 +241,26 @@ class Rulebook:
         return f"Rulebook({self.program.source!r}, rules={self.rule_names})"
 
 
+def _state_values(world: Mapping[str, Any], i: int, limit: int = 8) -> str:
+    """The world's values at state i, for an error message (valid objects only, at most `limit`)."""
+    def row(key):
+        v = world[key]
+        return (v.detach().cpu().numpy() if hasattr(v, "detach") else np.asarray(v))[i]
+
+    def fmt(x) -> str:
+        return f"{x:.6g}" if isinstance(x, float) else str(x)
+
+    valid = row("obj.valid") if "obj.valid" in world else np.zeros(0, dtype=bool)
+    members = np.flatnonzero(valid)[:limit]
+    parts = []
+    for key in sorted(k for k in world if k != "obj.valid" and k[:4] in ("ego.", "obj.")):
+        v = row(key)
+        shown = fmt(v.item()) if key.startswith("ego.") else "[" + ", ".join(fmt(x) for x in v[members].tolist()) + "]"
+        parts.append(f"{key} = {shown}")
+    more = f" (first {limit} of {int(valid.sum())} objects)" if valid.sum() > limit else ""
+    return ", ".join(parts) + more
+
+
 def aggregate_realization(scores: np.ndarray, overs: Sequence[str]) -> np.ndarray:
     """(N, K) per-state scores -> (K,) realization scores; an empty realization scores 0."""
     if scores.shape[0] == 0:
@@ -227,30 +279,34 @@ def _fill_unread(arrays: dict, program: ir.Program) -> dict:
     return full
 
 
-def compile_file(path: str | Path) -> ir.Program:
-    """Parse and type-check a rule file (with its includes) into IR."""
-    return check_program(parse_file(path), str(path))
+def compile_file(path: str | Path, include_paths: Sequence[str | Path] = ()) -> ir.Program:
+    """Parse and type-check a rule file (with its includes) into IR.
+
+    An include must resolve under the working directory, the directory of `path`, or one of
+    `include_paths` (docs/language.md, "Includes")."""
+    return run_deep(lambda: check_program(parse_file(path, include_paths), str(path)))
 
 
-def load(path: str | Path, params: Mapping[str, Any] | None = None, verify: bool = True) -> Rulebook:
+def load(path: str | Path, params: Mapping[str, Any] | None = None, verify: bool = True,
+         include_paths: Sequence[str | Path] = ()) -> Rulebook:
     """Load a rule file. `params` override defaults (SI units). `verify` runs the z3 proof that every
     rule's score is >= 0 (cached per program); a rule that can go negative raises NonNegativityError."""
-    program = compile_file(path)
+    program = compile_file(path, include_paths)
     book = Rulebook(program, params)
     if verify:
         from rulebook.nonneg import require_nonnegative
 
-        require_nonnegative(program)
+        run_deep(lambda: require_nonnegative(program), book.depth)
     return book
 
 
 def loads(text: str, params: Mapping[str, Any] | None = None, verify: bool = True,
           name: str = "<string>") -> Rulebook:
     """Like `load`, from a string (includes are not allowed: there is no file to be relative to)."""
-    program = check_program(parse_text(text, name), name)
+    program = run_deep(lambda: check_program(parse_text(text, name), name))
     book = Rulebook(program, params)
     if verify:
         from rulebook.nonneg import require_nonnegative
 
-        require_nonnegative(program)
+        run_deep(lambda: require_nonnegative(program), book.depth)
     return book

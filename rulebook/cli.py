@@ -7,9 +7,11 @@ Exit codes: 0 success, 1 a failed check, 2 usage or input errors. No traceback r
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -33,45 +35,59 @@ def _parse_params(pairs: Sequence[str]) -> dict[str, float]:
 
 def cmd_lint(args: argparse.Namespace) -> int:
     from rulebook.api import Rulebook, compile_file
+    from rulebook.limits import run_deep
     from rulebook.nonneg import require_nonnegative
 
     failed = False
     for path in args.files:
         try:
-            program = compile_file(path)
-            Rulebook(program)  # defaults must satisfy the constraints
-            results = require_nonnegative(program)
+            program = compile_file(path, args.include_path)
+            book = Rulebook(program)  # defaults must satisfy the constraints
+            results = run_deep(functools.partial(require_nonnegative, program), book.depth)
         except RulebookError as e:
             print(e, file=sys.stderr)
             failed = True
             continue
-        notes = [f"  warning: rule `{r.rule}`: {r.detail}" for r in results if r.status != "proved"]
-        print(f"{path}: ok ({len(program.rules)} rules, {len(program.controllers)} controllers, every rule "
-              f"proved >= 0{' with warnings' if notes else ''})")
-        for n in notes:
-            print(n)
+        unproved = [r.rule for r in results if r.status != "proved"]  # only `unproved` rules get here
+        proof = "every rule proved >= 0" if not unproved else (
+            f"{len(results) - len(unproved)} rules proved >= 0, NOT proved (declared unproved): "
+            + ", ".join(unproved))
+        print(f"{path}: ok ({len(program.rules)} rules, {len(program.controllers)} controllers, {proof})")
+        for r in results:
+            if r.status != "proved":
+                print(f"  rule `{r.rule}` unproved: {r.detail}")
     return 2 if failed else 0
 
 
 def cmd_show(args: argparse.Namespace) -> int:
+    from rulebook.limits import run_deep
+
+    return run_deep(lambda: _show(args))  # the display walks each tree recursively
+
+
+def _show(args: argparse.Namespace) -> int:
     import sympy as sp
     from rich.console import Console
     from rich.table import Table
 
     from rulebook.api import load
-    from rulebook.backends.sympy_backend import display, latex
+    from rulebook.backends.sympy_backend import display, latex, latex_name
 
-    book = load(args.file, verify=False)
+    book = load(args.file, verify=False, include_paths=args.include_path)
     program = book.program
-    if args.latex:
+    if args.latex:  # each formula line parses with matplotlib's mathtext (tests/rulebook/test_show.py)
         for name, body in program.defs:
-            print(f"% def {name}\n{name} = {latex(program, body)}\n")
+            print(f"% def {name}\n{latex_name(name)} = {latex(program, body)}\n")
         for r in program.rules:
-            print(f"% rule {r.name}" + (f": {r.doc}" if r.doc else "") + f" (over {r.over})")
-            print(f"\\mathit{{rb}}_{{\\text{{{r.name}}}}}(x) = {latex(program, r.body)}\n")
+            unproved = ", unproved: accepted without a proof of >= 0" if r.unproved else ""
+            print(f"% rule {r.name}" + (f": {r.doc}" if r.doc else "") + f" (over {r.over}{unproved})")
+            print(rf"\mathit{{rb}}_{{{latex_name(r.name)}}}(x) = {latex(program, r.body)}" + "\n")
         for c in program.controllers:
-            print(f"% controller {c.name}\n\\mathrm{{{c.name}}}(x) = {latex(program, c.body)}\n")
+            print(f"% controller {c.name}\n{latex_name(c.name)}(x) = {latex(program, c.body)}\n")
         return 0
+    def formula(node) -> str:  # the display form, operands in the order written
+        return sp.sstr(display(program, node), order="none")
+
     console = Console()
     table = Table(title=f"parameters of {args.file}")
     for col in ("name", "value (SI)", "unit", "meaning"):
@@ -80,14 +96,15 @@ def cmd_show(args: argparse.Namespace) -> int:
         table.add_row(p.name, f"{book.params[p.name]:g}", p.unit_text, p.doc or "")
     console.print(table)
     for name, body in program.defs:
-        console.print(f"[bold]def[/bold] {name} = {sp.sstr(display(program, body))}", soft_wrap=True)
+        console.print(f"[bold]def[/bold] {name} = {formula(body)}", soft_wrap=True)
     for r in program.rules:
-        console.print(f"[bold]rule[/bold] {r.name} (over {r.over}) = {sp.sstr(display(program, r.body))}",
-                      soft_wrap=True)
+        mark = ", unproved: accepted without a proof of >= 0" if r.unproved else ""
+        console.print(f"[bold]rule[/bold] {r.name} (over {r.over}{mark}) = {formula(r.body)}", soft_wrap=True)
     for c in program.controllers:
-        console.print(f"[bold]controller[/bold] {c.name} = {sp.sstr(display(program, c.body))}", soft_wrap=True)
-    if program.priority.levels:
-        console.print("[bold]priority[/bold] " + " > ".join(", ".join(g) for g in program.priority.levels))
+        console.print(f"[bold]controller[/bold] {c.name} = {formula(c.body)}", soft_wrap=True)
+    if program.priority.chains:  # `;` separates chains: printing them joined by `>` would read as one order
+        console.print("[bold]priority[/bold] " + "; ".join(" > ".join(", ".join(g) for g in chain)
+                                                           for chain in program.priority.chains))
     return 0
 
 
@@ -97,10 +114,13 @@ def load_world_npz(path: str) -> dict[str, np.ndarray]:
     if not p.is_file():
         raise RulebookError(f"world file {path} not found")
     try:
-        with np.load(p, allow_pickle=False) as data:
+        data = np.load(p, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError("an .npy array, not an .npz archive of named arrays")
+        with data:
             return {k: data[k] for k in data.files}
-    except (OSError, ValueError) as e:
-        raise RulebookError(f"cannot read world file {path}: {e}") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # a 0-byte file is an EOFError
+        raise RulebookError(f"cannot read world file {path}: {e or type(e).__name__}") from None
 
 
 def json_number(x: float) -> float | str:
@@ -116,7 +136,7 @@ def json_number(x: float) -> float | str:
 def cmd_score(args: argparse.Namespace) -> int:
     from rulebook.api import load
 
-    book = load(args.file, params=_parse_params(args.param))
+    book = load(args.file, params=_parse_params(args.param), include_paths=args.include_path)
     inputs = args.inputs
     if any(p.endswith(".npz") for p in inputs):
         if len(inputs) != 1:
@@ -305,6 +325,11 @@ def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--save", metavar="DIR", default=None, help="write each counterexample as a JSON fixture")
     p.add_argument("--json", action="store_true", help="one JSON object per lemma and model")
     p.set_defaults(func=cmd_check)
+
+    for name in ("lint", "show", "score"):  # `check` reads its file through check/run.py (issue 11)
+        sub.choices[name].add_argument(
+            "--include-path", action="append", default=[], metavar="DIR",
+            help="a directory includes may resolve into (besides the working directory and the file's own)")
 
     if with_safeperc:  # simulation and learning subcommands live in safeperc (PyBullet, torch models)
         try:

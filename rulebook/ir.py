@@ -140,9 +140,19 @@ class Aggregate(Node):
     set_name: str  # for display only; the membership test is `conds`
     conds: tuple[Node, ...]
     body: Node
+    # For display only (not compared: equal computations stay equal nodes): the variable as written,
+    # and how many of `conds` are the set's own definition (the rest are the `if` filter).
+    written_var: str = field(default="", compare=False)
+    set_conds: int = field(default=0, compare=False)
 
     def children(self) -> tuple[Node, ...]:
         return (*self.conds, self.body)
+
+
+_NODE_TYPES = (Const, Param, EgoField, ObjField, DefRef, Unary, Binary, Call, Piecewise, Aggregate)
+_HASHED = {cls: tuple(f.name for f in fields(cls) if f.compare) for cls in _NODE_TYPES}
+for _cls in _NODE_TYPES:
+    _cls.__hash__ = lambda self: _cached_hash(self)  # noqa: B023 (the same function for every class)
 
 
 NEXT = "next:"  # prefix of a field or definition at x_{t+dt} (lemmas only)
@@ -178,10 +188,45 @@ def _next(name: str) -> str:
 
 
 def walk(node: Node) -> Iterator[Node]:
-    """Every node of a tree, parents first."""
-    yield node
-    for child in node.children():
-        yield from walk(child)
+    """Every distinct node of a tree, parents first (iterative; a subtree shared by several parents,
+    as an inlined per-object function makes them, is visited once)."""
+    stack, seen = [node], set()
+    while stack:
+        n = stack.pop()
+        if id(n) in seen:
+            continue
+        seen.add(id(n))
+        yield n
+        stack.extend(reversed(n.children()))
+
+
+def max_depth(roots: Iterable[Node]) -> int:
+    """The deepest path below any root (iterative, each shared subtree once): what a recursive walk
+    of these trees needs in stack (limits.run_deep)."""
+    depth: dict[int, int] = {}
+    for root in roots:
+        stack = [(root, False)]
+        while stack:
+            n, done = stack.pop()
+            if id(n) in depth:
+                continue
+            kids = n.children()
+            if done or not kids:
+                depth[id(n)] = 1 + max((depth[id(c)] for c in kids), default=0)
+            else:
+                stack.append((n, True))
+                stack.extend((c, False) for c in kids if id(c) not in depth)
+    return max((depth[id(r)] for r in roots), default=0) if depth else 0
+
+
+def _cached_hash(self: Node) -> int:
+    """A node's hash, computed once: the generated one rehashes the whole subtree at every call, which
+    is exponential on the shared subtrees of inlined functions and deep on long sums."""
+    h = self.__dict__.get("_hash")
+    if h is None:
+        h = hash((type(self).__name__, *(getattr(self, name) for name in _HASHED[type(self)])))
+        object.__setattr__(self, "_hash", h)
+    return h
 
 
 def fields_read(nodes: Iterable[Node], defs: Mapping[str, Node]) -> set[str]:
@@ -218,6 +263,8 @@ class FieldInfo:
     name: str
     ty: Type
     span: Span
+    scale: float = 1.0  # SI value of one declared unit (km/h: 1/3.6): world arrays are multiplied on read
+    unit_text: str = ""  # the unit as the file wrote it
 
 
 @dataclass(frozen=True)
@@ -227,6 +274,7 @@ class RuleIR:
     over: str  # "sum" | "max" over the states of a realization
     body: Node
     span: Span
+    unproved: bool = False  # declared `unproved`: accepted if the non-negativity proof is unknown
 
 
 @dataclass(frozen=True)
@@ -244,6 +292,7 @@ class Priority:
     name: str | None
     above: dict[str, frozenset[str]] = field(default_factory=dict)
     levels: tuple[tuple[str, ...], ...] = ()  # groups as declared, for display
+    chains: tuple[tuple[tuple[str, ...], ...], ...] = ()  # `a > b; c > d`: each chain's groups, for display
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,8 @@ A rule file can never run Python: the grammar has no escape hatch and nothing he
 
 from __future__ import annotations
 
+import stat
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -15,6 +17,7 @@ import lark
 from lark import Lark, Token, Transformer, v_args
 
 from rulebook.errors import RuleSyntaxError, Span
+from rulebook.limits import MAX_NESTING, run_deep
 
 # ---------------------------------------------------------------- units (syntax only)
 
@@ -155,6 +158,7 @@ class RuleDecl(Decl):
     doc: str | None
     over: str  # aggregation over a realization: "sum" | "max"
     body: Expr
+    unproved: bool = False  # `rule r unproved = ...`: accepted without a non-negativity proof
 
 
 @dataclass(frozen=True)
@@ -189,6 +193,7 @@ class LemmaDecl(Decl):
 
 # ---------------------------------------------------------------- parse tree -> syntax tree
 
+_UNPROVED = object()  # the `unproved` marker of a rule, as the transformer passes it up
 _COMPARE = {"<": "lt", "<=": "le", ">": "gt", ">=": "ge", "==": "eq", "!=": "ne"}
 
 
@@ -384,8 +389,13 @@ class _ToSyntax(Transformer):
         filt = rest[1] if len(rest) > 1 else None
         return SetDecl(self._span(meta), str(name), doc, "o", source, filt)
 
+    def unproved(self, meta, children):
+        return _UNPROVED
+
     def rule_decl(self, meta, children):
         name, *rest = children
+        unproved = _UNPROVED in rest
+        rest = [c for c in rest if c is not _UNPROVED]
         doc = rest.pop(0) if isinstance(rest[0], str) and not isinstance(rest[0], Token) else None
         over = "sum"
         if isinstance(rest[0], Token):
@@ -395,7 +405,7 @@ class _ToSyntax(Transformer):
                     f"a rule aggregates over a realization with `sum` or `max`, not `{over}`",
                     self._tok_span(children[1 if doc is None else 2]),
                 )
-        return RuleDecl(self._span(meta), str(name), doc, over, rest[0])
+        return RuleDecl(self._span(meta), str(name), doc, over, rest[0], unproved)
 
     def controller_decl(self, meta, children):
         name, *rest = children
@@ -490,8 +500,30 @@ def _describe_expected(expected: set[str]) -> str:
     return ", ".join(words)
 
 
+def _check_nesting(tree: lark.Tree, file: str, text: str) -> None:
+    """The parse tree is at most MAX_NESTING levels deep (an iterative walk), else an error at the
+    deepest place: every later stage walks the tree recursively (limits.py)."""
+    stack = [(tree, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if depth > MAX_NESTING:
+            meta = node.meta
+            span = Span(file, getattr(meta, "line", 1), getattr(meta, "column", 1))
+            raise RuleSyntaxError(f"expressions nested more than {MAX_NESTING} levels deep (a limit of the "
+                                  "language; split the expression into definitions)", span, text)
+        stack.extend((c, depth + 1) for c in node.children if isinstance(c, lark.Tree))
+
+
 def parse_text(text: str, file: str = "<string>") -> list[Decl]:
     """Parse one file's text (includes are NOT resolved). Raises RuleSyntaxError with a position."""
+    if len(text) > MAX_FILE_BYTES:
+        raise RuleSyntaxError(f"{file} has {len(text)} characters; a rule file may have at most {MAX_FILE_BYTES}",
+                              Span(file, 1, 1), "")
+    nul = text.find("\0")
+    if nul >= 0:
+        line = text.count("\n", 0, nul) + 1
+        col = nul - (text.rfind("\n", 0, nul) + 1) + 1
+        raise RuleSyntaxError("a NUL byte: a rule file is text", Span(file, line, col), text)
     try:
         tree = _parser().parse(text)
     except lark.exceptions.UnexpectedCharacters as e:
@@ -518,8 +550,9 @@ def parse_text(text: str, file: str = "<string>") -> list[Decl]:
         raise RuleSyntaxError(
             f"unexpected {found}; expected {_describe_expected(set(e.expected))}", span, text
         ) from None
+    _check_nesting(tree, file, text)
     try:
-        return _ToSyntax(file).transform(tree)
+        return run_deep(lambda: _ToSyntax(file).transform(tree))
     except lark.exceptions.VisitError as e:  # unwrap errors raised inside Transformer callbacks
         if isinstance(e.orig_exc, RuleSyntaxError):
             e.orig_exc.source = text
@@ -527,25 +560,146 @@ def parse_text(text: str, file: str = "<string>") -> list[Decl]:
         raise
 
 
-def parse_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> list[Decl]:
-    """Parse a file and, recursively, the files it includes (relative to the including file)."""
-    path = Path(path)
+# Limits on what a rule file may be (docs/language.md, "Limits"): a rule file is text a person writes.
+MAX_FILE_BYTES = 1 << 20  # 1 MiB per file
+MAX_INCLUDED_FILES = 256  # files in one program, the root included
+
+
+def read_rule_text(path: Path, shown: str | None = None) -> str:
+    """The text of one rule file: a regular file of at most MAX_FILE_BYTES, UTF-8, without NUL bytes.
+
+    Errors never quote the file's bytes (an include of a secret must not print it); a decoding error
+    or a NUL byte is reported at its line:col.
+    """
+    from rulebook.errors import RulebookError
+
+    shown = shown or str(path)
     try:
-        text = path.read_text()
+        info = path.stat()
     except OSError as e:
+        raise RulebookError(f"cannot read rule file {shown}: {e.strerror or e}") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise RulebookError(f"{shown} is not a regular file; a rule file is a plain .rb file")
+    if info.st_size > MAX_FILE_BYTES:
+        raise RulebookError(f"{shown} has {info.st_size} bytes; a rule file may have at most {MAX_FILE_BYTES}")
+    try:
+        with path.open("rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as e:
+        raise RulebookError(f"cannot read rule file {shown}: {e.strerror or e}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise RulebookError(f"{shown} has more than {MAX_FILE_BYTES} bytes; a rule file may have at most that")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line, col = _line_col(data, e.start)
+        raise RuleSyntaxError(f"{shown} is not UTF-8 text (byte 0x{data[e.start]:02x} at line {line}, "
+                              f"column {col})", Span(shown, line, col), "") from None
+    nul = data.find(b"\0")
+    if nul >= 0:
+        line, col = _line_col(data, nul)
+        raise RuleSyntaxError("a NUL byte: a rule file is text", Span(shown, line, col), text)
+    return text
+
+
+def _line_col(data: bytes, offset: int) -> tuple[int, int]:
+    """1-based line and column (in characters of the decodable prefix) of a byte offset."""
+    before = data[:offset]
+    line = before.count(b"\n") + 1
+    last = before[before.rfind(b"\n") + 1:]
+    return line, len(last.decode("utf-8", errors="replace")) + 1
+
+
+def include_roots(main: str | Path, include_paths: Iterable[str | Path] = ()) -> tuple[Path, ...]:
+    """The directories an include may resolve into: the working directory, the directory of the file
+    being compiled, and each `--include-path` (symlinks resolved)."""
+    roots = [Path.cwd(), Path(main).parent, *(Path(p) for p in include_paths)]
+    out: list[Path] = []
+    for r in roots:
+        resolved = r.resolve()
+        if resolved not in out:
+            out.append(resolved)
+    return tuple(out)
+
+
+def _under(path: Path, roots: tuple[Path, ...]) -> bool:
+    return any(path == root or root in path.parents for root in roots)
+
+
+def _include_target(decl: Include, including: Path, roots: tuple[Path, ...], text: str) -> Path:
+    """The resolved file an include names, or a RuleSyntaxError at the include (never its content)."""
+    written = decl.path
+    if not written or "\0" in written:
+        raise RuleSyntaxError("an include needs a file name", decl.span, text)
+    if Path(written).is_absolute() or written.startswith("~"):
+        raise RuleSyntaxError(f"include `{written}`: an include is relative to the including file, not an "
+                              "absolute path", decl.span, text)
+    if not written.endswith(".rb"):
+        raise RuleSyntaxError(f"include `{written}`: only `.rb` rule files can be included", decl.span, text)
+    target = including.parent / written
+    try:
+        resolved = target.resolve(strict=True)
+    except (OSError, RuntimeError):
+        raise RuleSyntaxError(f"included file `{written}` not found next to {including}", decl.span,
+                              text) from None
+    if not _under(resolved, roots):
+        shown = ", ".join(str(r) for r in roots)
+        raise RuleSyntaxError(f"include `{written}` resolves outside the include roots ({shown}); add a "
+                              "root with --include-path (or include_paths=)", decl.span, text)
+    if resolved.suffix != ".rb":
+        raise RuleSyntaxError(f"include `{written}` is a link to a file that is not a `.rb` rule file",
+                              decl.span, text)
+    if not resolved.is_file():
+        raise RuleSyntaxError(f"include `{written}` is not a regular file", decl.span, text)
+    return resolved
+
+
+def parse_file(path: str | Path, include_paths: Iterable[str | Path] = ()) -> list[Decl]:
+    """Parse a file and, recursively, the files it includes (relative to the including file).
+
+    Each include must resolve (symlinks followed) under one of `include_roots(path, include_paths)`,
+    name a regular `.rb` file, and is read once: a file included again (a shared schema included by
+    two files) adds nothing the second time. A file that includes itself, directly or not, is a cycle.
+    """
+    path = Path(path)
+    roots = include_roots(path, include_paths)
+    decls: list[Decl] = []
+    done: set[Path] = set()
+    # Iterative (an explicit stack of files being read), so include depth costs no Python stack.
+    stack: list[tuple[Path, Path, str, list[Decl]]] = []
+
+    def open_file(real: Path, shown: Path) -> None:
+        text = read_rule_text(shown if not stack else real, str(shown))
+        stack.append((real, shown, text, list(reversed(parse_text(text, str(shown))))))
+
+    try:
+        main_real = path.resolve()
+    except (OSError, RuntimeError):
+        main_real = path.absolute()
+    # The named file may be a link (an untrusted checkout can hold `rules/x.rb -> /proc/self/environ`):
+    # its target must lie under the roots too, or its own directory as named.
+    if main_real != path.absolute() and not _under(main_real, (*roots, path.absolute().parent.resolve())):
         from rulebook.errors import RulebookError
 
-        raise RulebookError(f"cannot read rule file {path}: {e.strerror or e}") from None
-    decls: list[Decl] = []
-    resolved = path.resolve()
-    for decl in parse_text(text, str(path)):
-        if isinstance(decl, Include):
-            target = (path.parent / decl.path)
-            if target.resolve() in (*_seen, resolved):
-                raise RuleSyntaxError(f"include cycle: `{decl.path}` includes itself", decl.span, text)
-            if not target.is_file():
-                raise RuleSyntaxError(f"included file `{decl.path}` not found next to {path}", decl.span, text)
-            decls.extend(parse_file(target, (*_seen, resolved)))
-        else:
+        raise RulebookError(f"{path} is a link to a file outside the include roots; name the file itself, "
+                            "or add its directory with --include-path")
+    open_file(main_real, path)
+    while stack:
+        real, shown, text, pending = stack[-1]
+        if not pending:
+            done.add(real)
+            stack.pop()
+            continue
+        decl = pending.pop()
+        if not isinstance(decl, Include):
             decls.append(decl)
+            continue
+        target = _include_target(decl, shown, roots, text)
+        if any(target == r for r, *_ in stack):
+            raise RuleSyntaxError(f"include cycle: `{decl.path}` includes itself", decl.span, text)
+        if target in done:
+            continue  # a diamond: the file's declarations are already in
+        if len(done) + len(stack) >= MAX_INCLUDED_FILES:
+            raise RuleSyntaxError(f"more than {MAX_INCLUDED_FILES} files included", decl.span, text)
+        open_file(target, shown.parent / decl.path)
     return decls

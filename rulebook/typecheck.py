@@ -66,6 +66,7 @@ class _Checker:
         self.lemma_decls: list[syntax.LemmaDecl] = []
         self.lemma_mode = False  # inside a lemma: rule names, `next(...)`, `o.acc` and `travel` are allowed
         self.lowered_defs: dict[str, ir.Node] = {}
+        self.lowered_calls: dict[tuple, ir.Node] = {}  # (per-object function, object, depth, lemma) -> body
         self.def_order: list[str] = []
         self.in_progress: list[str] = []
         self.param_dims: dict[str, Dim] = {}
@@ -138,6 +139,10 @@ class _Checker:
         if f.kind == "bool":
             return BOOL
         return ir.EnumT(f.members)
+
+    def field_info(self, f: syntax.FieldDecl) -> ir.FieldInfo:
+        scale = resolve_unit(f.unit)[0] if f.kind == "float" else 1.0
+        return ir.FieldInfo(f.name, self.field_type(f), f.span, scale, _unit_text(f.unit) if f.kind == "float" else "")
 
     def param_dim(self, name: str) -> Dim:
         if name not in self.param_dims:
@@ -390,10 +395,14 @@ class _Checker:
             if fn in self.in_progress:
                 cycle = " -> ".join([*self.in_progress[self.in_progress.index(fn):], fn])
                 raise RuleNameError(f"definitions refer to each other in a cycle: {cycle}", e.span)
-            self.in_progress.append(fn)
-            body = self.lower(d.body, _Scope({d.param: scope.vars[args[0].id]}, scope.depth))
-            self.in_progress.pop()
-            return body
+            # The body depends only on which object it gets and how deep it sits: lowered once per
+            # pair, so `def f2(o) = f1(o) + f1(o)` chained 40 times shares f1's tree, not 2^40 copies.
+            key = (fn, scope.vars[args[0].id], scope.depth, self.lemma_mode)
+            if key not in self.lowered_calls:
+                self.in_progress.append(fn)
+                self.lowered_calls[key] = self.lower(d.body, _Scope({d.param: scope.vars[args[0].id]}, scope.depth))
+                self.in_progress.pop()
+            return self.lowered_calls[key]
         if fn == "next" and self.lemma_mode and fn not in self.object_defs:
             if len(args) != 1:
                 raise RuleTypeError("`next` takes one expression: its value at the next state", e.span)
@@ -409,8 +418,9 @@ class _Checker:
             unique = f"o{scope.depth + 1}"
             conds = self.set_conditions(args[0].id, unique, args[0].span, scope.depth + 1)
             if fn == "count":
-                return ir.Aggregate(F(DIMENSIONLESS), "count", unique, args[0].id, conds, ir.Const(BOOL, True))
-            anyone = ir.Aggregate(BOOL, "any", unique, args[0].id, conds, ir.Const(BOOL, True))
+                return ir.Aggregate(F(DIMENSIONLESS), "count", unique, args[0].id, conds, ir.Const(BOOL, True),
+                                    "o", len(conds))
+            anyone = ir.Aggregate(BOOL, "any", unique, args[0].id, conds, ir.Const(BOOL, True), "o", len(conds))
             return ir.Unary(BOOL, "not", anyone)
         if fn not in BUILTIN_FUNCTIONS and fn not in AGGREGATES:
             candidates = [*BUILTIN_FUNCTIONS, *self.object_defs, "sum", "all", "any"]
@@ -445,6 +455,7 @@ class _Checker:
         unique = f"o{scope.depth + 1}"
         inner = scope.bind(e.var, unique)
         conds = self.set_conditions(e.set_name, unique, e.span, inner.depth)
+        set_conds = len(conds)
         if e.cond is not None:
             c = self.lower(e.cond, inner)
             self.expect_bool(c, e.cond.span, "the `if` filter")
@@ -455,7 +466,7 @@ class _Checker:
             ty = BOOL if e.op != "count" else F(DIMENSIONLESS)
         else:
             ty = self.expect_float(body, e.body.span, f"`{e.op}`")
-        return ir.Aggregate(ty, e.op, unique, e.set_name, conds, body)
+        return ir.Aggregate(ty, e.op, unique, e.set_name, conds, body, e.var, set_conds)
 
     # ------------------------------------------------------------ declarations
     def program(self) -> ir.Program:
@@ -475,19 +486,22 @@ class _Checker:
                 ir.ParamInfo(p.name, p.default * scale, self.param_dim(p.name), p.doc, _unit_text(p.unit),
                              constraint, p.span)
             )
-        ego = tuple(ir.FieldInfo(f.name, self.field_type(f), f.span) for f in self.ego.values())
-        objects = tuple(ir.FieldInfo(f.name, self.field_type(f), f.span) for f in self.objects.values())
+        ego = tuple(self.field_info(f) for f in self.ego.values())
+        objects = tuple(self.field_info(f) for f in self.objects.values())
         for name, d in self.state_defs.items():
             self.lower_def(name, d.span)
-        for d in self.object_defs.values():  # check bodies once even if never called
-            self.lower(d.body, _Scope({d.param: "o1"}, 1))
+        for name, d in self.object_defs.items():  # check bodies once even if never called
+            if (name, "o1", 1, False) not in self.lowered_calls:
+                self.in_progress.append(name)
+                self.lowered_calls[(name, "o1", 1, False)] = self.lower(d.body, _Scope({d.param: "o1"}, 1))
+                self.in_progress.pop()
         for name in self.sets:
             self.set_conditions(name, "o1", self.sets[name].span, 1)
         rules = []
         for r in self.rules.values():
             body = self.lower(r.body, _Scope({}))
             self.expect_float(body, r.body.span, f"rule `{r.name}`")
-            rules.append(ir.RuleIR(r.name, r.doc, r.over, body, r.span))
+            rules.append(ir.RuleIR(r.name, r.doc, r.over, body, r.span, r.unproved))
         controllers = []
         for c in self.controllers.values():
             body = self.lower(c.body, _Scope({}))
@@ -572,6 +586,7 @@ class _Checker:
         edges: dict[str, set[str]] = {r: set() for r in self.rules}  # rule -> rules directly above it
         spans: dict[str, Span] = {}
         levels = []
+        chains = tuple(tuple(tuple(n for n, _ in group) for group in chain) for chain in rb.chains)
         for chain in rb.chains:
             for group in chain:
                 for name, span in group:
@@ -585,6 +600,12 @@ class _Checker:
             for higher, lower in zip(chain, chain[1:]):
                 for lo, _ in lower:
                     edges[lo].update(h for h, _ in higher)
+        left_out = [r for r in self.rules if r not in spans]
+        if left_out:  # it would be incomparable with every rule: silently, the comparison would ignore it
+            raise PriorityError(
+                f"the rulebook{'' if rb.name is None else f' `{rb.name}`'} leaves out rule(s) "
+                + ", ".join(f"`{r}`" for r in left_out)
+                + "; rank every rule (a group `a, b` puts rules on one level)", rb.span)
         above: dict[str, frozenset[str]] = {}
         for r in self.rules:
             seen: set[str] = set()
@@ -597,7 +618,7 @@ class _Checker:
             if r in seen:
                 raise PriorityError(f"priority cycle: `{r}` ends up above itself", spans.get(r, rb.span))
             above[r] = frozenset(seen)
-        return ir.Priority(rb.name, above, tuple(levels))
+        return ir.Priority(rb.name, above, tuple(levels), chains)
 
 
 _SYMBOL = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^", "lt": "<", "le": "<=", "gt": ">",
