@@ -1,0 +1,8 @@
+world {
+  ego { v: float 1  w: float 1 }
+  object { d: float 1 }
+}
+set O = objects
+rule r = max(0, 1 / ego.v)
+rule nanr = 1e999 - 1e999
+rulebook b { r > nanr }

@@ -1,0 +1,67 @@
+world {
+  ego { v: float 1  w: float 1 }
+  object { d: float 1 }
+}
+set O = objects
+def d0 = ego.v
+def d1 = d0 + d0
+def d2 = d1 + d1
+def d3 = d2 + d2
+def d4 = d3 + d3
+def d5 = d4 + d4
+def d6 = d5 + d5
+def d7 = d6 + d6
+def d8 = d7 + d7
+def d9 = d8 + d8
+def d10 = d9 + d9
+def d11 = d10 + d10
+def d12 = d11 + d11
+def d13 = d12 + d12
+def d14 = d13 + d13
+def d15 = d14 + d14
+def d16 = d15 + d15
+def d17 = d16 + d16
+def d18 = d17 + d17
+def d19 = d18 + d18
+def d20 = d19 + d19
+def d21 = d20 + d20
+def d22 = d21 + d21
+def d23 = d22 + d22
+def d24 = d23 + d23
+def d25 = d24 + d24
+def d26 = d25 + d25
+def d27 = d26 + d26
+def d28 = d27 + d27
+def d29 = d28 + d28
+def d30 = d29 + d29
+def d31 = d30 + d30
+def d32 = d31 + d31
+def d33 = d32 + d32
+def d34 = d33 + d33
+def d35 = d34 + d34
+def d36 = d35 + d35
+def d37 = d36 + d36
+def d38 = d37 + d37
+def d39 = d38 + d38
+def d40 = d39 + d39
+def d41 = d40 + d40
+def d42 = d41 + d41
+def d43 = d42 + d42
+def d44 = d43 + d43
+def d45 = d44 + d44
+def d46 = d45 + d45
+def d47 = d46 + d46
+def d48 = d47 + d47
+def d49 = d48 + d48
+def d50 = d49 + d49
+def d51 = d50 + d50
+def d52 = d51 + d51
+def d53 = d52 + d52
+def d54 = d53 + d53
+def d55 = d54 + d54
+def d56 = d55 + d55
+def d57 = d56 + d56
+def d58 = d57 + d57
+def d59 = d58 + d58
+rule r = max(0, d59)
+rulebook b { r }

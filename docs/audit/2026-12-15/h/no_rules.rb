@@ -1,0 +1,6 @@
+world {
+  ego { v: float 1  w: float 1 }
+  object { d: float 1 }
+}
+set O = objects
+rulebook b { }
