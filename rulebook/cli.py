@@ -49,8 +49,9 @@ def cmd_lint(args: argparse.Namespace) -> int:
             failed = True
             continue
         unproved = [r.rule for r in results if r.status != "proved"]  # only `unproved` rules get here
-        proof = "every rule proved >= 0" if not unproved else (
-            f"{len(results) - len(unproved)} rules proved >= 0, NOT proved (declared unproved): "
+        # The proof is in real arithmetic: say so; rounding, overflow and NaN are caught when scoring.
+        proof = "every rule proved >= 0 in real arithmetic" if not unproved else (
+            f"{len(results) - len(unproved)} rules proved >= 0 in real arithmetic, NOT proved (declared unproved): "
             + ", ".join(unproved))
         print(f"{path}: ok ({len(program.rules)} rules, {len(program.controllers)} controllers, {proof})")
         for r in results:

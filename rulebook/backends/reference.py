@@ -79,8 +79,19 @@ BINARY: dict[str, Callable[[Value, Value], Value]] = {
     "ne": lambda a, b: a != b,
 }
 CALL: dict[str, Callable[..., float]] = {"sqrt": _sqrt, "abs": abs, "min": _min, "max": _max, "clip": _clip}
+def _sum(xs: list) -> float:
+    """The correctly rounded sum (fsum), with IEEE's answer where fsum refuses: finite terms whose partial
+    sums overflow give +-inf (as float addition does), inf + -inf gives NaN."""
+    try:
+        return math.fsum(xs)
+    except OverflowError:
+        return float(sum(xs))
+    except ValueError:
+        return math.nan
+
+
 AGGREGATE: dict[str, tuple[Value, Callable[[list], Value]]] = {
-    "sum": (0.0, math.fsum),
+    "sum": (0.0, lambda xs: _sum(xs)),
     "min": (math.inf, lambda xs: _min(*xs)),
     "max": (-math.inf, lambda xs: _max(*xs)),
     "all": (True, all),

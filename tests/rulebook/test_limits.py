@@ -30,7 +30,7 @@ def test_forty_chained_per_object_functions_are_lowered_once(tmp_path, capsys):
     program = rulebook.loads(text, verify=False).program
     assert len(list(ir.walk(program.rules[0].body))) < 200  # distinct nodes: linear in the chain
     rc, out = _lint(tmp_path, text, capsys)
-    assert rc == 0 and "every rule proved >= 0" in out
+    assert rc == 0 and "every rule proved >= 0 in real arithmetic" in out
     world = {"ego.v": np.zeros(1), "obj.d": np.array([[1.0, -2.0]]), "obj.valid": np.ones((1, 2), bool)}
     assert rulebook.loads(text).score(world)[0, 0] == 3.0 * 2.0**39
 
@@ -84,7 +84,7 @@ def test_an_empty_or_broken_npz_is_a_clean_error(tmp_path):
 def test_documented_forms_lint_cleanly(tmp_path, capsys, rule):
     """The `inf` literal and a right-associative power failed lint with an error that had no location."""
     rc, out = _lint(tmp_path, HEAD + f"rule r = {rule}\n", capsys)
-    assert rc == 0 and "every rule proved >= 0" in out
+    assert rc == 0 and "every rule proved >= 0 in real arithmetic" in out
     assert rulebook.loads(HEAD + "rule r = 2 ^ 3 ^ 2\n").score(
         {"ego.v": np.zeros(1), "obj.d": np.zeros((1, 0)), "obj.valid": np.zeros((1, 0), bool)})[0, 0] == 512.0
 

@@ -109,3 +109,17 @@ def test_a_negative_score_is_reported_with_the_rule_the_state_and_its_values(bac
     message = str(info.value)
     assert "rule `r` is -0.5 < 0 at state 1" in message
     assert "ego.x = 2" in message and "obj.y = [1, 4, -2]" in message  # valid objects only
+
+
+def test_reference_sum_overflows_like_ieee_instead_of_raising():
+    """Audit finding 16: finite terms whose partial sums overflow gave `OverflowError` in fsum; the
+    reference now gives +inf as the array backends do, and inf + -inf is NaN."""
+    import math
+
+    from rulebook.backends.reference import AGGREGATE
+
+    total = AGGREGATE["sum"][1]
+    assert total([1e308, 1e308]) == math.inf
+    assert total([-1e308, -1e308]) == -math.inf
+    assert math.isnan(total([math.inf, -math.inf]))
+    assert total([0.1] * 10) == 1.0  # still the correctly rounded sum (plain addition gives 0.9999999999999999)

@@ -1,10 +1,12 @@
 """Evaluate rules / controller / a def of a rule file on one state with the reference interpreter.
 usage: ref.py FILE 'ego-json' 'objects-json' [param=value ...]"""
-import json, sys
+import json
+import sys
+
 sys.path.insert(0, sys.argv.pop(1)) if sys.argv[1].startswith('/work/wt/audit') else None
 from rulebook.api import compile_file, resolve_params
 from rulebook.backends.reference import Interpreter, State
-from rulebook import ir
+
 f, ego, objs = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3])
 over = dict(a.split('=') for a in sys.argv[4:])
 p = compile_file(f)

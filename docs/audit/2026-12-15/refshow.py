@@ -1,9 +1,12 @@
 """Evaluate a lemma's `show` (a statement about x_t alone) with the reference interpreter on one state.
 usage: refshow.py FILE LEMMA 'ego-json' 'objects-json' [param=value ...]"""
-import json, sys
+import json
+import sys
+
 from rulebook.api import compile_file, resolve_params
 from rulebook.backends.reference import Interpreter, State
 from rulebook.check.program import step_program
+
 f, name, ego, objs = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), json.loads(sys.argv[4])
 over = {k: float(v) for k, v in (a.split('=') for a in sys.argv[5:])}
 p = step_program(compile_file(f))

@@ -1,4 +1,6 @@
-import sys, json
+import json
+import sys
+
 for l in sys.stdin:
     if l.startswith('{'):
         r = json.loads(l)

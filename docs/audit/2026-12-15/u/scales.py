@@ -1,5 +1,5 @@
-import sys
 from rulebook.api import loads
+
 units = ["km/h/s", "km/h^2", "km^2", "1/km", "km*km/km", "m/s/s", "mm/ms", "min^2", "1/h", "cm^-1", "deg", "deg/s", "km/min", "t*km/h", "gram", "g0", "km/h*h"]
 for u in units:
     src = f'world {{ ego {{ x: float {u} }} object {{ d: float 1 }} }}\nrule r = 0\nrulebook b {{ r }}\n'
