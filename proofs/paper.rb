@@ -16,6 +16,7 @@ def reach(o) "where o's rear stops if it brakes at a_brake,i from now on (a non-
 lemma below_v_max "r2 = 0 keeps the ego at or below v_max (sqrt monotone)" {
   for o in O
   assume clearance == 0
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show ego.v <= v_max
 }
 
@@ -35,16 +36,19 @@ lemma ego_stop_point "under CTRL the ego's comfortable stopping point after the 
   for o in O
   cite below_v_max
   assume clearance == 0
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show ego.travel + next(ego.v)^2 / (2 * a_brake) <= reach(o)
 }
 
 lemma ego_stop_travel "an ego that stops inside the step covers at most v dt / 2" expect counterexample "euler" {
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show next(ego.v) != 0 or ego.travel <= ego.v * dt / 2
 }
 
 lemma end_speed_order "an ego at least as fast as o has at least o's comfortable stopping distance" {
   for o in O
   assume o.a_brake >= a_brake and next(o.v) >= 0 and next(o.v) <= next(ego.v)
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show next(o.v)^2 / (2 * o.a_brake) <= next(ego.v)^2 / (2 * a_brake)
 }
 
@@ -54,6 +58,7 @@ lemma stop_order "after the step the ego's stopping point is still behind o's (r
   cite lead_stop_point, ego_stop_point
   assume clearance == 0
   assume o.v >= 0 and o.acc >= -o.a_brake and o.a_brake >= a_brake
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show next(o.d) + (if o.vehicle then next(o.v)^2 / (2 * o.a_brake) else 0) >= next(ego.v)^2 / (2 * a_brake)
 }
 
@@ -65,6 +70,7 @@ lemma gap_overtaking "an ego faster than o at t and no faster at t + dt does not
   assume collision == 0 and clearance == 0
   assume o.v >= 0 and o.acc >= -o.a_brake and o.a_brake >= a_brake
   assume o.vehicle and ego.v > o.v and next(ego.v) <= next(o.v)
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show next(o.d) >= 0
 }
 
@@ -73,6 +79,7 @@ lemma gap_kept "the ego does not reach o within the step" expect counterexample 
   cite lead_stop_point, ego_stop_point, ego_stop_travel, end_speed_order, stop_order, gap_overtaking
   assume collision == 0 and clearance == 0
   assume o.v >= 0 and o.acc >= -o.a_brake and o.a_brake >= a_brake
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show next(o.d) >= 0
 }
 
@@ -89,16 +96,20 @@ lemma lemma1 "Lemma 1: applying CTRL keeps r1 = r2 = 0 over one step (the paper'
   assume h3_max_braking: all(p.acc >= -p.a_brake for p in O)
   assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   assume text_v_i: all(p.v >= 0 for p in O)
+  assume eps_zero: eps == 0
   show next(collision) == 0 and next(clearance) == 0
 }
 
-# What is proved of a standing pedestrian (the exact and semi-implicit models; explicit Euler moves a
-# braking ego by v*dt, further than it really travels).
-lemma lemma1_pedestrian "Lemma 1 for a standing pedestrian" expect counterexample "euler" {
+# What is proved of a standing pedestrian: its own terms of r1 and r2 stay 0 (the exact and
+# semi-implicit models; explicit Euler moves a braking ego by v*dt, further than it really travels).
+# It speaks of no other object: r1 = r2 = 0 over the whole of O is Lemma 1.
+lemma lemma1_pedestrian "Lemma 1's terms of a standing pedestrian: its r1 and r2 terms stay 0" expect counterexample "euler" {
   for o in O
   assume h1_rules_zero: collision == 0 and clearance == 0
   assume static_pedestrian: not o.vehicle and o.v == 0 and o.acc == 0
-  show next(collision) == 0 and next(clearance) == 0
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
+  assume eps_zero: eps == 0
+  show next(o.d) >= eps and next(o.d) >= next(ego.v)^2 / (2 * a_brake)
 }
 
 # ---------------------------------------------------------------- Lemmas 2 and 3 (about x_t)
@@ -107,6 +118,7 @@ lemma lemma2 "Lemma 2: with v_e <= v_lim and tau >= dt, CTRL does not brake unne
   assume h1_rules_zero: collision == 0 and clearance == 0
   assume h4_speed_limit: ego.v <= v_lim
   assume h5_time_buffer: tau >= dt
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show unnecessary_brake == 0
 }
 
@@ -115,6 +127,7 @@ lemma lemma3 "Lemma 3: under the assumptions of Lemmas 1 and 2, CTRL makes progr
   assume h1_rules_zero: collision == 0 and clearance == 0
   assume h4_speed_limit: ego.v <= v_lim
   assume h5_time_buffer: tau >= dt
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show progress == 0
 }
 
@@ -124,6 +137,7 @@ lemma lemma3 "Lemma 3: under the assumptions of Lemmas 1 and 2, CTRL makes progr
 lemma speed_limit_kept "CTRL keeps v_e <= v_lim over one step (needed by the corollary)"
     expect counterexample {
   assume ego.v <= v_lim
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show next(ego.v) <= v_lim
 }
 
@@ -134,6 +148,7 @@ invariant corollary "Corollary: zero violation of r1..r4 along the whole realiza
   assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   assume text_v_i: all(p.v >= 0 for p in O)
   assume h5_time_buffer: tau >= dt
+  assume eps_zero: eps == 0
   show collision == 0 and clearance == 0 and ego.v <= v_lim
 }
 
@@ -149,5 +164,6 @@ controller ctrl_limited "CTRL with the speed limit in its third branch" =
 lemma speed_limit_kept_repaired "the repaired controller keeps v_e <= v_lim" {
   using ctrl_limited
   assume ego.v <= v_lim
+  assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show next(ego.v) <= v_lim
 }

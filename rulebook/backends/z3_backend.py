@@ -6,10 +6,18 @@ a division is a fresh q with b != 0 -> q*b = a (guarded: where b = 0 the quotien
 an empty `min`/`max` aggregate is a fresh symbol standing for +-inf, constrained by nothing, so a
 proof cannot depend on its value. The side constraints accumulate in `Z3Encoder.side`.
 Integer powers expand to products; other powers are refused by name.
+
+IEEE values (x/0 = +-inf or nan, an empty min = +inf, the literal `inf`) have no real number: where
+they can arise, the encoded real is meaningless. `Z3Encoder.defined(node)` is the z3 condition under
+which a node's IEEE value is finite (for a bool: computed from finite numbers only), so that its
+encoding is its value. A proof adds `defined(goal)` to its goal: a state where the statement is not
+defined is a counterexample (`undefined: ...`), never an arbitrary real. `hazards` lists each place
+that can leave the reals, with the condition under which it does (for a report).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from fractions import Fraction
 
@@ -37,6 +45,8 @@ class Z3Encoder:
         self.infinities: list[tuple[z3.ArithRef, z3.BoolRef]] = []
         self._fresh = 0
         self._defs: dict[str, z3.ExprRef] = {}
+        self.hazards: list[tuple[z3.BoolRef, str]] = []  # (a place leaves the reals here, what it is)
+        self._defined_memo: dict[tuple, tuple[ir.Node, z3.BoolRef]] = {}
         self.ego = {f.name: self._const(f"ego.{f.name}", f.ty) for f in program.ego}
         self.objects: list[dict[str, z3.ExprRef]] = []
         for _ in range(n_objects):
@@ -99,12 +109,16 @@ class Z3Encoder:
                 return z3.BoolVal(node.value)
             if isinstance(node.ty, ir.EnumT):
                 return z3.IntVal(node.value)
-            if node.value in (float("inf"), float("-inf")):
-                raise BackendError("z3 backend: the literal `inf` has no real-arithmetic value")
+            if node.value in (float("inf"), float("-inf")) or node.value != node.value:
+                return self.fresh("inf")  # meaningless: `defined` is false here
             return z3.RealVal(Fraction(node.value))
         if isinstance(node, ir.Param):
             v = self.params[node.name]
-            return v if isinstance(v, z3.ExprRef) else z3.RealVal(Fraction(v))
+            if isinstance(v, z3.ExprRef):
+                return v
+            if not math.isfinite(v):
+                return self.fresh("inf")
+            return z3.RealVal(Fraction(v))
         if isinstance(node, ir.EgoField):
             return self.ego[node.name]
         if isinstance(node, ir.ObjField):
@@ -192,6 +206,160 @@ class Z3Encoder:
             seen = z3.Or(seen, m)
         self.infinities.append((infinity, seen))
         return acc
+
+
+    # ------------------------------------------------------------ definedness (IEEE values)
+    def defined(self, node: ir.Node, env: Mapping[str, int] | None = None) -> z3.BoolRef:
+        """The condition under which `node`'s IEEE value is finite and equal to `encode(node, env)`.
+
+        Conservative: any inf or nan on the way makes the node undefined (even where IEEE would give a
+        finite result, as in min(x, inf)); a condition whose value does not depend on an undefined
+        operand is defined (false and X). sqrt of a negative is 0, a finite value of the language."""
+        env = env or {}
+        key = (id(node), tuple(sorted(env.items())))
+        hit = self._defined_memo.get(key)
+        if hit is not None and hit[0] is node:
+            return hit[1]
+        value = z3.simplify(self._defined(node, env)) if _may_be_undefined(self.program, node) else z3.BoolVal(True)
+        self._defined_memo[key] = (node, value)
+        return value
+
+    def _defined(self, node: ir.Node, env: Mapping[str, int]) -> z3.BoolRef:
+        if isinstance(node, ir.Const):
+            finite = isinstance(node.value, bool | int) or math.isfinite(node.value)
+            if not finite:
+                self.hazards.append((z3.BoolVal(True), f"`{node.value}` (the literal)"))
+            return z3.BoolVal(finite)
+        if isinstance(node, ir.Param):
+            v = self.params[node.name]
+            return z3.BoolVal(isinstance(v, z3.ExprRef) or math.isfinite(v))
+        if isinstance(node, ir.EgoField | ir.ObjField):
+            return z3.BoolVal(True)  # world fields are finite numbers
+        if isinstance(node, ir.DefRef):
+            return self.defined(self.program.def_body(node.name), {})
+        if isinstance(node, ir.Unary):
+            return self.defined(node.operand, env)
+        if isinstance(node, ir.Binary):
+            da, db = self.defined(node.left, env), self.defined(node.right, env)
+            if node.op == "and":  # false and X is false whatever X is
+                a, b = self.encode(node.left, env), self.encode(node.right, env)
+                return z3.Or(z3.And(da, db), z3.And(da, z3.Not(a)), z3.And(db, z3.Not(b)))
+            if node.op == "or":
+                a, b = self.encode(node.left, env), self.encode(node.right, env)
+                return z3.Or(z3.And(da, db), z3.And(da, a), z3.And(db, b))
+            if node.op == "div":
+                b = self.encode(node.right, env)
+                self.hazards.append((z3.And(da, db, b == 0), f"x/0 in `{text(node)}`"))
+                return z3.And(da, db, b != 0)
+            if node.op == "pow" and _exponent(node) is not None and _exponent(node) < 0:
+                base = self.encode(node.left, env)
+                self.hazards.append((z3.And(da, base == 0), f"0^negative in `{text(node)}`"))
+                return z3.And(da, base != 0)
+            return z3.And(da, db)
+        if isinstance(node, ir.Call):
+            return z3.And(*[self.defined(a, env) for a in node.args])
+        if isinstance(node, ir.Piecewise):
+            out = self.defined(node.otherwise, env)
+            for cond, value in reversed(node.cases):
+                out = z3.And(self.defined(cond, env), z3.If(self.encode(cond, env), self.defined(value, env), out))
+            return out
+        if isinstance(node, ir.Aggregate):
+            return self._defined_aggregate(node, env)
+        raise BackendError(f"z3 backend: unknown node {type(node).__name__}")
+
+    def member_ok(self, node: ir.Aggregate, env: Mapping[str, int], j: int) -> z3.BoolRef:
+        """Object j's part of an aggregate is defined: its filter, and its body where it is a member."""
+        inner = {**env, node.var: j}
+        conds = [self.encode(c, inner) for c in node.conds]
+        ok = [self.defined(c, inner) for c in node.conds]
+        ok.append(z3.Implies(z3.And(*conds), self.defined(node.body, inner)))
+        return z3.Implies(self.objects[j]["valid"], z3.And(*ok))
+
+    def _defined_aggregate(self, node: ir.Aggregate, env: Mapping[str, int]) -> z3.BoolRef:
+        every = z3.And(*[self.member_ok(node, env, j) for j in range(self.n)])
+        if node.op not in ("min", "max"):
+            return every
+        inner = [{**env, node.var: j} for j in range(self.n)]
+        nonempty = z3.Or(*[z3.And(self.objects[j]["valid"], *(self.encode(c, inner[j]) for c in node.conds))
+                           for j in range(self.n)])
+        self.hazards.append((z3.Not(nonempty), f"empty {node.op} in `{text(node)}`"))
+        return z3.And(every, nonempty)
+
+
+def _exponent(node: ir.Binary) -> float | None:
+    e = node.right
+    if isinstance(e, ir.Const):
+        return float(e.value)
+    if isinstance(e, ir.Unary) and e.op == "neg" and isinstance(e.operand, ir.Const):
+        return -float(e.operand.value)
+    return None
+
+
+def _may_be_undefined(program: ir.Program, node: ir.Node, _seen: dict | None = None) -> bool:
+    """Can `node` leave the reals at all (a division by a non-constant, an inf, an empty min)?
+    A static test that spares the definedness condition of most nodes."""
+    memo = _seen if _seen is not None else program.__dict__.setdefault("_z3_may_be_undefined", {})
+    key = id(node)
+    if key in memo and memo[key][0] is node:
+        return memo[key][1]
+    out = False
+    if isinstance(node, ir.Const):
+        out = isinstance(node.value, float) and not math.isfinite(node.value)
+    elif isinstance(node, ir.Param):
+        out = not math.isfinite(program.param(node.name).default) if any(
+            p.name == node.name for p in program.params) else False
+    elif isinstance(node, ir.DefRef):
+        out = _may_be_undefined(program, program.def_body(node.name), memo)
+    elif isinstance(node, ir.Binary) and node.op == "div" and not (
+            isinstance(node.right, ir.Const) and node.right.value != 0):
+        out = True
+    elif isinstance(node, ir.Binary) and node.op == "pow" and (_exponent(node) or 0) < 0:
+        out = True
+    elif isinstance(node, ir.Aggregate) and node.op in ("min", "max"):
+        out = True
+    if not out:
+        out = any(_may_be_undefined(program, c, memo) for c in node.children())
+    memo[key] = (node, out)
+    return out
+
+
+_TEXT_BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^", "lt": "<", "le": "<=", "gt": ">",
+                "ge": ">=", "eq": "==", "ne": "!=", "and": "and", "or": "or"}
+
+
+def text(node: ir.Node, depth: int = 0) -> str:
+    """An IR node as rule-language text (for messages; deep subtrees are elided)."""
+    if depth > 6:
+        return "..."
+    if isinstance(node, ir.Const):
+        return str(node.value).lower() if isinstance(node.value, bool) else f"{node.value:g}"
+    if isinstance(node, ir.Param):
+        return node.name
+    if isinstance(node, ir.EgoField):
+        return _next_text(f"ego.{node.name}")
+    if isinstance(node, ir.ObjField):
+        return _next_text(f"{node.var}.{node.name}")
+    if isinstance(node, ir.DefRef):
+        return _next_text(node.name.replace("rule:", "").replace("ctrl:", ""))
+    if isinstance(node, ir.Unary):
+        return f"{'not ' if node.op == 'not' else '-'}{text(node.operand, depth + 1)}"
+    if isinstance(node, ir.Binary):
+        return f"({text(node.left, depth + 1)} {_TEXT_BINARY[node.op]} {text(node.right, depth + 1)})"
+    if isinstance(node, ir.Call):
+        return f"{node.fn}({', '.join(text(a, depth + 1) for a in node.args)})"
+    if isinstance(node, ir.Piecewise):
+        parts = " ".join(f"{'if' if i == 0 else 'elif'} {text(c, depth + 1)} then {text(v, depth + 1)}"
+                         for i, (c, v) in enumerate(node.cases))
+        return f"({parts} else {text(node.otherwise, depth + 1)})"
+    if isinstance(node, ir.Aggregate):
+        return f"{node.op}({text(node.body, depth + 1)} for {node.var} in {node.set_name})"
+    return type(node).__name__
+
+
+def _next_text(name: str) -> str:
+    if ir.NEXT in name:
+        return f"next({name.replace(ir.NEXT, '')})"
+    return name
 
 
 def _min(enc, *xs):

@@ -1,18 +1,28 @@
 """The z3 engine: a lemma -> z3 queries (one per case) -> PROVED / COUNTEREXAMPLE / UNKNOWN.
 
-A lemma `for o in S` is proved for a *generic member* o of S, so that it holds for any number of
-objects: o is the only symbolic object; every aggregate over the other objects becomes a fresh symbol
-that keeps only what must hold of it given o (min <= body(o), all -> P(o), a sum of non-negative terms
->= body(o)...), and a conclusion `sum(t for o in S) == 0` or `all(P for o in S)` is proved term by
-term. A lemma without `for` is proved over a bounded number of symbolic objects, and says so.
+Every proof holds for any number of objects and for every parameter valuation the rule file's `where`
+constraints allow (unless `--param` fixes a value; the report says so). A lemma `for o in S` is proved
+for a *generic member* o of S; a lemma without `for` speaks of the world as a whole. Either way the
+only symbolic objects are that member and *witnesses*: every aggregate becomes a fresh symbol that
+keeps only what must hold of it in every world (min <= body(o) at every symbolic member and = body at
+its argmin witness, all -> P(o), a sum of non-negative terms >= each member's term...), and a
+conclusion `sum(t for o in S) == 0` or `all(P for o in S)` of a `for` lemma is proved term by term.
 
-Facts of every query: parameter constraints; the one-step model (ego and objects, with each body's
-`travel`); ego.a = the controller at x_t and next(ego.a) = the controller at x_{t+dt} (ground-truth
-perception); the set of objects is the same at t and t+dt; cited lemmas (proved earlier under the same
-model) as hypotheses; the assumptions. Cases: the branches of the controller's `if` at x_t and at
-x_{t+dt}, and whether the ego stops inside the step, each case its own query. A citing lemma's case is
-first tried as a *lean* query, without the nonlinear definitions (Query): a proof by its steps is
-what citing is for, and z3 decides those small problems in milliseconds where the whole one times out.
+The language's values are IEEE doubles (x/0 = +-inf, 0/0 = nan, an empty min = +inf); z3's reals have
+no such values, so every goal carries its definedness (Z3Encoder.defined): a state where the statement,
+or the controller's command, is not a finite number is a counterexample `undefined: ...`.
+
+Facts of every query: parameter constraints (and the fixed values); the one-step model (ego and
+objects, with each body's `travel`); ego.a = the controller at x_t and next(ego.a) = the controller at
+x_{t+dt} (ground-truth perception); the set of objects is the same at t and t+dt; cited lemmas (proved
+earlier under the same model, the same controller, over a superset) as hypotheses; the assumptions.
+Cases: the branches of the controller's `if` at x_t and at x_{t+dt}, and whether the ego stops inside
+the step, each case its own query. A citing lemma's case is first tried as a *lean* query, without the
+nonlinear definitions (Query).
+
+An invariant is proved by induction (init => INV, INV => every rule is 0, INV and a step => next(INV));
+it is refuted only by a trace: a state satisfying `init` from which a rule is > 0 at x_0 or after one
+step (bounded model checking to depth 1). A failed induction step with no such trace is UNKNOWN.
 """
 
 from __future__ import annotations
@@ -25,13 +35,21 @@ from dataclasses import dataclass, field
 import z3
 
 from rulebook import ir
-from rulebook.backends.z3_backend import Z3Encoder
+from rulebook.backends.z3_backend import Z3Encoder, text
 from rulebook.check.models import StepModel
 from rulebook.check.program import STEP_FIELDS
 from rulebook.check.solver import Answer, Session
+from rulebook.errors import RulebookError
 
-BOUNDED_OBJECTS = 2
 EGO_MOVING = ("v", "a")  # the ego's fields a step changes (next(ego.a) is the controller's next command)
+MAX_OBJECTS = 24  # symbolic objects (member and witnesses) one encoding may create: nested aggregates stop here
+SEARCH_OBJECTS = (1, 2, 3, 4)  # concrete worlds searched when a model of the abstraction does not replay
+MOVED_FIELDS = (ir.NEXT + "d", ir.NEXT + "v", "travel")  # an object's fields that the step defines
+NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
+
+
+class EncodingLimit(Exception):
+    """The encoding ran past its deadline or its object budget: the lemma is UNKNOWN."""
 
 
 @dataclass
@@ -50,14 +68,19 @@ class Query:
     assumptions: list[str]
     definitions: list = field(default_factory=list)
     cites: int = 0  # how many cited lemmas the facts hold
+    statement: z3.BoolRef | None = None  # the goal without its definedness
+    definedness: z3.BoolRef | None = None  # the goal's definedness (and the command's)
+    hazards: list = field(default_factory=list)
 
     def facts(self, lean: bool = False) -> list:
         return self.solver_facts if lean else [*self.solver_facts, *self.definitions]
 
-    def assertions(self, key: tuple[int, bool]) -> list:
-        """Query (case i, lean?): its facts, the case, and the negated goal."""
-        i, lean = key
-        return [*self.facts(lean), self.cases[i][1], z3.Not(self.goal)]
+    def assertions(self, key: tuple) -> list:
+        """Query (case i, lean?, which goal): its facts, the case, and the negated goal: the statement
+        (goal 0) and its definedness (goal 1) are asked apart, two small problems instead of one."""
+        i, lean, g = key
+        goal = self.goal if g is None else (self.statement, self.definedness)[g]
+        return [*self.facts(lean), self.cases[i][1], z3.Not(goal)]
 
 
 @dataclass
@@ -68,33 +91,57 @@ class EngineResult:
     case: str | None = None
     queries: int = 0
     assumptions: list[str] = field(default_factory=list)
+    part: str = "step"  # the obligation a counterexample refutes (an invariant's "bmc": a trace)
+    objects: str = "any number of objects"
 
 
 class LemmaEncoder(Z3Encoder):
     """Z3Encoder over the step program; in generic mode aggregates are abstracted around symbolic members.
 
-    Generic mode: object 0 is the lemma's generic member. A `min`/`max` over a non-empty set equals its
-    body at a *witness*, a fresh symbolic object that is a member (any real world has one: the argmin),
-    and is <= (>=) its body at every symbolic member. `all`/`any` hold of every symbolic member. A sum
-    is object 0's term plus the others' (>= 0 when every term is). These facts hold in every world with
-    any number of objects, so a proof from them does too.
+    Generic mode: object 0 is the lemma's generic member (when it has one). A `min`/`max` over a non-empty
+    set equals its body at a *witness*, a fresh symbolic object that is a member (any real world has
+    one: the argmin), and is <= (>=) its body at every symbolic member. `all`/`any` hold of every
+    symbolic member. A sum is object 0's term plus the others' (>= 0 when every term is). The
+    definedness of the aggregates over one set is one symbol with a *counter-witness*: if some member's
+    term is not finite, the counter-witness is such a member. These facts hold in every world with any
+    number of objects, so a proof from them does too.
     """
 
-    def __init__(self, program: ir.Program, params: Mapping, n_objects: int, generic: bool):
+    def __init__(self, program: ir.Program, params: Mapping, n_objects: int, generic: bool,
+                 deadline: float | None = None, has_member: bool = True):
         self._shared: dict[tuple, z3.ArithRef] = {}
         self._alive: list = []
         self.definitions: list[z3.BoolRef] = []  # nonlinear facts that define a fresh symbol (Query.definitions)
+        self.deadline = deadline
+        self._calls = 0
+        self.moving: set[int] = set()  # objects whose motion the encoding reads (only they take the step)
         super().__init__(program, params, n_objects)
         self.generic = generic
+        self.has_member = has_member and n_objects > 0
         self._quantified: list[tuple[ir.Aggregate, dict, z3.ExprRef]] = []  # facts for every member
         self._done: set[tuple[int, int]] = set()
         self._nonnegative_sums: set[int] = set()
+        self._nonempty: dict[tuple, z3.BoolRef] = {}
+        self._groups: dict[tuple, list] = {}  # definedness of the aggregates over one set: [D, witness, aggs]
         for name in carried(program.ego, EGO_MOVING):
             self.ego[ir.NEXT + name] = self.ego[name]
+
+    def encode(self, node: ir.Node, env=None) -> z3.ExprRef:
+        self._calls += 1
+        if self.deadline is not None and self._calls % 64 == 0 and time.perf_counter() > self.deadline:
+            raise EncodingLimit("the encoding ran past the timeout")
+        return super().encode(node, env)
+
+    def _encode(self, node: ir.Node, env) -> z3.ExprRef:
+        if isinstance(node, ir.ObjField) and node.name in MOVED_FIELDS:
+            self.moving.add(env[node.var])
+        return super()._encode(node, env)
 
     def add_object(self) -> int:
         """A symbolic object whose carried fields (class, lane, a_brake...) are one symbol at t and t+dt:
         the step keeps them, and one symbol instead of two equal ones spares z3 the equations."""
+        if len(self.objects) >= MAX_OBJECTS:
+            raise EncodingLimit(f"the encoding needs more than {MAX_OBJECTS} symbolic objects (nested aggregates)")
         j = super().add_object()
         obj = self.objects[j]
         for name in (*carried(self.program.objects, STEP_FIELDS), "valid"):
@@ -144,14 +191,23 @@ class LemmaEncoder(Z3Encoder):
         if node.op in ("min", "max"):
             w = self.add_object()
             nonempty = z3.Bool(f"nonempty!{self._fresh}")
+            self._nonempty[(id(node), tuple(sorted(env.items())))] = nonempty
             self.side.append(nonempty == self.member(node, env, w))  # w is a member iff the set is not empty
             self.side.append(z3.Implies(nonempty, value == self.encode(node.body, {**env, node.var: w})))
-            self.side.append(z3.Implies(self.member(node, env, 0), nonempty))
+            if self.has_member:
+                self.side.append(z3.Implies(self.member(node, env, 0), nonempty))
+        if node.op == "any":  # a true `any` has a member that makes it true: its witness
+            w = self.add_object()
+            self.side.append(z3.Implies(value, z3.And(self.member(node, env, w),
+                                                      self.encode(node.body, {**env, node.var: w}))))
         if node.op == "sum":
             rest = z3.Real(f"rest!{self._fresh}")
-            member = self.member(node, env, 0)
-            body = self.encode(node.body, {**env, node.var: 0})
-            self.side.append(value == z3.If(member, body, 0) + rest)
+            if self.has_member:
+                member = self.member(node, env, 0)
+                body = self.encode(node.body, {**env, node.var: 0})
+                self.side.append(value == z3.If(member, body, 0) + rest)
+            else:
+                self.side.append(value == rest)
             if _terms_nonnegative(self.program, node):
                 self.side.append(rest >= 0)
                 self._nonnegative_sums.add(id(node))
@@ -160,8 +216,29 @@ class LemmaEncoder(Z3Encoder):
         self._quantified.append((node, dict(env), value))
         return value
 
+    def _defined_aggregate(self, node: ir.Aggregate, env) -> z3.BoolRef:
+        if not self.generic:
+            return super()._defined_aggregate(node, env)
+        self.encode(node, env)
+        bound = tuple(sorted(env.items()))
+        key = (node.conds, bound)
+        generations = self._groups.setdefault(key, [])
+        if not generations or generations[-1][1] is not None:  # the last one is closed: open another
+            self._fresh += 1
+            generations.append([z3.Bool(f"defined!{self._fresh}"), None, []])
+        group = generations[-1]
+        if all(a is not node for a in group[2]):
+            group[2].append(node)
+        out = group[0]
+        if node.op in ("min", "max"):
+            nonempty = self._nonempty[(id(node), bound)]
+            self.hazards.append((z3.Not(nonempty), f"empty {node.op} in `{text(node)}`"))
+            out = z3.And(out, nonempty)
+        return out
+
     def close(self) -> None:
-        """Facts of every quantified aggregate at every symbolic member (witnesses included)."""
+        """Facts of every quantified aggregate at every symbolic member (witnesses included), and each
+        definedness group's counter-witness."""
         changed = True
         while changed:
             changed = False
@@ -177,14 +254,22 @@ class LemmaEncoder(Z3Encoder):
                         self.side.append(z3.Implies(z3.And(value, member), body))
                     elif node.op == "any":
                         self.side.append(z3.Implies(z3.And(member, body), value))
-                    elif node.op == "min":
-                        self.side.append(z3.Implies(member, value <= body))
-                    elif node.op == "max":
-                        self.side.append(z3.Implies(member, value >= body))
+                    elif node.op in ("min", "max"):
+                        nonempty = self._nonempty[(id(node), tuple(sorted(env.items())))]
+                        bound = value <= body if node.op == "min" else value >= body
+                        self.side.append(z3.Implies(member, z3.And(nonempty, bound)))
                     elif node.op == "count":
                         self.side.append(z3.Implies(z3.And(member, body), value >= 1))
                     elif node.op == "sum":  # terms >= 0: each member's term is at most the sum
                         self.side.append(z3.Implies(member, value >= body))
+            for (_, bound), generations in list(self._groups.items()):
+                for group in list(generations):
+                    if group[1] is not None:
+                        continue
+                    changed = True
+                    group[1] = self.add_object()
+                    ok = [self.member_ok(a, dict(bound), group[1]) for a in group[2]]
+                    self.side.append(z3.Implies(z3.Not(group[0]), z3.Not(z3.And(*ok))))
 
 
 def carried(fields: tuple[ir.FieldInfo, ...], moving: tuple[str, ...]) -> list[str]:
@@ -230,8 +315,8 @@ def decompose(node: ir.Node, lemma: ir.LemmaIR, program: ir.Program) -> ir.Node:
 
 
 def _branch_cases(body: ir.Node, encode) -> list[tuple[str, z3.BoolRef]]:
-    """The branches of the first `if` in a controller: [(label, condition that selects it)]."""
-    piece = next((n for n in ir.walk(body) if isinstance(n, ir.Piecewise)), None)
+    """The branches of the controller's first `if` outside any aggregate: [(label, condition)]."""
+    piece = _first_piecewise(body)
     if piece is None:
         return [("all", z3.BoolVal(True))]
     cases, earlier = [], []
@@ -243,25 +328,112 @@ def _branch_cases(body: ir.Node, encode) -> list[tuple[str, z3.BoolRef]]:
     return cases
 
 
+def _first_piecewise(node: ir.Node) -> ir.Piecewise | None:
+    if isinstance(node, ir.Piecewise):
+        return node
+    if isinstance(node, ir.Aggregate):  # its `if`s speak of a bound object: no case of the state
+        return None
+    for child in node.children():
+        found = _first_piecewise(child)
+        if found is not None:
+            return found
+    return None
+
+
+# ---------------------------------------------------------------- the side conditions of a cite
+
+def check_schema(program: ir.Program) -> None:
+    """The one-step model moves ego.v with ego.a and each object's d and v: the world must declare them."""
+    for part, name in NEEDED_FIELDS:
+        fields = program.ego if part == "ego" else program.objects
+        if not any(f.name == name for f in fields):
+            where = program.ego[0].span if program.ego else None
+            raise RulebookError(
+                f"`rulebook check` needs the world field `{'ego' if part == 'ego' else 'object'}.{name}`: its one-step "
+                f"model moves ego.v by ego.a and each object's d and v; this world has "
+                f"{', '.join(part + '.' + f.name for part, fs in (('ego', program.ego), ('object', program.objects)) for f in fs) or 'no fields'}",
+                where)
+
+
+def check_cites(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR]) -> None:
+    """A cite is sound only of a lemma about the same controller, over a superset of the citing lemma's
+    set (a `for` lemma cited by a `for` lemma), and, for an invariant, by a lemma that takes a step
+    (it contributes its inductive step). The model is checked at proof time (only lemmas proved under
+    the same model are cited). Anything else is an error at the cite."""
+    spans = getattr(lemma, "cite_spans", ()) or ()
+    for i, name in enumerate(lemma.cites):
+        span = spans[i] if i < len(spans) else lemma.span
+        cited = lemmas[name]
+        if cited.controller != lemma.controller:
+            raise RulebookError(
+                f"`{lemma.name}` (controller `{lemma.controller}`) cannot cite `{name}`: it was proved for controller "
+                f"`{cited.controller}`, and a step of another controller is another statement", span)
+        if cited.for_var is not None and lemma.for_var is None:
+            raise RulebookError(
+                f"`{lemma.name}` cannot cite `{name}`: `{name}` speaks of a member of {cited.for_set} "
+                f"(`for {cited.for_var} in {cited.for_set}`) and `{lemma.name}` has no `for`", span)
+        if cited.for_var is not None and not _subset(program, lemma.member, cited.member):
+            raise RulebookError(
+                f"`{lemma.name}` cannot cite `{name}`: `{name}` is proved for members of {cited.for_set}, and a "
+                f"member of {lemma.for_set} is not always one (the checker cannot prove {lemma.for_set} ⊆ "
+                f"{cited.for_set})", span)
+
+
+def _subset(program: ir.Program, inner: tuple[ir.Node, ...], outer: tuple[ir.Node, ...]) -> bool:
+    if inner == outer:
+        return True
+    symbols = {p.name: z3.Real(f"param.{p.name}") for p in program.params}
+    enc = Z3Encoder(program, symbols, 1)
+    env = {"o1": 0}
+    facts = [enc.encode(p.constraint) for p in program.params if p.constraint is not None]
+    a = z3.And(*(enc.encode(c, env) for c in inner))
+    b = z3.And(*(enc.encode(c, env) for c in outer))
+    s = z3.Solver()
+    s.set("timeout", 5000)
+    s.add(*facts, *enc.side, *enc.world_constraints(), a, z3.Not(b))
+    return s.check() == z3.unsat
+
+
+# ---------------------------------------------------------------- one obligation as a query
+
+def parameter_facts(program: ir.Program, enc: Z3Encoder, fixed: Mapping[str, float]) -> tuple[list, list[str]]:
+    facts = [enc.encode(p.constraint) for p in program.params if p.constraint is not None]
+    constrained = [f"{p.name}: {text(p.constraint)}" for p in program.params if p.constraint is not None]
+    free = [p.name for p in program.params if p.name not in fixed]
+    described = []
+    if free:
+        described.append("parameters symbolic: " + ", ".join(free) + (
+            " (every value the rule file's `where` constraints allow: " + "; ".join(constrained) + ")"
+            if constrained else ""))
+    for name in sorted(fixed):
+        described.append(f"parameter {name} = {fixed[name]:g} (--param)")
+    return facts, described
+
+
 def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], step: StepModel,
           params: Mapping[str, object] | None, part: str = "step",
-          usable: Collection[str] | None = None) -> tuple[LemmaEncoder, Query]:
-    """Encode one lemma (or one obligation of an invariant: part = init | step | rules).
+          usable: Collection[str] | None = None, n_objects: int | None = None,
+          deadline: float | None = None) -> tuple[LemmaEncoder, Query]:
+    """Encode one lemma (or one obligation of an invariant: part = init | step | rules | bmc).
 
-    `usable`: the cited lemmas proved under this model (None: all). A cite that is not proved is left
-    out: a proof from an unproved hypothesis is no proof, while a counterexample found without it still
-    is one."""
-    generic = lemma.for_var is not None
-    symbols = {p.name: z3.Real(f"param.{p.name}") for p in program.params}
-    if params is not None:
-        symbols = {n: params.get(n, s) for n, s in symbols.items()}
-    enc = LemmaEncoder(program, symbols, 1 if generic else BOUNDED_OBJECTS, generic)
-    env = {"o1": 0} if generic else {}
-    facts: list = [enc.encode(p.constraint) for p in program.params if p.constraint is not None]
-    described = ["parameter constraints of the rule file"]
-    # A statement about x_t alone needs no step: leaving the model out keeps z3's problem small.
+    `params`: fixed parameter values (--param); the others are symbolic. `usable`: the cited lemmas
+    proved under this model (None: all). A cite that is not proved is left out: a proof from an
+    unproved hypothesis is no proof, while a counterexample found without it still is one.
+    `n_objects`: a concrete world of that many objects (exact aggregates; a counterexample search)
+    instead of the generic abstraction."""
+    fixed = dict(params or {})
+    generic = n_objects is None
+    has_member = lemma.for_var is not None
+    symbols = {p.name: fixed.get(p.name, z3.Real(f"param.{p.name}")) for p in program.params}
+    count = (1 if has_member else 0) if generic else n_objects
+    enc = LemmaEncoder(program, symbols, count, generic, deadline, has_member)
+    env = {"o1": 0} if has_member else {}
+    facts, described = parameter_facts(program, enc, fixed)
     stepping = lemma.kind == "invariant" or _speaks_of_next(lemma, lemmas, program)
-    dt = enc.encode(ir.Param(ir.FloatT(None), "dt"))
+    dt = enc.encode(ir.Param(ir.FloatT(None), "dt")) if any(p.name == "dt" for p in program.params) else None
+    if stepping and dt is None:
+        raise RulebookError("`rulebook check` needs a parameter `dt` (the control period) for a lemma about a step",
+                            lemma.span)
     facts.append(enc.ego["v"] >= 0)
     if stepping:
         ego_v_next, ego_s = step.z3_step(enc.ego["v"], enc.ego["a"], dt, enc.fresh, enc.definitions)
@@ -273,48 +445,67 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     # ---- ground-truth perception: the command is the controller's
     ctrl = ir.DefRef(ir.FloatT(None), f"ctrl:{lemma.controller}")
     facts.append(enc.ego["a"] == enc.encode(ctrl))
-    # next(ego.a) only matters to statements that read it (r3, r4 at x_t+dt); leaving it out otherwise
-    # spares z3 a second copy of the controller
-    next_command = stepping and (lemma.kind == "invariant" or "ego.next:a" in _fields_read(lemma, lemmas, program))
+    reads = _fields_read(lemma, lemmas, program)
+    next_command = stepping and (lemma.kind == "invariant" or "ego.next:a" in reads)
     if next_command:
         facts.append(enc.ego["next:a"] == enc.encode(ir.to_next(ctrl)))
     described.append(f"ego.a = {lemma.controller}(x_t)" + (f", next(ego.a) = {lemma.controller}(x_t+dt)"
                      if next_command else "") + " (ground-truth perception)")
-    if generic:
+    if has_member:
         facts.append(z3.And(enc.objects[0]["valid"], *(enc.encode(c, env) for c in lemma.member)))
-        described.append(f"`{lemma.for_var}` is any member of {lemma.for_set} (holds for any number of objects)")
-    else:
-        described.append(f"up to {BOUNDED_OBJECTS} objects")
-    # ---- cited lemmas
-    for name in lemma.cites:
+        described.append(f"`{lemma.for_var}` is any member of {lemma.for_set}")
+    described.append("any number of objects" if generic else f"a world of exactly {n_objects} objects (search)")
+    # ---- cited lemmas (their side conditions: check_cites)
+    for name in lemma.cites if generic else ():
         if usable is not None and name not in usable:
             described.append(f"`{name}` is not proved under this model: not cited")
             continue
         cited = lemmas[name]
-        premise = [enc.encode(a, env) for _, a in cited.assumptions]
-        conclusion = enc.encode(decompose(cited.show, cited, program), env)
+        premise = [_guarded(enc, a, env) for _, a in cited.assumptions]
+        if cited.kind == "invariant":  # what an invariant proves: its inductive step, never "it holds now"
+            if not stepping:
+                raise RulebookError(f"`{lemma.name}` cites invariant `{name}`, whose proved part is a step; "
+                                    f"`{lemma.name}` takes none", lemma.span)
+            premise.append(_guarded(enc, cited.show, env))
+            conclusion = enc.encode(decompose(ir.to_next(cited.show), cited, program), env)
+            described.append(f"cites `{name}` (its inductive step)")
+        else:
+            conclusion = enc.encode(decompose(cited.show, cited, program), env)
+            described.append(f"cites `{name}`")
         facts.append(z3.Implies(z3.And(*premise), conclusion))
-        described.append(f"cites `{name}`")
     # ---- the statement
+    zero = ir.Const(ir.FloatT(None), 0.0)
+    rules_zero = [ir.Binary(ir.BoolT(), "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero) for r in program.rules]
     if lemma.kind == "invariant":
         inv = lemma.show
         if part == "init":
-            facts.append(enc.encode(lemma.init, env))
-            goal = enc.encode(decompose(inv, lemma, program), env)
+            facts.append(_guarded(enc, lemma.init, env))
+            goals = [decompose(inv, lemma, program)]
         elif part == "step":
-            facts.append(enc.encode(inv, env))
-            goal = enc.encode(decompose(ir.to_next(inv), lemma, program), env)
-        else:  # rules: inv => every rule is 0
-            facts.append(enc.encode(inv, env))
-            zero = ir.Const(ir.FloatT(None), 0.0)
-            goals = [decompose(ir.Binary(ir.BoolT(), "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero),
-                               lemma, program) for r in program.rules]
-            goal = z3.And(*[enc.encode(g, env) for g in goals])
+            facts.append(_guarded(enc, inv, env))
+            goals = [decompose(ir.to_next(inv), lemma, program)]
+        elif part == "rules":  # inv => every rule is 0
+            facts.append(_guarded(enc, inv, env))
+            goals = [decompose(g, lemma, program) for g in rules_zero]
+        else:  # bmc: from init, every rule is 0 at x_0 and after one step
+            facts.append(_guarded(enc, lemma.init, env))
+            goals = [decompose(g, lemma, program) for g in rules_zero] + [
+                decompose(ir.to_next(g), lemma, program) for g in rules_zero]
     else:
-        goal = enc.encode(decompose(lemma.show, lemma, program), env)
+        goals = [decompose(lemma.show, lemma, program)]
+    statement = z3.And(*[enc.encode(g, env) for g in goals])
+    # the command must be a number where the statement depends on it: through ego.a or the ego's motion
+    needs_command = bool(reads & {"ego.a", "ego.next:v", "ego.next:a", "ego.travel", "obj.next:d"})
+    defined = [enc.defined(g, env) for g in goals]
+    if needs_command:
+        defined.append(enc.defined(ctrl))
+    if next_command:
+        defined.append(enc.defined(ir.to_next(ctrl)))
+    definedness = z3.simplify(z3.And(*defined))
+    goal = z3.And(statement, definedness)
     for label, a in lemma.assumptions:
-        facts.append(enc.encode(a, env))
-        described.append(f"assume {label}")
+        facts.append(_guarded(enc, a, env))
+        described.append(f"assume {label}: {text(a)}")
     now = _branch_cases(program.def_body(ctrl.name), lambda c: enc.encode(c, {}))
     later = _branch_cases(program.def_body(ir.NEXT + ctrl.name), lambda c: enc.encode(c, {})) if next_command \
         else [("-", z3.BoolVal(True))]
@@ -324,13 +515,27 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         stops = [("ego stops", halt), ("ego moves", z3.Not(halt))]
     cases = [(f"x_t: {a}; x_t+dt: {b}; {c}" if next_command else f"x_t: {a}; {c}", z3.And(ca, cb, cc))
              for (a, ca), (b, cb), (c, cc) in itertools.product(now, later, stops)]
-    enc.close()
-    for obj in enc.objects if stepping else ():  # every symbolic object, witnesses included, takes the step
+    if generic:
+        enc.close()
+    # every symbolic object whose motion is read (witnesses included) takes the step; the others' next
+    # fields occur nowhere, so their step facts could only be satisfied
+    for j, obj in enumerate(enc.objects):
+        if not stepping or j not in enc.moving:
+            continue
         v_next, s = step.z3_step(obj["v"], obj["acc"], dt, enc.fresh, enc.definitions)
         facts += [obj["next:v"] == v_next, obj["travel"] == s,
                   obj["next:d"] == obj["d"] + obj["travel"] - enc.ego["travel"]]
-    cited = sum(usable is None or name in usable for name in lemma.cites)
-    return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, cited)
+    cited = sum(usable is None or name in usable for name in lemma.cites) if generic else 0
+    return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, cited,
+                      statement, definedness, list(enc.hazards))
+
+
+def _guarded(enc: LemmaEncoder, node: ir.Node, env) -> z3.BoolRef:
+    """A hypothesis holds where it is defined; where it is not (an inf or nan inside), it constrains
+    nothing: the statement must then hold whatever the hypothesis's IEEE value is."""
+    value = enc.encode(node, env)
+    d = enc.defined(node, env)
+    return value if z3.is_true(d) else z3.Implies(d, value)
 
 
 def _statements(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR]) -> list[ir.Node]:
@@ -357,38 +562,106 @@ LEAN_TIMEOUT_S = 1.0  # the lean query of a citing lemma: either fast or not the
 
 
 def _decide(session: Session, q: Query, i: int, timeout_s: float, lean_first: bool) -> tuple[Answer, int]:
-    """Case i: the lean query first (a citing lemma), then the whole one. Returns (answer, queries run)."""
-    if lean_first and q.definitions:
-        lean = session.ask((i, True), min(timeout_s, LEAN_TIMEOUT_S))
-        if lean.status == "unsat":  # a sat here may hinge on a left-out definition: only the whole query says
-            return lean, 1
-        return session.ask((i, False), timeout_s), 2
-    return session.ask((i, False), timeout_s), 1
+    """Case i: the statement, then its definedness (each: the lean query first for a citing lemma, then
+    the whole one). Returns (the first answer that is not unsat, or unsat; queries run)."""
+    runs = 0
+    goals = [0] if z3.is_true(q.definedness) else [0, 1]
+    for g in goals:
+        if lean_first and q.definitions:
+            lean = session.ask((i, True, g), min(timeout_s, LEAN_TIMEOUT_S))
+            runs += 1
+            if lean.status == "unsat":  # a sat here may hinge on a left-out definition: only the whole query says
+                continue
+        answer = session.ask((i, False, g), timeout_s)
+        runs += 1
+        if answer.status != "unsat":
+            return answer, runs
+    return Answer("unsat"), runs
 
 
 def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], step: StepModel,
           timeout_s: float, params: Mapping[str, object] | None = None,
-          usable: Collection[str] | None = None) -> EngineResult:
-    """Decide one lemma case by case; `usable` as in `build` (the cited lemmas proved under this model)."""
-    parts = ("init", "step", "rules") if lemma.kind == "invariant" else ("step",)
+          usable: Collection[str] | None = None, n_objects: int | None = None) -> EngineResult:
+    """Decide one lemma case by case; `usable` as in `build` (the cited lemmas proved under this model).
+
+    A `counterexample` here is z3's model: run.py replays it and keeps it only if the replay violates
+    the statement. An invariant: proved by its three induction parts; otherwise its `bmc` part (a trace
+    from `init`) is the refutation to look for."""
     queries = 0
+    if lemma.kind == "invariant":  # a trace from init first: a refutation is what a false invariant has
+        trace = _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, "bmc", n_objects)
+        queries += trace.queries
+        if trace.status == "counterexample":
+            return trace
+    parts = ("init", "rules", "step") if lemma.kind == "invariant" else ("step",)
     described: list[str] = []
     unknown: list[str] = []
+    failed: list[str] = []
     for part in parts:
-        enc, q = build(program, lemma, lemmas, step, params, part, usable)
-        described = q.assumptions
-        with Session(q.assertions) as session:
-            for i, (label, _) in enumerate(q.cases):
-                started = time.perf_counter()
-                answer, n = _decide(session, q, i, timeout_s, lean_first=q.cites > 0)
-                queries += n
-                if answer.status == "sat":
-                    where = label if lemma.kind == "lemma" else f"{part}: {label}"
-                    return EngineResult("counterexample", model=answer.model, case=where, queries=queries,
-                                        assumptions=described)
-                if answer.status == "unknown":
-                    unknown.append(f"{part}/{label}: {answer.reason or 'z3 gave up'} "
-                                   f"({time.perf_counter() - started:.2f} s)")
+        result = _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, part, n_objects)
+        queries += result.queries
+        described = described or result.assumptions
+        if result.status == "counterexample":
+            if lemma.kind != "invariant":
+                result.queries = queries
+                return result
+            failed.append(f"{part}: {result.case}")
+            break
+        if result.status == "unknown":
+            unknown.append(result.reason)
+    if lemma.kind == "invariant" and (failed or unknown):
+        why = "; ".join([*(f"not inductive ({f})" for f in failed), *unknown])
+        return EngineResult("unknown", reason=f"{why}; and no rule is violated within one step of `init`"
+                            + (f" ({trace.reason})" if trace.reason else ""), queries=queries, assumptions=described)
     if unknown:
         return EngineResult("unknown", reason="; ".join(unknown), queries=queries, assumptions=described)
-    return EngineResult("proved", queries=queries, assumptions=described)
+    objects = "any number of objects" if n_objects is None else f"{n_objects} objects"
+    return EngineResult("proved", queries=queries, assumptions=described, objects=objects)
+
+
+def _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, part, n_objects) -> EngineResult:
+    started = time.perf_counter()
+    try:
+        enc, q = build(program, lemma, lemmas, step, params, part, usable, n_objects,
+                       deadline=started + max(timeout_s, 1.0) * 3)
+    except EncodingLimit as e:
+        return EngineResult("unknown", reason=f"{part}: {e}", part=part)
+    unknown: list[str] = []
+    queries = 0
+    with Session(q.assertions) as session:
+        for i, (label, _) in enumerate(q.cases):
+            t0 = time.perf_counter()
+            answer, n = _decide(session, q, i, timeout_s, lean_first=q.cites > 0)
+            queries += n
+            if answer.status == "sat":
+                where = label if lemma.kind == "lemma" else f"{part}: {label}"
+                why = _undefined(q, answer.model)
+                if why:
+                    where = f"{where}; undefined: {why}"
+                return EngineResult("counterexample", model=answer.model, case=where, queries=queries,
+                                    assumptions=q.assumptions, part=part)
+            if answer.status == "unknown":
+                unknown.append(f"{part}/{label}: {answer.reason or 'z3 gave up'} ({time.perf_counter() - t0:.2f} s)")
+    if unknown:
+        return EngineResult("unknown", reason="; ".join(unknown), queries=queries, assumptions=q.assumptions, part=part)
+    return EngineResult("proved", queries=queries, assumptions=q.assumptions, part=part)
+
+
+def _undefined(q: Query, model: Mapping[str, tuple]) -> str:
+    """Which place left the reals in a counterexample: the first hazard whose condition the model makes
+    true (the model's values, substituted; '' when none does)."""
+    if not q.hazards:
+        return ""
+    subst = []
+    for name, (_, value) in model.items():
+        if isinstance(value, bool):
+            subst.append((z3.Bool(name), z3.BoolVal(value)))
+        elif value == value:
+            subst.append((z3.Real(name), z3.RealVal(value)))
+    for cond, what in q.hazards:
+        try:
+            if z3.is_true(z3.simplify(z3.substitute(cond, *subst))):
+                return what
+        except z3.Z3Exception:
+            continue
+    return ""

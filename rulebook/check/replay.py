@@ -18,6 +18,7 @@ from rulebook.backends import numpy_backend
 from rulebook.backends.vectorized import intern
 from rulebook.check.engine import decompose
 from rulebook.check.models import StepModel
+from rulebook.errors import RulebookError
 
 TOLERANCE = 1e-9
 
@@ -148,7 +149,7 @@ def relax(node: ir.Node, tol: float = TOLERANCE) -> ir.Node:
 
 
 def obligation(lemma: ir.LemmaIR, part: str, program: ir.Program) -> ir.LemmaIR:
-    """An invariant's obligation (init / step / rules) as a plain lemma, for numeric evaluation."""
+    """An invariant's obligation (init / step / rules / bmc) as a plain lemma, for numeric evaluation."""
     if lemma.kind != "invariant":
         return lemma
     if part == "init":
@@ -160,6 +161,9 @@ def obligation(lemma: ir.LemmaIR, part: str, program: ir.Program) -> ir.LemmaIR:
     show: ir.Node = ir.Const(t, True)
     for r in program.rules:
         show = ir.Binary(t, "and", show, ir.Binary(t, "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero))
+    if part == "bmc":  # a trace from init: every rule is 0 at x_0 and at x_1
+        return replace(lemma, kind="lemma", assumptions=(*lemma.assumptions, ("init", lemma.init)),
+                       show=ir.Binary(t, "and", show, ir.to_next(show)))
     return replace(lemma, kind="lemma", assumptions=carried, show=show)
 
 
@@ -176,18 +180,47 @@ def _book(program: ir.Program, params: Mapping[str, float]) -> Rulebook:
     return _BOOKS[key]
 
 
+def _scores(book: Rulebook, world: dict) -> list[float]:
+    """Every rule's score of the one state, nan included (Rulebook.score refuses a nan: a replay reports it)."""
+    try:
+        return book.score(world)[0].tolist()
+    except RulebookError:
+        return book._run(lambda ev: ev.rules, world, "numpy", None, 1 << 14, None)[0].tolist()
+
+
 def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values: Mapping[str, float],
            step: StepModel, params: Mapping[str, float], part: str = "step") -> Replay:
+    """x_t from the model -> the compiled controller's command -> one step -> both states scored -> the
+    statement evaluated. A nan anywhere is reported in the note, never raised."""
     lemma = obligation(lemma, part, program)
-    params = {**params, **{k[6:]: v for k, v in values.items() if k.startswith("param.")}}
-    book = _book(program, params)
-    x, _, acc = world_pair(program, values, step, params)
-    x["ego.a"] = book.control(x, lemma.controller)
-    nxt = step_world(book, x, acc, step, lemma.controller)
-    before = dict(zip(book.rule_names, book.score(x)[0].tolist()))
-    after = dict(zip(book.rule_names, book.score(nxt)[0].tolist()))
-    held, fine = statement_holds(step_prog, lemma, params, x, nxt, acc, step)
+    params = {**params, **{k[6:]: v for k, v in values.items() if k.startswith("param.") and k[6:] in params}}
+    try:
+        book = _book(program, params)
+    except RulebookError as e:  # the model's parameters, rounded to doubles, may sit just outside a constraint
+        return Replay(False, {}, {}, float("nan"), float("nan"), f"the replay cannot use the model's parameters: "
+                      f"{e.message}")
+    try:
+        with np.errstate(all="ignore"):
+            x, _, acc = world_pair(program, values, step, params)
+            x["ego.a"] = book.control(x, lemma.controller)
+            if not np.isfinite(x["ego.a"][0]):  # the command is not a number: there is no next state
+                return Replay(True, {}, {}, float(x["ego.a"][0]), float("nan"),
+                              f"the controller's command at x_t is {x['ego.a'][0]} (not a finite number)")
+            before = dict(zip(book.rule_names, _scores(book, x)))
+            nxt = step_world(book, x, acc, step, lemma.controller)
+            if not np.isfinite(nxt["ego.a"][0]):
+                return Replay(True, before, {}, float(x["ego.a"][0]), float(nxt["ego.a"][0]),
+                              f"the controller's command at x_t+dt is {nxt['ego.a'][0]} (not a finite number)")
+            after = dict(zip(book.rule_names, _scores(book, nxt)))
+            held, fine = statement_holds(step_prog, lemma, params, x, nxt, acc, step)
+    except RulebookError as e:
+        return Replay(False, {}, {}, float("nan"), float("nan"), f"the replay stopped: {e.message}")
     confirmed = bool(held[0] and not fine[0])
     note = "the replay violates the conclusion" if confirmed else (
         "the replay does not meet the assumptions" if not held[0] else "the replay satisfies the conclusion")
+    nans = [k for k, v in {**before, **{f"next:{k}": v for k, v in after.items()}}.items() if v != v]
+    if not np.isfinite(x["ego.a"][0]) or not np.isfinite(nxt["ego.a"][0]):
+        nans.append("the command")
+    if nans:
+        note += f" (not a number: {', '.join(nans)})"
     return Replay(confirmed, before, after, float(x["ego.a"][0]), float(nxt["ego.a"][0]), note)

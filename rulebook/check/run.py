@@ -9,61 +9,106 @@ from pathlib import Path
 
 from rulebook import ir
 from rulebook.api import compile_file, resolve_params
-from rulebook.check.engine import prove
+from rulebook.check.engine import SEARCH_OBJECTS, check_cites, check_schema, prove
 from rulebook.check.models import model as step_model
 from rulebook.check.program import step_program
 from rulebook.check.replay import replay
 from rulebook.errors import RulebookError
 
 
+STATUSES = ("proved", "counterexample", "unknown")  # only `proved` is a proof; only a replayed model a refutation
+
+
 def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
                params: Mapping[str, float] | None = None, falsify_n: int = 0,
                save_dir: str | None = None) -> list[dict]:
+    """Every lemma of the file under one model -> one report row each.
+
+    Parameters are symbolic except those `params` fixes (--param). A z3 model is a counterexample only
+    when its replay through the compiled controller and scorer violates the statement; a model of the
+    abstraction that does not replay is searched again in concrete worlds of 1..4 objects, and the row
+    is `unknown` if none replays either."""
     program = compile_file(path)
     if not program.lemmas:
         raise RulebookError(f"{path} states no lemma (write `lemma NAME {{ ... show EXPR }}`)")
-    values = resolve_params(program, params)
+    check_schema(program)
+    fixed = dict(params or {})
+    values = resolve_params(program, fixed)  # checks the fixed values; defaults for what a model leaves out
     step = step_model(model_name)
     sp = step_program(program)
     lemmas = {lemma.name: lemma for lemma in sp.lemmas}
+    for lemma in sp.lemmas:
+        check_cites(sp, lemma, lemmas)
     rows = []
     proved: set[str] = set()  # a lemma may cite only what is proved under this model
     for lemma in sp.lemmas:
         started = time.perf_counter()
-        result = prove(sp, lemma, lemmas, step, timeout_s, params=values, usable=proved)
-        if result.status == "proved":
-            proved.add(lemma.name)
+        result = prove(sp, lemma, lemmas, step, timeout_s, params=fixed, usable=proved)
         row = {
-            "lemma": lemma.name, "model": model_name, "status": result.status,
+            "lemma": lemma.name, "kind": lemma.kind, "model": model_name, "status": result.status,
             "expected": ir.expected_verdict(lemma, model_name), "time_s": 0.0,
-            "assumptions": result.assumptions, "counterexample": None, "replay": None,
+            "assumptions": result.assumptions, "params": {"fixed": fixed, "symbolic": sorted(set(values) - set(fixed))},
+            "objects": result.objects if result.status == "proved" else None,
+            "counterexample": None, "replay": None, "trace": None,
             "case": result.case, "reason": result.reason, "queries": result.queries, "doc": lemma.doc,
         }
         if result.status == "counterexample":
-            cex = {k: v[1] for k, v in result.model.items() if "!" not in k}
-            row["counterexample"] = cex
-            row["exact"] = {k: v[0] for k, v in result.model.items() if "!" not in k}
-            part = result.case.split(":")[0] if lemma.kind == "invariant" else "step"
-            rep = replay(program, sp, lemma, cex, step, values, part)
-            row["replay"] = {**rep.rules_before, **{f"next:{k}": v for k, v in rep.rules_after.items()},
-                             "ego.a": rep.command, "next:ego.a": rep.next_command,
-                             "confirmed": rep.confirmed, "note": rep.note}
-            if save_dir is not None:
-                save_fixture(save_dir, path, lemma.name, model_name, row, values)
-        if falsify_n and result.status == "proved":
+            rep, result = _replayed(program, sp, lemma, lemmas, step, values, fixed, timeout_s, proved, result, row)
+            if rep is None:
+                row["status"] = "unknown"
+        if row["status"] == "proved":
+            proved.add(lemma.name)
+        if falsify_n and row["status"] == "proved":
             from rulebook.api import Rulebook
             from rulebook.check.falsify import falsify
 
             f = falsify(Rulebook(program, values), sp, lemma, step, falsify_n)
             row["falsify"] = {"trajectories": f.trajectories, "steps": f.steps, "steps_checked": f.steps_checked,
                               "failure": f.failure}
+        if row["status"] == "counterexample" and save_dir is not None:
+            save_fixture(save_dir, path, lemma.name, model_name, row, values)
         row["time_s"] = round(time.perf_counter() - started, 3)
         rows.append(row)
     return rows
 
 
+def _replayed(program, sp, lemma, lemmas, step, values, fixed, timeout_s, proved, result, row):
+    """Replay z3's model; if it does not violate the statement, search concrete worlds of 1..4 objects.
+    Returns (the confirming replay or None, the result it came from) and fills the row."""
+    attempts = [result]
+    tried = []
+    for n in SEARCH_OBJECTS:
+        for candidate in attempts:
+            cex = {k: v[1] for k, v in candidate.model.items() if "!" not in k}
+            rep = replay(program, sp, lemma, cex, step, values, candidate.part)
+            tried.append(f"{candidate.objects if candidate is not result else 'abstract model'}: {rep.note}")
+            if rep.confirmed:
+                row.update(status="counterexample", case=candidate.case, counterexample=cex,
+                           exact={k: v[0] for k, v in candidate.model.items() if "!" not in k},
+                           replay={**rep.rules_before, **{f"next:{k}": v for k, v in rep.rules_after.items()},
+                                   "ego.a": rep.command, "next:ego.a": rep.next_command,
+                                   "confirmed": True, "note": rep.note})
+                if candidate.part == "bmc":
+                    row["trace"] = _trace(rep)
+                return rep, candidate
+        found = prove(sp, lemma, lemmas, step, timeout_s, params=fixed, usable=proved, n_objects=n)
+        attempts = [found] if found.status == "counterexample" else []
+        if found.status == "counterexample":
+            found.objects = f"{n} objects"
+    row["reason"] = ("z3 found a model of the abstraction, and no model replays as a violation: "
+                     + "; ".join(tried)) if tried else row["reason"]
+    row["case"] = None
+    return None, result
+
+
+def _trace(rep) -> list[dict]:
+    """An invariant's refutation: x_0 and x_1 with every rule's violation (some rule's is > 0)."""
+    return [{"t": 0, "ego.a": rep.command, "rules": rep.rules_before},
+            {"t": 1, "ego.a": rep.next_command, "rules": rep.rules_after}]
+
+
 def verdict_ok(row: dict) -> bool:
-    if row["status"] != row["expected"]:
+    if row["status"] not in ("proved", "counterexample") or row["status"] != row["expected"]:
         return False
     if row["status"] == "counterexample" and not (row["replay"] or {}).get("confirmed", False):
         return False

@@ -39,7 +39,7 @@ def _read(value: z3.ExprRef) -> tuple[str, float | bool]:
 # into clauses (elim-term-ite, tseitin-cnf) and nonlinear subterms named (purify-arith): nlsat is
 # complete for real arithmetic. Measured on gap_overtaking's hardest case: default 10 s timeout,
 # this nlsat 0.05 s.
-STRATEGIES: tuple[tuple[str, float], ...] = (("smt", 0.1), ("nlsat", 0.9))
+STRATEGIES: tuple[tuple[str, float], ...] = (("smt", 0.5), ("nlsat", 0.5))
 
 
 def _solver(name: str) -> z3.Solver:
