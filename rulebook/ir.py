@@ -263,6 +263,7 @@ class LemmaIR:
     init: Node | None
     controller: str
     span: Span
+    cite_spans: tuple[Span, ...] = ()  # where each cite is written (errors about a cite point there)
 
 
 def expected_verdict(lemma: LemmaIR, model: str) -> str:

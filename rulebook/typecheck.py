@@ -547,7 +547,8 @@ class _Checker:
                     if m not in MODELS:
                         raise RuleNameError(f"unknown model `{m}`{did_you_mean(m, MODELS)}", d.span)
             out.append(ir.LemmaIR(d.kind, d.name, d.doc, d.expect or ("proved", ()), d.for_var, d.for_set, member,
-                                  tuple(n for n, _ in d.cites), tuple(assumptions), show, init, using, d.span))
+                                  tuple(n for n, _ in d.cites), tuple(assumptions), show, init, using, d.span,
+                                  tuple(s for _, s in d.cites)))
         self.lemma_mode = False
         return tuple(out)
 

@@ -45,6 +45,7 @@ EGO_MOVING = ("v", "a")  # the ego's fields a step changes (next(ego.a) is the c
 MAX_OBJECTS = 24  # symbolic objects (member and witnesses) one encoding may create: nested aggregates stop here
 SEARCH_OBJECTS = (1, 2, 3, 4)  # concrete worlds searched when a model of the abstraction does not replay
 MOVED_FIELDS = (ir.NEXT + "d", ir.NEXT + "v", "travel")  # an object's fields that the step defines
+BMC_OBJECTS = (1, 2)  # the worlds in which an invariant's trace is searched
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
 
 
@@ -364,6 +365,10 @@ def check_cites(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.
     for i, name in enumerate(lemma.cites):
         span = spans[i] if i < len(spans) else lemma.span
         cited = lemmas[name]
+        if cited.kind == "invariant" and not (lemma.kind == "invariant" or _speaks_of_next(lemma, lemmas, program)):
+            raise RulebookError(
+                f"`{lemma.name}` cannot cite invariant `{name}`: an invariant proves its inductive step (INV at x_t "
+                f"=> INV at x_t+dt), never that it holds now, and `{lemma.name}` takes no step", span)
         if cited.controller != lemma.controller:
             raise RulebookError(
                 f"`{lemma.name}` (controller `{lemma.controller}`) cannot cite `{name}`: it was proved for controller "
@@ -588,11 +593,13 @@ def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     the statement. An invariant: proved by its three induction parts; otherwise its `bmc` part (a trace
     from `init`) is the refutation to look for."""
     queries = 0
-    if lemma.kind == "invariant":  # a trace from init first: a refutation is what a false invariant has
-        trace = _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, "bmc", n_objects)
-        queries += trace.queries
-        if trace.status == "counterexample":
-            return trace
+    if lemma.kind == "invariant":  # a trace from init first, in concrete worlds of 1, 2 objects (exact
+        for n in BMC_OBJECTS:      # aggregates: a model is a world); a refutation is a violating trace
+            trace = _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, "bmc", n)
+            queries += trace.queries
+            if trace.status == "counterexample":
+                trace.objects = f"{n} objects"
+                return trace
     parts = ("init", "rules", "step") if lemma.kind == "invariant" else ("step",)
     described: list[str] = []
     unknown: list[str] = []
@@ -635,7 +642,7 @@ def _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, part, 
             queries += n
             if answer.status == "sat":
                 where = label if lemma.kind == "lemma" else f"{part}: {label}"
-                why = _undefined(q, answer.model)
+                why = _undefined(q, answer.model) if _holds(q.statement, answer.model) else ""
                 if why:
                     where = f"{where}; undefined: {why}"
                 return EngineResult("counterexample", model=answer.model, case=where, queries=queries,
@@ -645,6 +652,24 @@ def _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, part, 
     if unknown:
         return EngineResult("unknown", reason="; ".join(unknown), queries=queries, assumptions=q.assumptions, part=part)
     return EngineResult("proved", queries=queries, assumptions=q.assumptions, part=part)
+
+
+def _substitution(model: Mapping[str, tuple]) -> list:
+    subst = []
+    for name, (_, value) in model.items():
+        if isinstance(value, bool):
+            subst.append((z3.Bool(name), z3.BoolVal(value)))
+        elif value == value and "!" not in name and not name.startswith("obj.class"):
+            subst.append((z3.Real(name), z3.RealVal(value)))
+    return subst
+
+
+def _holds(term: z3.BoolRef, model: Mapping[str, tuple]) -> bool:
+    """Does the model (its values substituted) make `term` true? False when that cannot be told."""
+    try:
+        return z3.is_true(z3.simplify(z3.substitute(term, *_substitution(model))))
+    except z3.Z3Exception:
+        return False
 
 
 def _undefined(q: Query, model: Mapping[str, tuple]) -> str:

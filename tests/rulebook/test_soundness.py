@@ -1,0 +1,184 @@
+"""The soundness corpus: false statements `rulebook check` must never report `proved`.
+
+Every statement below is false in the language's semantics (IEEE values, any number of objects, every
+parameter value the rule file allows). Each is checked; none may be proved; every counterexample the
+checker reports must replay through the compiled controller and scorer as a violation (an invariant's:
+a trace in which some rule is > 0). Unsound cites are errors at the cite. Grow this file with every
+feature of the checker (docs/check.md, "Soundness").
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from rulebook.check.run import check_file
+from rulebook.errors import RulebookError
+
+RULES = Path(__file__).resolve().parents[2] / "rules" / "paper.rb"
+
+# the assumptions of Lemma 1 (proofs/paper.rb), each of which the corpus drops in turn
+H1 = "assume h1: collision == 0 and clearance == 0"
+H3 = "assume h3: all(p.acc >= -p.a_brake for p in O)"
+HA = "assume ha: all(p.a_brake >= a_brake for p in O)"
+HV = "assume hv: all(p.v >= 0 for p in O)"
+HE = "assume he: eps == 0"
+LEMMA1 = "show next(collision) == 0 and next(clearance) == 0"
+H4 = "assume h4: ego.v <= v_lim"
+H5 = "assume h5: tau >= dt"
+
+FALSE = {
+    # ---- IEEE values: x/0, sqrt of a negative (0 in the language), empty aggregates, inf
+    "div_zero_times_zero": "show (ego.v / (ego.v - ego.v)) * 0 == 0",
+    "v_max_minus_itself": "show v_max - v_max == 0 [m/s]",
+    "div_at_the_limit": "show ego.v / (ego.v - v_lim) * 0 == 0",
+    "sqrt_negative_positive": "show sqrt(-(ego.v^2) - 1 [m^2/s^2]) > 0 [m/s]",
+    "sqrt_squared": "show sqrt(ego.v - v_lim)^2 == ego.v - v_lim",
+    "v_max_finite": "show v_max < 1000000 [m/s]",
+    "empty_min_difference": "show min(o.d for o in O) - min(o.d for o in O) == 0 [m]",
+    "inf_minus_inf": "show inf - inf == 0",
+    "empty_max_bounded": "show max(o.v for o in O) >= -100 [m/s]",
+    "per_object_quotient": "for o in O  show o.v / o.a_brake <= 100 [s]",
+    "progress_at_most_r": "show progress <= r",
+    "quotient_by_a_brake_i": "for o in O  assume o.vehicle  show o.v^2 / (2 * o.a_brake) >= 0 [m]",
+    # ---- parameters: every value the `where` constraints allow
+    "tau_at_least_dt": "show tau >= dt",
+    "a_min_above_a_brake": "show a_min > a_brake",
+    "r_below_one": "show r < 1",
+    "v_lim_small": "show v_lim <= 40 [m/s]",
+    "dt_small": "show dt <= 1 [s]",
+    "eps_zero": "show eps == 0 [m]",
+    "lemma2_without_h5": f"for o in O  {H1}  {H4}  {HA}  show unnecessary_brake == 0",
+    "lemma3_without_h5": f"for o in O  {H1}  {H4}  {HA}  show progress == 0",
+    "lemma1_without_eps_zero": f"for o in O  {H1}  {H3}  {HA}  {HV}  {LEMMA1}",
+    # ---- 3 and more objects (a lemma without `for` speaks of any number of them)
+    "collision_two_objects": "show collision <= 2 * ego.v^2",
+    "at_most_two_objects": "show count(O) <= 2",
+    "at_most_three_objects": "show count(O) <= 3",
+    "three_distinct_gaps": "show not (any(o.d < 1 [m] for o in O) and any(o.d > 5 [m] for o in O) "
+                           "and any(o.d > 1 [m] and o.d < 5 [m] for o in O))",
+    "two_colliding": "show sum(if o.d < eps then 1 else 0 for o in O) <= 2",
+    "clearance_is_one_term": "for o in O  show clearance <= max(0 [m], c(o) - o.d)",
+    "sum_at_least_min": "show sum(o.d for o in O) >= min(o.d for o in O)",
+    # ---- assumptions docs/paper.md says Lemma 1 needs
+    "lemma1_without_h1": f"for o in O  {H3}  {HA}  {HV}  {HE}  {LEMMA1}",
+    "lemma1_without_clearance": f"for o in O  assume collision == 0  {H3}  {HA}  {HV}  {HE}  {LEMMA1}",
+    "lemma1_without_h3": f"for o in O  {H1}  {HA}  {HV}  {HE}  {LEMMA1}",
+    "lemma1_without_a_brake_i": f"for o in O  {H1}  {H3}  {HV}  {HE}  {LEMMA1}",
+    "lemma1_without_v_i": f"for o in O  {H1}  {H3}  {HA}  {HE}  {LEMMA1}",
+    "lemma2_without_h4": f"for o in O  {H1}  {H5}  {HA}  show unnecessary_brake == 0",
+    "lemma3_without_h4": f"for o in O  {H1}  {H5}  {HA}  show progress == 0",
+    "gap_without_clearance": f"for o in O  assume collision == 0  {H3}  {HA}  {HV}  show next(o.d) >= 0 [m]",
+    # ---- the controller
+    "speed_limit_kept": f"{H4}  {HA}  show next(ego.v) <= v_lim",
+    "never_faster": f"{HA}  show next(ego.v) <= ego.v",
+    "never_brakes": f"{HA}  show ego.a >= 0 [m/s^2]",
+    "limited_progress": f"using ctrl_limited  for o in O  {H1}  {H4}  {H5}  {HA}  show progress == 0",
+}
+
+# the same statement, true under one model and false under another (docs/paper.md)
+FALSE_UNDER = {
+    "lemma1_semi_implicit": ("semi-implicit", f"for o in O  {H1}  {H3}  {HA}  {HV}  {HE}  {LEMMA1}"),
+    "lemma1_euler": ("euler", f"for o in O  {H1}  {H3}  {HA}  {HV}  {HE}  {LEMMA1}"),
+    "ego_travel_euler": ("euler", f"{HA}  show next(ego.v) != 0 or ego.travel <= ego.v * dt / 2"),
+}
+
+CTRL_LIMITED = """
+controller ctrl_limited =
+  clip(
+    if empty(O) then min(a_max, (v_lim - ego.v) / dt)
+    elif ego.v > v_lim then -a_min
+    else min(a_max, (v_max - a_brake * dt - ego.v) / dt, (v_lim - ego.v) / dt),
+    -a_min, a_max)
+"""
+
+FALSE_INVARIANTS = {
+    "speed_only": "invariant speed_only { init ego.v <= v_lim  show ego.v <= v_lim }",
+    "paper_corollary": f"""invariant paper_corollary {{
+  for o in O
+  init collision == 0 and clearance == 0 and unnecessary_brake == 0 and progress == 0 and ego.v <= v_lim
+  {H3}  {HA}  {HV}  {H5}  {HE}
+  show collision == 0 and clearance == 0 and ego.v <= v_lim
+}}""",
+}
+
+
+def _lemmas(tmp_path: Path, text: str, name: str = "corpus.rb") -> str:
+    path = tmp_path / name
+    path.write_text(f'include "{RULES}"\n{CTRL_LIMITED}\n{text}\n')
+    return str(path)
+
+
+def _assert_sound(rows: list[dict]) -> None:
+    for row in rows:
+        assert row["status"] != "proved", f"{row['lemma']} ({row['model']}) is false and was proved"
+        if row["status"] == "counterexample":
+            assert row["replay"]["confirmed"], f"{row['lemma']}: a counterexample that does not replay"
+            if row["kind"] == "invariant":
+                assert any(v > 1e-9 for step in row["trace"] for v in step["rules"].values()), row["trace"]
+
+
+def test_corpus_is_large_enough():
+    assert len(FALSE) + len(FALSE_UNDER) + len(FALSE_INVARIANTS) + len(CITE_ERRORS) >= 40
+
+
+def test_no_false_lemma_is_proved(tmp_path):
+    """Each false lemma: not proved; a counterexample replays as a violation of the statement."""
+    text = "\n".join(f"lemma {name} {{ {body} }}" for name, body in FALSE.items())
+    rows = check_file(_lemmas(tmp_path, text), "exact", timeout_s=3.0)
+    assert {r["lemma"] for r in rows} == set(FALSE)
+    _assert_sound(rows)
+    refuted = sum(r["status"] == "counterexample" for r in rows)
+    assert refuted >= 0.8 * len(rows), [(r["lemma"], r["status"], r["reason"]) for r in rows
+                                         if r["status"] != "counterexample"]
+
+
+@pytest.mark.parametrize("name", sorted(FALSE_UNDER))
+def test_no_false_lemma_is_proved_under_its_model(tmp_path, name):
+    model, body = FALSE_UNDER[name]
+    rows = check_file(_lemmas(tmp_path, f"lemma {name} {{ {body} }}"), model, timeout_s=5.0)
+    _assert_sound(rows)
+    assert rows[0]["status"] == "counterexample"
+
+
+@pytest.mark.parametrize("name", sorted(FALSE_INVARIANTS))
+def test_no_false_invariant_is_proved_and_its_refutation_is_a_trace(tmp_path, name):
+    rows = check_file(_lemmas(tmp_path, FALSE_INVARIANTS[name]), "exact", timeout_s=3.0)
+    _assert_sound(rows)
+    assert rows[0]["status"] == "counterexample" and rows[0]["trace"] is not None
+
+
+# ---- cites: each is an error at the cite (line:col), never a proof
+CITE_ERRORS = {
+    "other_controller": ("""lemma repaired { using ctrl_limited  assume ego.v <= v_lim  show next(ego.v) <= v_lim }
+lemma target { cite repaired  assume ego.v <= v_lim  show next(ego.v) <= v_lim }""", "controller"),
+    "invariant_now": ("""invariant empty_road { init empty(O) and ego.v <= v_lim  show empty(O) and ego.v <= v_lim }
+lemma target { cite empty_road  show empty(O) }""", "step"),
+    "other_set": ("""set ALL = objects where o.valid or not o.valid
+lemma inpath { for o in O  show o.in_path }
+lemma target { for o in ALL  cite inpath  show o.in_path }""", "member"),
+    "member_lemma_in_world_lemma": ("""lemma inpath { for o in O  show o.in_path }
+lemma target { cite inpath  show all(o.in_path for o in O) }""", "has no `for`"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CITE_ERRORS))
+def test_an_unsound_cite_is_an_error_at_the_cite(tmp_path, name):
+    text, words = CITE_ERRORS[name]
+    path = _lemmas(tmp_path, text)
+    with pytest.raises(RulebookError) as err:
+        check_file(path, "exact", timeout_s=3.0)
+    assert words in err.value.message
+    line = next(i for i, t in enumerate(Path(path).read_text().splitlines(), 1) if "cite" in t)
+    assert err.value.span is not None and err.value.span.line == line
+    assert "cite" in str(err.value).splitlines()[1]  # the caret line shows the cite
+
+
+def test_an_invariant_contributes_only_its_inductive_step(tmp_path):
+    """Cited from a lemma that takes a step, an invariant gives INV(x_t) => INV(x_t+dt), not INV(x_t)."""
+    text = """invariant empty_road { init empty(O) and ego.v <= v_lim  show empty(O) and ego.v <= v_lim }
+lemma target { cite empty_road  show next(ego.v) <= v_lim and empty(O) }"""
+    rows = check_file(_lemmas(tmp_path, text), "exact", timeout_s=3.0)
+    _assert_sound(rows)
+    assert rows[1]["status"] == "counterexample"
