@@ -192,7 +192,7 @@ class LemmaEncoder(Z3Encoder):
         if node.op in ("min", "max"):
             w = self.add_object()
             nonempty = z3.Bool(f"nonempty!{self._fresh}")
-            self._nonempty[(id(node), tuple(sorted(env.items())))] = nonempty
+            self._nonempty[value.get_id()] = nonempty
             self.side.append(nonempty == self.member(node, env, w))  # w is a member iff the set is not empty
             self.side.append(z3.Implies(nonempty, value == self.encode(node.body, {**env, node.var: w})))
             if self.has_member:
@@ -220,7 +220,7 @@ class LemmaEncoder(Z3Encoder):
     def _defined_aggregate(self, node: ir.Aggregate, env) -> z3.BoolRef:
         if not self.generic:
             return super()._defined_aggregate(node, env)
-        self.encode(node, env)
+        value = self.encode(node, env)
         bound = tuple(sorted(env.items()))
         key = (node.conds, bound)
         generations = self._groups.setdefault(key, [])
@@ -232,7 +232,7 @@ class LemmaEncoder(Z3Encoder):
             group[2].append(node)
         out = group[0]
         if node.op in ("min", "max"):
-            nonempty = self._nonempty[(id(node), bound)]
+            nonempty = self._nonempty[value.get_id()]
             self.hazards.append((z3.Not(nonempty), f"empty {node.op} in `{text(node)}`"))
             out = z3.And(out, nonempty)
         return out
@@ -256,7 +256,7 @@ class LemmaEncoder(Z3Encoder):
                     elif node.op == "any":
                         self.side.append(z3.Implies(z3.And(member, body), value))
                     elif node.op in ("min", "max"):
-                        nonempty = self._nonempty[(id(node), tuple(sorted(env.items())))]
+                        nonempty = self._nonempty[value.get_id()]
                         bound = value <= body if node.op == "min" else value >= body
                         self.side.append(z3.Implies(member, z3.And(nonempty, bound)))
                     elif node.op == "count":

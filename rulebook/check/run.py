@@ -12,7 +12,7 @@ from rulebook.api import compile_file, resolve_params
 from rulebook.check.engine import SEARCH_OBJECTS, check_cites, check_schema, prove
 from rulebook.check.models import model as step_model
 from rulebook.check.program import step_program
-from rulebook.check.replay import replay
+from rulebook.check.replay import TOLERANCE, replay
 from rulebook.errors import RulebookError
 
 
@@ -75,14 +75,18 @@ def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
 def _replayed(program, sp, lemma, lemmas, step, values, fixed, timeout_s, proved, result, row):
     """Replay z3's model; if it does not violate the statement, search concrete worlds of 1..4 objects.
     Returns (the confirming replay or None, the result it came from) and fills the row."""
-    attempts = [result]
     tried = []
-    for n in SEARCH_OBJECTS:
-        for candidate in attempts:
+    candidate, n_next = result, iter(SEARCH_OBJECTS)
+    while True:
+        if candidate is not None and candidate.status == "counterexample":
             cex = {k: v[1] for k, v in candidate.model.items() if "!" not in k}
             rep = replay(program, sp, lemma, cex, step, values, candidate.part)
-            tried.append(f"{candidate.objects if candidate is not result else 'abstract model'}: {rep.note}")
-            if rep.confirmed:
+            tried.append(f"{'abstract model' if candidate is result else candidate.objects}: {rep.note}")
+            if rep.confirmed and candidate.part == "bmc" and not any(
+                    v > TOLERANCE or v != v for v in (*rep.rules_before.values(), *rep.rules_after.values())):
+                rep = None  # an invariant is refuted by a rule's violation, not by an undefined command alone
+                tried.append("the trace violates no rule")
+            if rep is not None and rep.confirmed:
                 row.update(status="counterexample", case=candidate.case, counterexample=cex,
                            exact={k: v[0] for k, v in candidate.model.items() if "!" not in k},
                            replay={**rep.rules_before, **{f"next:{k}": v for k, v in rep.rules_after.items()},
@@ -91,10 +95,11 @@ def _replayed(program, sp, lemma, lemmas, step, values, fixed, timeout_s, proved
                 if candidate.part == "bmc":
                     row["trace"] = _trace(rep)
                 return rep, candidate
-        found = prove(sp, lemma, lemmas, step, timeout_s, params=fixed, usable=proved, n_objects=n)
-        attempts = [found] if found.status == "counterexample" else []
-        if found.status == "counterexample":
-            found.objects = f"{n} objects"
+        n = next(n_next, None)
+        if n is None:
+            break
+        candidate = prove(sp, lemma, lemmas, step, timeout_s, params=fixed, usable=proved, n_objects=n)
+        candidate.objects = f"{n} objects"
     row["reason"] = ("z3 found a model of the abstraction, and no model replays as a violation: "
                      + "; ".join(tried)) if tried else row["reason"]
     row["case"] = None

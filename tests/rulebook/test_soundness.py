@@ -33,7 +33,7 @@ FALSE = {
     "div_zero_times_zero": "show (ego.v / (ego.v - ego.v)) * 0 == 0",
     "v_max_minus_itself": "show v_max - v_max == 0 [m/s]",
     "div_at_the_limit": "show ego.v / (ego.v - v_lim) * 0 == 0",
-    "sqrt_negative_positive": "show sqrt(-(ego.v^2) - 1 [m^2/s^2]) > 0 [m/s]",
+    "sqrt_negative_positive": "show sqrt(-(ego.v^2) - 1 [m^2/s^2]) >= 1 [m/s]",
     "sqrt_squared": "show sqrt(ego.v - v_lim)^2 == ego.v - v_lim",
     "v_max_finite": "show v_max < 1000000 [m/s]",
     "empty_min_difference": "show min(o.d for o in O) - min(o.d for o in O) == 0 [m]",
@@ -50,7 +50,7 @@ FALSE = {
     "dt_small": "show dt <= 1 [s]",
     "eps_zero": "show eps == 0 [m]",
     "lemma2_without_h5": f"for o in O  {H1}  {H4}  {HA}  show unnecessary_brake == 0",
-    "lemma3_without_h5": f"for o in O  {H1}  {H4}  {HA}  show progress == 0",
+    "lemma2_without_a_brake_i": f"for o in O  {H1}  {H4}  {H5}  show unnecessary_brake == 0",
     "lemma1_without_eps_zero": f"for o in O  {H1}  {H3}  {HA}  {HV}  {LEMMA1}",
     # ---- 3 and more objects (a lemma without `for` speaks of any number of them)
     "collision_two_objects": "show collision <= 2 * ego.v^2",
@@ -94,7 +94,7 @@ controller ctrl_limited =
 """
 
 FALSE_INVARIANTS = {
-    "speed_only": "invariant speed_only { init ego.v <= v_lim  show ego.v <= v_lim }",
+    "speed_only": f"invariant speed_only {{ init ego.v <= v_lim  {HA}  show ego.v <= v_lim }}",
     "paper_corollary": f"""invariant paper_corollary {{
   for o in O
   init collision == 0 and clearance == 0 and unnecessary_brake == 0 and progress == 0 and ego.v <= v_lim
