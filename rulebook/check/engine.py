@@ -46,6 +46,7 @@ MAX_OBJECTS = 24  # symbolic objects (member and witnesses) one encoding may cre
 SEARCH_OBJECTS = (1, 2, 3, 4)  # concrete worlds searched when a model of the abstraction does not replay
 MOVED_FIELDS = (ir.NEXT + "d", ir.NEXT + "v", "travel")  # an object's fields that the step defines
 BMC_OBJECTS = (1, 2)  # the worlds in which an invariant's trace is searched
+BMC_TIMEOUT_S = 1.0  # per case of the trace search: a trace z3 finds at all, it finds fast
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
 
 
@@ -411,7 +412,7 @@ def parameter_facts(program: ir.Program, enc: Z3Encoder, fixed: Mapping[str, flo
             " (every value the rule file's `where` constraints allow: " + "; ".join(constrained) + ")"
             if constrained else ""))
     for name in sorted(fixed):
-        described.append(f"parameter {name} = {fixed[name]:g} (--param)")
+        described.append(f"parameter {name} = {fixed[name]:g} (fixed)")
     return facts, described
 
 
@@ -594,8 +595,11 @@ def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     from `init`) is the refutation to look for."""
     queries = 0
     if lemma.kind == "invariant":  # a trace from init first, in concrete worlds of 1, 2 objects (exact
-        for n in BMC_OBJECTS:      # aggregates: a model is a world); a refutation is a violating trace
-            trace = _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, "bmc", n)
+        # aggregates: a model is a world), at the file's parameter values first (a trace there is a trace:
+        # the defaults satisfy the constraints) and nearly linear, then with the parameters symbolic
+        defaults = {p.name: p.default for p in program.params if p.name not in (params or {})}
+        for values, n in itertools.product(({**defaults, **(params or {})}, params), BMC_OBJECTS):
+            trace = _decide_part(program, lemma, lemmas, step, min(timeout_s, BMC_TIMEOUT_S), values, usable, "bmc", n)
             queries += trace.queries
             if trace.status == "counterexample":
                 trace.objects = f"{n} objects"

@@ -52,7 +52,8 @@ lemma far_object_gets_closer "per object: gaps to static objects shrink or stay"
     assert rows["far_object_gets_closer"]["status"] == "proved"
     wrong = rows["always_brakes"]
     assert wrong["status"] == "counterexample" and wrong["replay"]["confirmed"]
-    assert wrong["replay"]["ego.a"] == 0.0  # the replayed command is the controller's
+    # the replayed command is the controller's (a_brake is symbolic: the model's value)
+    assert wrong["replay"]["ego.a"] in (0.0, -wrong["counterexample"]["param.a_brake"])
     assert all(verdict_ok(r) for r in rows.values())
 
 
@@ -80,6 +81,7 @@ lemma lemma1 {{
   assume all(p.acc >= -p.a_brake for p in O)
   assume all(p.a_brake >= a_brake for p in O)
   assume all(p.v >= 0 for p in O)
+  assume eps == 0
   show next(collision) == 0 and next(clearance) == 0
 }}
 """)
@@ -177,7 +179,7 @@ lemma static_gap_cited { for o in O  cite static_gap  assume o.v == 0 and o.acc 
     assert rows["static_gap"]["status"] == rows["static_gap_cited"]["status"] == "proved"
     n = rows["static_gap"]["queries"]
     assert rows["static_gap_cited"]["queries"] == n and len(asked) == 2 * n
-    assert [lean for (_, lean), _ in asked] == [False] * n + [True] * n
+    assert [lean for (_, lean, _), _ in asked] == [False] * n + [True] * n
     definition = "(* stop!"  # stop * (-2 a) = v^2, the stopping distance's definition
     assert all(definition in text for _, text in asked[:n]) and not any(definition in text for _, text in asked[n:])
 
@@ -242,6 +244,7 @@ def test_json_contract(tmp_path, capsys):
     row = json.loads(capsys.readouterr().out.splitlines()[0])
     for key in ("lemma", "model", "status", "expected", "time_s", "assumptions", "counterexample", "replay"):
         assert key in row
-    assert row["status"] == "counterexample" and row["counterexample"]["ego.a"] == 0.0
+    assert row["status"] == "counterexample"
+    assert row["counterexample"]["ego.a"] in (0.0, -row["counterexample"]["param.a_brake"])
     fixture = json.loads((tmp_path / "cex" / "lemmas.always_brakes.exact.json").read_text())
     assert fixture["replay"]["confirmed"] is True
