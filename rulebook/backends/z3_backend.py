@@ -310,11 +310,10 @@ def _may_be_undefined(program: ir.Program, node: ir.Node, _seen: dict | None = N
             p.name == node.name for p in program.params) else False
     elif isinstance(node, ir.DefRef):
         out = _may_be_undefined(program, program.def_body(node.name), memo)
-    elif isinstance(node, ir.Binary) and node.op == "div" and not (
-            isinstance(node.right, ir.Const) and node.right.value != 0):
-        out = True
-    elif isinstance(node, ir.Binary) and node.op == "pow" and (_exponent(node) or 0) < 0:
-        out = True
+    elif isinstance(node, ir.Binary) and node.op == "div":
+        out = not (isinstance(node.right, ir.Const) and node.right.value != 0)
+    elif isinstance(node, ir.Binary) and node.op == "pow":
+        out = (_exponent(node) or 0) < 0
     elif isinstance(node, ir.Aggregate) and node.op in ("min", "max"):
         out = True
     if not out:

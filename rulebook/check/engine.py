@@ -350,10 +350,10 @@ def check_schema(program: ir.Program) -> None:
         fields = program.ego if part == "ego" else program.objects
         if not any(f.name == name for f in fields):
             where = program.ego[0].span if program.ego else None
+            have = [f"ego.{f.name}" for f in program.ego] + [f"object.{f.name}" for f in program.objects]
             raise RulebookError(
-                f"`rulebook check` needs the world field `{'ego' if part == 'ego' else 'object'}.{name}`: its one-step "
-                f"model moves ego.v by ego.a and each object's d and v; this world has "
-                f"{', '.join(part + '.' + f.name for part, fs in (('ego', program.ego), ('object', program.objects)) for f in fs) or 'no fields'}",
+                f"`rulebook check` needs the world field `{part}.{name}`: its one-step model moves ego.v by ego.a "
+                f"and each object's d and v; this world has {', '.join(have) or 'no fields'}",
                 where)
 
 

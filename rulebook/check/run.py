@@ -15,7 +15,6 @@ from rulebook.check.program import step_program
 from rulebook.check.replay import TOLERANCE, replay
 from rulebook.errors import RulebookError
 
-
 STATUSES = ("proved", "counterexample", "unknown")  # only `proved` is a proof; only a replayed model a refutation
 
 
