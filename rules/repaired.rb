@@ -3,7 +3,8 @@
 # the two files' IR so they cannot drift); docs/paper.md gives the reason for each repair.
 #   REPAIR 1  d_0: CTRL keeps a standstill gap. The paper's CTRL drives the gap to exactly 0 behind
 #             a standing vehicle, so any perception error near it is a collision (docs/world.md).
-#             d_0 <= a_brake tau^2 / 2 keeps r3 at 0 (the margin never makes a `far` object brake).
+#             d_0 <= a_brake tau^2 / 2 bounds it; r3 stays 0 where d_0 <= a_brake (tau^2 - dt^2) / 2
+#             (Lemma 2 in proofs/repaired.rb, which refutes it without that hypothesis).
 #   REPAIR 2  the speed limit in CTRL's third branch (the corollary fails without it: CTRL passes v_lim
 #             when an object in O is far ahead), and the same cap in r4's a_target.
 #   REPAIR 3  a_tol: r4 divides by a_target, which is ~1e-13 just below v_lim (one braking state then

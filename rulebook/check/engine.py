@@ -594,16 +594,18 @@ def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     the statement. An invariant: proved by its three induction parts; otherwise its `bmc` part (a trace
     from `init`) is the refutation to look for."""
     queries = 0
-    if lemma.kind == "invariant":  # a trace from init first, in concrete worlds of 1, 2 objects (exact
-        # aggregates: a model is a world), at the file's parameter values first (a trace there is a trace:
-        # the defaults satisfy the constraints) and nearly linear, then with the parameters symbolic
+    searches = []
+    if lemma.kind == "invariant":
+        # a trace from init, in concrete worlds of 1, 2 objects (exact aggregates: a model is a world), at
+        # the file's parameter values (a trace there is a trace: the defaults satisfy the constraints;
+        # the problem is nearly linear) and with the parameters symbolic. The first search runs before the
+        # induction (cheap, and a false invariant is refuted at once), the others only if it fails.
         defaults = {p.name: p.default for p in program.params if p.name not in (params or {})}
-        for values, n in itertools.product(({**defaults, **(params or {})}, params), BMC_OBJECTS):
-            trace = _decide_part(program, lemma, lemmas, step, min(timeout_s, BMC_TIMEOUT_S), values, usable, "bmc", n)
-            queries += trace.queries
-            if trace.status == "counterexample":
-                trace.objects = f"{n} objects"
-                return trace
+        searches = list(itertools.product(({**defaults, **(params or {})}, params), BMC_OBJECTS))
+        trace = _search_trace(program, lemma, lemmas, step, timeout_s, usable, searches[:1])
+        queries += trace.queries
+        if trace.status == "counterexample":
+            return trace
     parts = ("init", "rules", "step") if lemma.kind == "invariant" else ("step",)
     described: list[str] = []
     unknown: list[str] = []
@@ -621,6 +623,10 @@ def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         if result.status == "unknown":
             unknown.append(result.reason)
     if lemma.kind == "invariant" and (failed or unknown):
+        trace = _search_trace(program, lemma, lemmas, step, timeout_s, usable, searches[1:])
+        queries += trace.queries
+        if trace.status == "counterexample":
+            return trace
         why = "; ".join([*(f"not inductive ({f})" for f in failed), *unknown])
         return EngineResult("unknown", reason=f"{why}; and no rule is violated within one step of `init`"
                             + (f" ({trace.reason})" if trace.reason else ""), queries=queries, assumptions=described)
@@ -628,6 +634,19 @@ def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         return EngineResult("unknown", reason="; ".join(unknown), queries=queries, assumptions=described)
     objects = "any number of objects" if n_objects is None else f"{n_objects} objects"
     return EngineResult("proved", queries=queries, assumptions=described, objects=objects)
+
+
+def _search_trace(program, lemma, lemmas, step, timeout_s, usable, searches) -> EngineResult:
+    """An invariant's refutation: a state satisfying `init` from which a rule is > 0 within one step."""
+    queries, reasons = 0, []
+    for values, n in searches:
+        trace = _decide_part(program, lemma, lemmas, step, min(timeout_s, BMC_TIMEOUT_S), values, usable, "bmc", n)
+        queries += trace.queries
+        if trace.status == "counterexample":
+            trace.objects, trace.queries = f"{n} objects", queries
+            return trace
+        reasons.append(trace.reason)
+    return EngineResult("unknown", reason="; ".join(r for r in reasons if r)[:300], queries=queries)
 
 
 def _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, part, n_objects) -> EngineResult:
