@@ -248,3 +248,58 @@ def test_json_contract(tmp_path, capsys):
     assert row["counterexample"]["ego.a"] in (0.0, -row["counterexample"]["param.a_brake"])
     fixture = json.loads((tmp_path / "cex" / "lemmas.always_brakes.exact.json").read_text())
     assert fixture["replay"]["confirmed"] is True
+
+
+# ---------------------------------------------------------------- a robust engine (issue 11)
+PAPER = Path(__file__).resolve().parents[2] / "rules" / "paper.rb"
+
+
+def _paper_lemmas(tmp_path, body: str) -> str:
+    path = tmp_path / "paper_lemmas.rb"
+    path.write_text(f'include "{PAPER}"\n{body}\n')
+    return str(path)
+
+
+def test_nested_aggregates_and_an_if_inside_an_aggregate_give_verdicts_not_errors(tmp_path):
+    """Nested aggregates stop at the object budget (UNKNOWN, quickly); a controller whose first `if` is
+    inside an aggregate is decided without a case split."""
+    path = _paper_lemmas(tmp_path, """
+controller odd = clip(sum(if o.d < 10 [m] then -1 [m/s^2] else 0 [m/s^2] for o in O), -a_min, a_max)
+lemma nested { show min(min(p.d - o.d for p in O) for o in O) <= 0 [m] }
+lemma odd_limit { using odd  assume all(p.a_brake >= a_brake for p in O)  show ego.a <= a_max }
+""")
+    rows = {r["lemma"]: r for r in check_file(path, "exact", timeout_s=3.0)}
+    assert rows["nested"]["status"] != "proved" and rows["nested"]["time_s"] < 30
+    assert rows["odd_limit"]["status"] == "proved"
+
+
+def test_a_world_without_the_models_fields_is_refused_by_name(tmp_path):
+    path = tmp_path / "speed.rb"
+    path.write_text("""param dt = 0.1 s where dt > 0
+world { ego { speed: float m/s  a: float m/s^2 } object { d: float m  v: float m/s } }
+rule fast = max(0, ego.speed - 20 [m/s])
+controller c = 0 [m/s^2]
+lemma l { show ego.speed >= 0 [m/s] }
+""")
+    with pytest.raises(rulebook.errors.RulebookError, match="`ego.v`"):
+        check_file(str(path), "exact")
+
+
+def test_a_nan_in_a_replay_marks_its_row_and_the_run_goes_on(tmp_path):
+    path = _paper_lemmas(tmp_path, """
+lemma nan_v_max { show v_max - v_max == 0 [m/s] }
+lemma after_it { show ego.v >= 0 [m/s] }
+""")
+    rows = {r["lemma"]: r for r in check_file(path, "exact", timeout_s=3.0)}
+    assert rows["nan_v_max"]["status"] == "counterexample" and "undefined" in rows["nan_v_max"]["case"]
+    assert rows["after_it"]["status"] == "proved"
+
+
+def test_parameters_are_symbolic_unless_fixed_and_the_record_says_which(tmp_path):
+    path = _paper_lemmas(tmp_path, "lemma tau_dt { show tau >= dt }")
+    free = check_file(path, "exact", timeout_s=3.0)[0]
+    assert free["status"] == "counterexample" and free["counterexample"]["param.tau"] < free["counterexample"]["param.dt"]
+    assert any(a.startswith("parameters symbolic") for a in free["assumptions"])
+    fixed = check_file(path, "exact", timeout_s=3.0, params={"tau": 1.0, "dt": 0.1})[0]
+    assert fixed["status"] == "proved"
+    assert "parameter tau = 1 (fixed)" in fixed["assumptions"] and fixed["params"]["fixed"] == {"tau": 1.0, "dt": 0.1}
