@@ -1,6 +1,7 @@
 """Falsification: multi-step trajectories with adversarial objects, driven by the compiled controller.
 
-hypothesis draws an initial state (ego speed, objects in the ego's path) and, for every step, each
+hypothesis draws parameter values across their constraints (those not fixed by --param), an initial
+state (ego speed up to 1.2 v_lim, 0 to 8 objects, in and out of the path, at gaps down to -5 m) and, for every step, each
 object's acceleration anywhere in [-a_brake_i, a_obj_max]; the controller sees ground truth. At every
 step where a lemma's assumptions hold, its conclusion must hold; hypothesis shrinks a failure to a
 minimal trajectory. z3 counterexamples are replayed first, as explicit examples.
@@ -31,21 +32,40 @@ class Falsification:
     failure: dict | None  # the shrunk failing trajectory
 
 
+MAX_OBJECTS = 8  # objects per trajectory: 0 to 8, in and out of the path, some already past the ego's front
+
+
 def _trajectory(draw, book: Rulebook, steps: int):
     p = book.params
     v_lim = p.get("v_lim", 15.0)
-    m = draw(st.integers(1, 3))
-    ego_v = draw(st.floats(0, v_lim, allow_nan=False))
+    m = draw(st.integers(0, MAX_OBJECTS))
+    ego_v = draw(st.floats(0, 1.2 * v_lim, allow_nan=False))
     objects = []
     for _ in range(m):
         vehicle = draw(st.booleans())
         a_brake_i = draw(st.floats(p.get("a_brake", 3.0), 2.5 * p.get("a_brake", 3.0)))
         objects.append({
-            "d": draw(st.floats(0, 80)), "v": draw(st.floats(0, v_lim)) if vehicle else 0.0,
-            "a_brake": a_brake_i, "vehicle": vehicle, "in_path": True,
+            "d": draw(st.floats(-5, 80)), "v": draw(st.floats(0, v_lim)) if vehicle else 0.0,
+            "a_brake": a_brake_i, "vehicle": vehicle, "in_path": draw(st.booleans()),
         })
     accs = draw(st.lists(st.lists(st.floats(-1.0, 1.0), min_size=m, max_size=m), min_size=steps, max_size=steps))
     return ego_v, objects, accs
+
+
+def _parameters(draw, program: ir.Program, defaults: Mapping[str, float]) -> dict[str, float]:
+    """Parameter values across their constraints: each default scaled by 1/4..4 (0 stays 0 or moves to
+    a small value), kept only if every `where` constraint holds; else the defaults."""
+    from rulebook.api import resolve_params
+    from rulebook.errors import RulebookError
+
+    values = {}
+    for name, d in defaults.items():
+        scale = draw(st.sampled_from((0.25, 0.5, 1.0, 1.0, 2.0, 4.0)))
+        values[name] = d * scale if d != 0 else draw(st.sampled_from((0.0, 0.0, 0.5)))
+    try:
+        return resolve_params(program, values)
+    except RulebookError:
+        return dict(defaults)
 
 
 def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, step: StepModel, ego_v: float,
@@ -84,7 +104,7 @@ def _plain(world: Mapping[str, np.ndarray]) -> dict:
 
 
 def falsify(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, step: StepModel, n: int,
-            steps: int = 30) -> Falsification:
+            steps: int = 30, vary_params: bool = True, fixed: tuple[str, ...] = ()) -> Falsification:
     """N trajectories of `steps` steps (derandomized: the same file gives the same trajectories)."""
     stats = {"checked": 0}
     failures: list[dict] = []
@@ -93,8 +113,13 @@ def falsify(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, step: Step
               suppress_health_check=list(HealthCheck), phases=[Phase.explicit, Phase.generate, Phase.shrink])
     @given(st.data())
     def trajectory(data):
-        ego_v, objects, accs = _trajectory(data.draw, book, steps)
-        checked, failure = run_trajectory(book, step_prog, lemma, step, ego_v, objects, accs)
+        values = {**_parameters(data.draw, book.program, book.params), **{k: book.params[k] for k in fixed}} \
+            if vary_params else book.params
+        trial = book if values == book.params else Rulebook(book.program, values)
+        ego_v, objects, accs = _trajectory(data.draw, trial, steps)
+        checked, failure = run_trajectory(trial, step_prog, lemma, step, ego_v, objects, accs)
+        if failure is not None:
+            failure["params"] = values
         stats["checked"] += checked
         if failure is not None:
             failures.append(failure)

@@ -61,7 +61,7 @@ def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
             from rulebook.api import Rulebook
             from rulebook.check.falsify import falsify
 
-            f = falsify(Rulebook(program, values), sp, lemma, step, falsify_n)
+            f = falsify(Rulebook(program, values), sp, lemma, step, falsify_n, fixed=tuple(fixed))
             row["falsify"] = {"trajectories": f.trajectories, "steps": f.steps, "steps_checked": f.steps_checked,
                               "failure": f.failure}
         if row["status"] == "counterexample" and save_dir is not None:
