@@ -1,7 +1,8 @@
 """Falsification: multi-step trajectories with adversarial objects, driven by the compiled controller.
 
 hypothesis draws parameter values across their constraints (those not fixed by --param), an initial
-state (ego speed up to 1.2 v_lim, 0 to 8 objects, in and out of the path, at gaps down to -5 m) and, for every step, each
+state (ego speed up to 1.2 v_lim, 0 to 8 objects, in and out of the path, at gaps down to -5 m) and,
+for every step, each
 object's acceleration anywhere in [-a_brake_i, a_obj_max]; the controller sees ground truth. At every
 step where a lemma's assumptions hold, its conclusion must hold; hypothesis shrinks a failure to a
 minimal trajectory. z3 counterexamples are replayed first, as explicit examples.

@@ -298,7 +298,8 @@ lemma after_it { show ego.v >= 0 [m/s] }
 def test_parameters_are_symbolic_unless_fixed_and_the_record_says_which(tmp_path):
     path = _paper_lemmas(tmp_path, "lemma tau_dt { show tau >= dt }")
     free = check_file(path, "exact", timeout_s=3.0)[0]
-    assert free["status"] == "counterexample" and free["counterexample"]["param.tau"] < free["counterexample"]["param.dt"]
+    cex = free["counterexample"]
+    assert free["status"] == "counterexample" and cex["param.tau"] < cex["param.dt"]
     assert any(a.startswith("parameters symbolic") for a in free["assumptions"])
     fixed = check_file(path, "exact", timeout_s=3.0, params={"tau": 1.0, "dt": 0.1})[0]
     assert fixed["status"] == "proved"

@@ -25,7 +25,8 @@ ROOT = Path(__file__).resolve().parents[2]
 STATES = 10_000
 OUTCOMES: list[str] = []  # the statuses the property met (the test below asserts some proofs among them)
 
-SPEEDS = ("ego.v", "v_lim", "v_max", "2 * ego.v", "ego.v + a_brake * dt", "sqrt(2 * a_brake * max(0 [m], min(o.d for o in O)))")
+SPEEDS = ("ego.v", "v_lim", "v_max", "2 * ego.v", "ego.v + a_brake * dt",
+          "sqrt(2 * a_brake * max(0 [m], min(o.d for o in O)))")
 ACCELERATIONS = ("ego.a", "a_max", "-a_min", "-a_brake", "(v_lim - ego.v) / dt", "a_target")
 LENGTHS = ("min(o.d for o in O)", "clearance", "ego.v^2 / (2 * a_brake)", "sum(o.d for o in O)")
 CONSTANTS = {"speed": "m/s", "acceleration": "m/s^2", "length": "m"}
@@ -67,7 +68,7 @@ def _random_world(rng: np.random.Generator, n: int, m: int) -> dict:
     count = rng.integers(0, m + 1, n)
     valid = np.arange(m)[None, :] < count[:, None]
     return {
-        "ego.v": rng.choice([0.0, 1.0, 15.0], n) * (rng.random(n) < 0.2) + rng.uniform(0, 30, n) * (rng.random(n) >= 0.2),
+        "ego.v": np.where(rng.random(n) < 0.2, rng.choice([0.0, 1.0, 15.0], n), rng.uniform(0, 30, n)),
         "ego.a": np.zeros(n),
         "obj.d": np.where(rng.random((n, m)) < 0.1, 0.0, rng.uniform(-5, 100, (n, m))),
         "obj.v": np.where(rng.random((n, m)) < 0.2, 0.0, rng.uniform(-5, 20, (n, m))),
