@@ -152,6 +152,14 @@ def cmd_check(args: argparse.Namespace) -> int:
         if r["status"] == "counterexample":
             rep = r["replay"]
             detail = f"{r['case']}; replay: {rep['note']}"
+            if r.get("trace"):
+                violated = [f"{k} = {v:g} at t = {s['t']}" for s in r["trace"] for k, v in s["rules"].items()
+                            if not v <= 1e-9]
+                detail += "; trace: " + ", ".join(violated)
+        elif r["status"] == "proved":
+            fixed = (r.get("params") or {}).get("fixed") or {}
+            detail = (r.get("objects") or "") + ("; " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items())
+                                                 if fixed else "; parameters symbolic")
         if r.get("falsify"):
             f = r["falsify"]
             detail += f" falsify: {f['trajectories']} x {f['steps']} steps, {f['steps_checked']} checked, " + (
