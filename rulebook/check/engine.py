@@ -501,7 +501,9 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         goals = [decompose(lemma.show, lemma, program)]
     statement = z3.And(*[enc.encode(g, env) for g in goals])
     # the command must be a number where the statement depends on it: through ego.a or the ego's motion
-    needs_command = bool(reads & {"ego.a", "ego.next:v", "ego.next:a", "ego.travel", "obj.next:d"})
+    # (an invariant's obligations speak of every rule and of the next state: always)
+    needs_command = lemma.kind == "invariant" or bool(reads & {"ego.a", "ego.next:v", "ego.next:a", "ego.travel",
+                                                               "obj.next:d"})
     defined = [enc.defined(g, env) for g in goals]
     if needs_command:
         defined.append(enc.defined(ctrl))
