@@ -85,7 +85,11 @@ def _random_world(rng: np.random.Generator, n: int, m: int) -> dict:
 def test_what_the_checker_proves_holds_on_random_states(files):
     """A proved lemma is violated by no state of 10,000 (reference interpreter, 0-5 objects)."""
     lemma_text, rule_text = files
-    folder = Path(tempfile.mkdtemp(prefix="rulebook-prop-"))
+    with tempfile.TemporaryDirectory(prefix="rulebook-prop-") as tmp:
+        _check_one(Path(tmp), lemma_text, rule_text)
+
+
+def _check_one(folder: Path, lemma_text: str, rule_text: str) -> None:
     rules = ROOT / "rules" / "paper.rb"
     (folder / "lemma.rb").write_text(f'include "{rules}"\n{lemma_text}')
     (folder / "broken.rb").write_text(f'include "{rules}"\n{rule_text}')
