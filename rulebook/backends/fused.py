@@ -16,8 +16,8 @@ as an inner loop. Equal subtrees are computed once per scope (the IR is hash-con
 
 Semantics are the reference interpreter's (backends/reference.py): IEEE division (x/0 = +-inf,
 0/0 = nan; numba's error model "numpy"), sqrt of a negative is 0, min/max of a NaN is NaN, empty
-aggregates are sum 0, min +inf, max -inf, all true, any false, count 0, `x ^ y` as `math.pow` (whose
-0 ^ negative raises, i.e. NaN in the reference). Two documented differences in rounding only: a sum
+aggregates are sum 0, min +inf, max -inf, all true, any false, count 0, `x ^ y` as IEEE pow (0 ^ negative
+is +-inf, a negative base with a fractional exponent NaN). Two documented differences in rounding only: a sum
 is accumulated left to right (the reference uses `math.fsum`; numpy also rounds), and a sum of +inf
 and -inf is NaN where `math.fsum` raises.
 
@@ -108,9 +108,11 @@ def _clip(x, lo, hi):
 
 @_scalar
 def _pow(a, b):
-    # math.pow raises ValueError on 0 ^ (finite negative): the reference's NaN; the rest is C pow
-    if a == 0.0 and b < 0.0 and b > -math.inf:
-        return math.nan
+    # 0 ^ negative is IEEE pow's +-inf, as in the reference (math.pow raises there); the rest is C pow
+    if a == 0.0 and b < 0.0:
+        if b > -math.inf and math.floor(b) == b and math.floor(b / 2.0) * 2.0 != b:  # an odd integer
+            return math.copysign(math.inf, a)
+        return math.inf
     return math.pow(a, b)
 """
 

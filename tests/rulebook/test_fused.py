@@ -107,7 +107,8 @@ EDGE_CASES = [
     ("ego.x / ego.x", 0.0, [], "nan"),  # 0/0 in a taken branch: the rule is NaN
     ("if ego.x > 0 then ego.x / ego.x else 3", 0.0, [], 3.0),  # ... in an untaken branch: no harm
     ("sqrt(ego.x)", -4.0, [], 0.0),  # sqrt of a negative is 0
-    ("ego.x ^ (0 - 1)", 0.0, [], "nan"),  # math.pow(0, -1) raises: the reference's NaN
+    ("ego.x ^ (0 - 1)", 0.0, [], math.inf),  # IEEE pow: 0 ^ -1 = +inf (math.pow raises)
+    ("ego.x ^ (0 - 2)", 0.0, [], math.inf),
     ("ego.x ^ 0.5", -4.0, [], "nan"),
     ("ego.x ^ 2", -3.0, [], 9.0),
     ("min(1 / ego.x, 2)", 0.0, [], 2.0),
@@ -156,10 +157,11 @@ def test_edge_semantics_equal_reference(edge_book, case):
         assert got == expected == ref
 
 
-def test_a_nan_rule_is_an_error_naming_the_rule_and_state(edge_book):
+def test_a_nan_rule_is_an_error_naming_the_rule_and_state():
+    book = rulebook.loads(SCHEMA + "rule fine = abs(ego.x)\nrule bad = ego.x / ego.x\n", verify=False)
     world = _edge_world(0.0, [])
-    with pytest.raises(EvaluationError, match=r"rule `r9` is NaN at state 0"):
-        edge_book.score(world, backend="fused")
+    with pytest.raises(EvaluationError, match=r"rule `bad` is NaN at state 0"):
+        book.score(world, backend="fused")
 
 
 # ---------------------------------------------------------------- refusals, threads, cache
