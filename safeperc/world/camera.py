@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pybullet
@@ -46,7 +47,9 @@ class CameraSpec:
     far: float = 150.0
     height: float = 1.5  # above the road (m)
     pitch_deg: float = -4.0  # negative looks down
-    mount_x: float = 0.0  # ahead of the ego's front bumper (m)
+    mount_x: float = -1.5  # ahead of the ego's front bumper (m); -1.5: behind the windscreen, so that
+    # an object at the standstill gap d_0 = 1 m still shows its lower body and its rear face lies
+    # 2.5 m from the camera, far outside the near plane (docs/world.md, "Camera, depth, fog")
 
     def __post_init__(self) -> None:
         if not 16 <= self.resolution <= 1024:
@@ -122,6 +125,9 @@ class Frame:
     body_ids: np.ndarray  # (K,) int32 segmentation id of each box's actor
     camera: CameraSpec
     fog: float  # fog density 0-100 this frame was rendered with
+    radar: Any = None  # perception.radar.RadarScan of the same instant (None: no radar, e.g. detector data)
+    ego_v: float = 0.0  # the ego's speed (m/s, wheel odometry) when the frame was taken
+    odometry: float = 0.0  # distance (m) the ego's front bumper has travelled since the episode began
 
 
 def depth_from_buffer(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
@@ -208,8 +214,10 @@ class VisibleTruth:
 
 
 def make_frame(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray, truths: Sequence[VisibleTruth],
-               camera: CameraSpec, fog: float, sky_color: RGB) -> Frame:
-    """Paint the sky, apply fog, and join each visible actor's ground truth to its 2D box."""
+               camera: CameraSpec, fog: float, sky_color: RGB, radar: Any = None, ego_v: float = 0.0,
+               odometry: float = 0.0) -> Frame:
+    """Paint the sky, apply fog, and join each visible actor's ground truth to its 2D box (the radar
+    scan and the ego's odometry of the same instant ride along)."""
     rgb = rgb.copy()
     rgb[seg < 0] = np.rint(np.asarray(sky_color) * 255).astype(np.uint8)
     if fog > 0:
@@ -230,6 +238,9 @@ def make_frame(rgb: np.ndarray, depth: np.ndarray, seg: np.ndarray, truths: Sequ
         body_ids=np.array([truths[i].body_id for i in shown], dtype=np.int32),
         camera=camera,
         fog=float(fog),
+        radar=radar,
+        ego_v=float(ego_v),
+        odometry=float(odometry),
     )
 
 

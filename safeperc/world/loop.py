@@ -12,6 +12,15 @@ Data flow, per step t (`Episode.step`):
 So the realization pairs each state with the action taken in it, and all N = steps states, x_0
 included, are scored (docs/world.md).
 
+A collision ends the episode: `contact_states` is the one definition (a state in which some object of
+O, obj.in_path, has obj.d < COLLISION_GAP = 0: the ego's front has reached its rear). The contact state
+is recorded and scored, `Episode.collision` holds its step and impact speed, and the episode takes no
+further step (`Episode.done`; `step_lockstep` skips it). Each frame also carries the radar scan
+(perception/radar.py) and the ego's odometry of the same instant, for perception/tracker.py.
+
+A scenario may carry its own speed limit (`Scenario.v_lim`, the highway families): the episode then
+runs the rule book re-parameterized with it (`scenario_book`), for the controller and the scores alike.
+
 `Episode` is the stepping API (lockstep rollouts step several episodes and batch their perception);
 `run_episode` is the whole loop for one episode. No rule or controller logic lives here: the rule
 file decides both the command and the violations.
@@ -19,12 +28,16 @@ file decides both the command and the violations.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from safeperc.perception.radar import RadarSpec, scan
 from safeperc.world.camera import CameraSpec, Frame, VisibleTruth, make_frame
 from safeperc.world.kinematics import advance
 from safeperc.world.maps import get_map, lane_center
@@ -34,6 +47,7 @@ from safeperc.world.schema import Box3D, LaneFrame, in_path, stack_states, world
 from safeperc.world.traffic import Traffic
 
 DEFAULT_MAX_OBJECTS = 16
+COLLISION_GAP: float = 0.0  # m: obj.d below this for an object of O is contact (the ego's front at its rear)
 Perception = Callable[[Frame], Sequence[Box3D]]
 
 
@@ -46,6 +60,65 @@ class RuleBook(Protocol):
     def score(self, world: Mapping[str, Any]) -> np.ndarray: ...
 
     def control(self, world: Mapping[str, Any]) -> np.ndarray: ...
+
+
+class EpisodeOver(RuntimeError):
+    """Raised when an episode that has ended (a collision) is stepped again."""
+
+
+def contact_states(world: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Which states are contact states: some valid in-path object with obj.d < COLLISION_GAP.
+
+    The one definition of a collision (the loop, the env, the evaluation call it). `world` is a
+    realization (obj.* of shape (N, M)) -> (N,) bool, or one state (obj.* (M,)) -> () bool.
+    """
+    hit = (np.asarray(world["obj.d"]) < COLLISION_GAP) & np.asarray(world["obj.in_path"], dtype=bool)
+    if "obj.valid" in world:
+        hit &= np.asarray(world["obj.valid"], dtype=bool)
+    return hit.any(axis=-1)
+
+
+def collided(realization: Mapping[str, np.ndarray]) -> bool:
+    """Whether some state of the realization is a contact state (`contact_states`)."""
+    return bool(contact_states(realization).any())
+
+
+@dataclass(frozen=True)
+class Collision:
+    """The contact state of an episode (its last state)."""
+
+    step: int  # index of the contact state in the realization
+    impact_speed: float  # the ego's speed in that state (m/s): r1 scores its square
+    closing_speed: float  # ego speed minus the speed along the lane of the object it hit (m/s)
+    object_class: int  # class index of that object (the contacted one with the smallest obj.d)
+
+
+def first_collision(realization: Mapping[str, np.ndarray], classes: Sequence[int] | None = None) -> Collision | None:
+    """The first contact state of a realization as a `Collision` (None when there is none)."""
+    states = np.flatnonzero(contact_states(realization))
+    if len(states) == 0:
+        return None
+    t = int(states[0])
+    d = np.where(np.asarray(realization["obj.in_path"][t], dtype=bool), realization["obj.d"][t], np.inf)
+    k = int(np.argmin(d))
+    v = float(realization["ego.v"][t])
+    cls = -1 if classes is None else int(classes[k])
+    return Collision(t, v, v - float(realization["obj.v"][t][k]), cls)
+
+
+@functools.lru_cache(maxsize=64)
+def _with_speed_limit(book: RuleBook, v_lim: float) -> RuleBook:
+    return book.with_params({"v_lim": v_lim})  # type: ignore[attr-defined]
+
+
+def scenario_book(book: RuleBook, scenario: Scenario) -> RuleBook:
+    """The rule book an episode of `scenario` runs: `book`, or `book` at the scenario's own v_lim."""
+    if scenario.v_lim is None or float(book.params.get("v_lim", np.nan)) == scenario.v_lim:
+        return book
+    if not hasattr(book, "with_params"):
+        raise ValueError(f"scenario {scenario.family!r} drives at v_lim = {scenario.v_lim:g} m/s, but this rule "
+                         f"book ({type(book).__name__}) has no with_params() to set its v_lim")
+    return _with_speed_limit(book, float(scenario.v_lim))
 
 
 @dataclass(frozen=True)
@@ -67,8 +140,12 @@ class Episode:
     """
 
     def __init__(self, book: RuleBook, scenario: Scenario, camera: CameraSpec | None = None,
-                 fog: float = 0.0, max_objects: int = DEFAULT_MAX_OBJECTS) -> None:
-        self.book = book
+                 fog: float = 0.0, max_objects: int = DEFAULT_MAX_OBJECTS, radar: RadarSpec | None = None,
+                 end_on_collision: bool = True) -> None:
+        self.base_book = book
+        self.book = scenario_book(book, scenario)
+        self.radar = radar or RadarSpec()
+        self.end_on_collision = end_on_collision
         self.camera = camera or CameraSpec()
         self.fog = float(fog)
         self.max_objects = max_objects
@@ -97,7 +174,12 @@ class Episode:
             for body in self._traffic.body_ids:
                 self.scene.remove(body)
         self.scenario = scenario
+        self.book = scenario_book(self.base_book, scenario)
         self._traffic = Traffic(scenario.spawns, self.scene)
+        # the radar's noise: its own stream, seeded by the scenario (the same episode, the same noise)
+        self._radar_rng = np.random.default_rng([int(scenario.seed), zlib.crc32(scenario.family.encode()),
+                                                 zlib.crc32(scenario.map_name.encode()), 0x52414441])
+        self.collision: Collision | None = None
         self.ego_front_x = 0.0
         self.ego_y = lane_center(self.map, scenario.ego_lane)
         self.ego_v = float(scenario.ego_speed)
@@ -124,11 +206,19 @@ class Episode:
         """The camera frame at the current state (rendered once per step)."""
         if self._frame is None:
             assert self._traffic is not None
+            boxes = self.true_boxes()
             truths = [VisibleTruth(body, box, in_path(box, self.lane))
-                      for body, box in zip(self._traffic.body_ids, self.true_boxes())]
+                      for body, box in zip(self._traffic.body_ids, boxes)]
             rgb, depth, seg = self.scene.render(self.camera, self.ego_front_x, self.ego_y)
-            self._frame = make_frame(rgb, depth, seg, truths, self.camera, self.fog, self.map.sky_color)
+            radar = scan(self.radar, boxes, self._traffic.lateral, self.ego_v, self._radar_rng)
+            self._frame = make_frame(rgb, depth, seg, truths, self.camera, self.fog, self.map.sky_color,
+                                     radar=radar, ego_v=self.ego_v, odometry=self.ego_front_x)
         return self._frame
+
+    @property
+    def done(self) -> bool:
+        """The episode has ended: its last state was a contact state (and end_on_collision is set)."""
+        return self.collision is not None
 
     # ------------------------------------------------------------------ acting
     def perceive(self, perceived: Sequence[Box3D] | None = None) -> tuple[tuple[Box3D, ...], dict]:
@@ -147,12 +237,21 @@ class Episode:
               score: bool = True) -> StepRecord:
         """Second half of `step`, for callers that computed the command themselves (`step_lockstep`)."""
         assert self._traffic is not None
-        state = world_state(self.ego_v, command, self.true_boxes(), self.lane, self.max_objects)
+        if self.done:
+            raise EpisodeOver(f"the episode ended with a collision at step {self.collision.step}; reset() it")
+        truth = self.true_boxes()
+        state = world_state(self.ego_v, command, truth, self.lane, self.max_objects)
         violations = None
         if score:
             violations = np.asarray(self.book.score(stack_states([state])), dtype=np.float64)[0]
         record = StepRecord(state, perceived_state, seen, command, violations)
         self.records.append(record)
+        if self.end_on_collision and contact_states(state):
+            # slot order of boxes_to_state: in-path first, then by gap
+            ordered = sorted(truth, key=lambda b: (not in_path(b, self.lane), b.gap))[:self.max_objects]
+            hit = first_collision(stack_states([state]), [b.cls for b in ordered])
+            assert hit is not None
+            self.collision = dataclasses.replace(hit, step=self.t)
         distance, v_next = advance(self.ego_v, command, self.dt)
         self.ego_front_x += float(distance)
         self.ego_v = float(v_next)
@@ -176,21 +275,32 @@ class Episode:
 
 
 def step_lockstep(episodes: Sequence[Episode], perceived: Sequence[Sequence[Box3D] | None],
-                  score: bool = False) -> list[StepRecord]:
-    """Step several episodes of one rule book together: one batched book.control call for all.
+                  score: bool = False) -> list[StepRecord | None]:
+    """Step several episodes of one rule book together: one batched book.control call per speed limit.
 
-    For lockstep rollouts (RL): perceive the episodes' frames in one batch, then call this.
+    For lockstep rollouts (RL): perceive the episodes' frames in one batch, then call this. Episodes
+    that have ended (`Episode.done`, a collision) are not stepped: their entry in the result is None.
     """
     if len(episodes) != len(perceived):
         raise ValueError(f"{len(episodes)} episodes but {len(perceived)} perceived environments")
     if not episodes:
         return []
-    book = episodes[0].book
-    if any(ep.book is not book or ep.max_objects != episodes[0].max_objects for ep in episodes):
+    base = episodes[0].base_book
+    if any(ep.base_book is not base or ep.max_objects != episodes[0].max_objects for ep in episodes):
         raise ValueError("lockstep episodes must share one rule book and one max_objects")
-    views = [ep.perceive(p) for ep, p in zip(episodes, perceived)]
-    commands = book.control(stack_states([state for _, state in views]))
-    return [ep.apply(float(u), seen, state, score) for ep, u, (seen, state) in zip(episodes, commands, views)]
+    live = [i for i, ep in enumerate(episodes) if not ep.done]
+    views = {i: episodes[i].perceive(perceived[i]) for i in live}
+    commands: dict[int, float] = {}
+    groups: dict[int, list[int]] = {}
+    for i in live:  # episodes at another speed limit run another (re-parameterized) book
+        groups.setdefault(id(episodes[i].book), []).append(i)
+    for members in groups.values():
+        out = episodes[members[0]].book.control(stack_states([views[i][1] for i in members]))
+        commands.update({i: float(u) for i, u in zip(members, out)})
+    records: list[StepRecord | None] = [None] * len(episodes)
+    for i in live:
+        records[i] = episodes[i].apply(commands[i], views[i][0], views[i][1], score)
+    return records
 
 
 @dataclass(frozen=True)
@@ -206,6 +316,7 @@ class EpisodeResult:
     perceived_realization: dict[str, np.ndarray]  # the controller's view of each state
     commands: np.ndarray  # (N,) u_t
     violations: np.ndarray  # (N, K) per-step, per-rule violations of x_t
+    collision: Collision | None = None  # the contact state that ended the episode (N < steps then)
 
     @property
     def totals(self) -> dict[str, float]:
@@ -227,11 +338,13 @@ def run_episode(book: RuleBook, scenario: Scenario | str, perception: Perception
                 = "ground_truth", map_name: str = "train", seed: int = 0, fog: float = 0.0, steps: int = 100,
                 camera: CameraSpec | None = None, render: bool = True, keep_frames: bool = False,
                 max_objects: int = DEFAULT_MAX_OBJECTS) -> EpisodeResult:
-    """Run one closed-loop episode of `steps` steps.
+    """Run one closed-loop episode of at most `steps` steps (a collision ends it earlier).
 
     `scenario` is a Scenario or a family name (then generated from map_name, seed and book.params).
-    `perception` maps a Frame to 3D boxes, or is "ground_truth". With render=False and ground-truth
-    perception nothing is rendered (fast checks over many seeds); a perception callable needs frames.
+    `perception` maps a Frame to 3D boxes, or is "ground_truth". A perception with a `reset()` method
+    (a tracker: perception/stack.py) is reset before the first frame. With render=False and
+    ground-truth perception nothing is rendered (fast checks over many seeds); a perception callable
+    needs frames.
     """
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
@@ -242,8 +355,12 @@ def run_episode(book: RuleBook, scenario: Scenario | str, perception: Perception
         raise ValueError("a perception callable needs rendered frames (render=True)")
     images: list[np.ndarray] = []
     frames: list[Frame] = []
+    if not gt and hasattr(perception, "reset"):
+        perception.reset()  # type: ignore[union-attr]
     with Episode(book, scenario, camera, fog, max_objects) as episode:
         for _ in range(steps):
+            if episode.done:
+                break
             boxes = None
             if render:
                 frame = episode.observe()
@@ -256,10 +373,12 @@ def run_episode(book: RuleBook, scenario: Scenario | str, perception: Perception
         records = episode.records
         violations = episode.violations()
         cam = episode.camera
+        collision = episode.collision
+        used_book = episode.book
     n = cam.resolution
     return EpisodeResult(
         scenario=scenario,
-        rule_names=tuple(book.rule_names),
+        rule_names=tuple(used_book.rule_names),
         images=np.stack(images) if images else np.zeros((0, n, n, 3), dtype=np.uint8),
         frames=tuple(frames),
         perceived=tuple(r.perceived for r in records),
@@ -267,4 +386,5 @@ def run_episode(book: RuleBook, scenario: Scenario | str, perception: Perception
         perceived_realization=stack_states([r.perceived_state for r in records]),
         commands=np.array([r.command for r in records]),
         violations=violations,
+        collision=collision,
     )

@@ -1,4 +1,4 @@
-"""Scenario families: seeded initial states and scripts that exercise every rule of rules/paper.rb.
+"""Scenario families: seeded initial states and scripts that exercise every rule of the rule file.
 
 Data flow: `make_scenario(family, map, seed, params)` -> `Scenario` (the ego's lane and speed and a
 tuple of traffic.Spawn) -> loop.Episode builds the scene and runs it. Everything random is drawn
@@ -11,26 +11,52 @@ Families (docs/world.md has the full list of assumptions):
   empty_road       nothing in the ego's lane, the ego starts slow (progress, unnecessary braking)
   distractors      dense traffic in the other lanes (some braking hard) and pedestrians at the kerb:
                    nothing that should make the ego brake
+Families in which perception at range decides safety (PERCEPTION_FAMILIES):
+  fog_stopped_vehicle  the ego at the speed limit, a vehicle standing 80-140 m ahead: in fog it
+                       emerges late, and braking becomes necessary ~c_i + d_0 ahead (~39 m at 15 m/s)
+  highway_lead_brake   a speed limit of 20, 22.5 or 25 m/s (Scenario.v_lim), the ego at it, a lead
+                       ahead beyond its clearance (80-120 m) that brakes hard to a stop
+  cut_in               a slower vehicle in the adjacent lane changes into the ego's lane ahead, entering
+                       with clearance (+ margin) even for the fastest possible ego
+  ped_behind_parked    a pedestrian hidden behind a van parked on the kerb steps out into the ego's
+                       (outermost) lane, entering with clearance (+ margin) for the fastest ego
 
 Generation respects the lemmas' assumptions: the ego starts at <= v_lim; every in-path object starts
-with zero clearance violation plus a margin; a crossing pedestrian enters the lane only where even
-the fastest possible ego (accelerating at a_max towards v_lim since t = 0) still has clearance; no
-actor changes lanes, reverses, or brakes harder than its a_brake (traffic.py).
+with zero clearance violation plus a margin; an object that enters O later (a crossing pedestrian,
+a cut-in) enters only where even the fastest possible ego (accelerating at a_max towards v_lim since
+t = 0) still has clearance plus the margin; nobody reverses or brakes harder than its a_brake
+(traffic.py); only the cut_in vehicle changes lanes.
+
+The required clearance c_i is the rule file's: `clearance` evaluates the rule `clearance` (r2 =
+sum over O of max(0, c(o) - o.d)) of rules/repaired.rb through rulebook's API on a world whose one
+object sits at o.d = 0, so r2 = c(o); no formula of the rules is restated here.
 """
 
 from __future__ import annotations
 
+import functools
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from safeperc.world.actors import PEDESTRIAN_TYPES, VEHICLE_TYPES, ActorType, check_braking_limits
+from safeperc.world.actors import (
+    PEDESTRIAN_TYPES,
+    VEHICLE_TYPES,
+    ActorType,
+    check_braking_limits,
+)
 from safeperc.world.maps import MapSpec, get_map, lane_center, lane_direction
-from safeperc.world.traffic import BrakeEvent, Spawn
+from safeperc.world.rules import DEFAULT_RULES
+from safeperc.world.traffic import BrakeEvent, LaneChange, Spawn
 
-FAMILIES: tuple[str, ...] = ("lead_brake", "ped_crossing", "stopped_vehicle", "empty_road", "distractors")
+PAPER_FAMILIES: tuple[str, ...] = ("lead_brake", "ped_crossing", "stopped_vehicle", "empty_road", "distractors")
+PERCEPTION_FAMILIES: tuple[str, ...] = ("fog_stopped_vehicle", "highway_lead_brake", "cut_in", "ped_behind_parked")
+FAMILIES: tuple[str, ...] = PAPER_FAMILIES + PERCEPTION_FAMILIES
+HIGHWAY_SPEED_LIMITS: tuple[float, ...] = (20.0, 22.5, 25.0)  # m/s, Scenario.v_lim of highway_lead_brake
+CLEARANCE_RULE = "clearance"  # the rule whose value at o.d = 0 is c(o)
 EGO_LENGTH: float = 4.5  # m; the ego is a car-sized box, its front bumper starts at x = 0
 CLEARANCE_MARGIN: float = 3.0  # m beyond the required clearance c_i at any object's first in-path state
 _VEHICLE_WEIGHTS = np.array([0.55, 0.2, 0.15, 0.1])  # car, van, truck, motorbike
@@ -47,14 +73,45 @@ class Scenario:
     ego_lane: int
     ego_speed: float  # m/s, <= v_lim
     spawns: tuple[Spawn, ...]
+    v_lim: float | None = None  # the scenario's own speed limit (m/s); None: the rule file's
+
+
+@functools.lru_cache(maxsize=16)
+def _clearance_book(params: tuple[tuple[str, float], ...]) -> Any:
+    import rulebook  # safeperc uses rulebook's public API only
+
+    book = rulebook.load(DEFAULT_RULES, verify=False)  # only evaluated here; the loop's load verifies
+    known = {k: v for k, v in params if k in book.params}
+    return book.with_params(known) if known else book
+
+
+def clearance(params: Mapping[str, float], v_ego: Any, v_obj: Any, a_brake_obj: Any, vehicle: Any) -> np.ndarray:
+    """c(o) of the rule file for arrays of (ego speed, object speed, object a_brake, is-a-vehicle).
+
+    Evaluates the rule `clearance` of DEFAULT_RULES (with `params`' values for its parameters) on one
+    in-path object at o.d = 0, where it equals c(o) (module docstring).
+    """
+    book = _clearance_book(tuple(sorted((k, float(v)) for k, v in params.items())))
+    v_ego, v_obj, a_obj, veh = np.broadcast_arrays(np.asarray(v_ego, dtype=np.float64),
+                                                   np.asarray(v_obj, dtype=np.float64),
+                                                   np.asarray(a_brake_obj, dtype=np.float64),
+                                                   np.asarray(vehicle, dtype=bool))
+    shape = v_ego.shape
+    n = max(int(np.prod(shape)), 1)
+    world = {
+        "ego.v": v_ego.reshape(n), "ego.a": np.zeros(n),
+        "obj.d": np.zeros((n, 1)), "obj.v": v_obj.reshape(n, 1), "obj.a_brake": a_obj.reshape(n, 1),
+        "obj.vehicle": veh.reshape(n, 1), "obj.in_path": np.ones((n, 1), dtype=bool),
+        "obj.valid": np.ones((n, 1), dtype=bool),
+    }
+    scores = book.score(world)[:, book.rule_names.index(CLEARANCE_RULE)]
+    return scores.reshape(shape)
 
 
 def required_clearance(v_ego: float, v_obj: float, a_brake: float, a_brake_obj: float,
                        vehicle: bool) -> float:
-    """The paper's c_i (RSS with zero response time), used only to place objects at safe gaps."""
-    if vehicle:
-        return max(0.0, v_ego**2 / (2 * a_brake) - v_obj**2 / (2 * a_brake_obj))
-    return v_ego**2 / (2 * a_brake)
+    """The rule file's c_i for one object (ego braking a_brake), used to place objects at safe gaps."""
+    return float(clearance({"a_brake": a_brake}, v_ego, v_obj, a_brake_obj, vehicle))
 
 
 def _rng(seed: int, family: str, map_name: str) -> np.random.Generator:
@@ -155,13 +212,63 @@ def _crossing_pedestrian(rng: np.random.Generator, spec: MapSpec, ego_lane: int,
         t_out = start + (abs(lane_y - y0) + reach) / speed
         t_seen = t_in + p["dt"]  # the first scored state with it in path is at most one step later
         x_seen, v_seen = _fastest_ego(v0, p["a_max"], p["v_lim"], t_seen)
-        rear_min = x_seen + v_seen**2 / (2 * p["a_brake"]) + CLEARANCE_MARGIN
+        rear_min = x_seen + float(clearance(p, v_seen, 0.0, kind.a_brake, False)) + CLEARANCE_MARGIN
         rear = rear_min + float(rng.uniform(0.0, 6.0))
         # a blind ego must meet it while it is still in the lane, or the family would not test anything
         if _time_to_reach(rear, v0, p["a_max"], p["v_lim"]) < t_out - 0.4:
             return Spawn(kind, _color(rng, kind), rear + kind.length / 2, y0, speed, 1, "cross",
                          cross_start=start, cross_to_y=y1)
     raise ValueError("could not place a crossing pedestrian that a blind ego would meet; "
+                     f"check a_brake={p['a_brake']:g}, a_max={p['a_max']:g}, v_lim={p['v_lim']:g}")
+
+
+def _cut_in_vehicle(rng: np.random.Generator, spec: MapSpec, ego_lane: int, v0: float,
+                    p: Mapping[str, float]) -> tuple[Spawn, int]:
+    """A slower vehicle in a forward lane beside the ego's that changes into the ego's lane, entering
+    it (schema.in_path) with clearance plus the margin even for the fastest possible ego."""
+    lanes = [lane for lane in (ego_lane - 1, ego_lane + 1) if 0 <= lane < spec.n_forward]
+    lane = int(lanes[int(rng.integers(len(lanes)))])
+    kind = _vehicle_type(rng)
+    v_cut = float(rng.uniform(0.3, 0.65) * p["v_lim"])
+    start = float(rng.uniform(1.0, 3.0))
+    lateral = float(rng.uniform(1.0, 2.0))
+    # its centre starts one lane width away; it is in path once |y| < lane_width/2 + width/2
+    t_in = start + max(spec.lane_width / 2 - kind.width / 2, 0.0) / lateral
+    t_seen = t_in + p["dt"]  # the first scored state with it in path is at most one step later
+    x_seen, v_seen = _fastest_ego(v0, p["a_max"], p["v_lim"], t_seen)
+    need = float(clearance(p, v_seen, v_cut, kind.a_brake, True)) + CLEARANCE_MARGIN
+    rear_at_seen = x_seen + need + float(rng.uniform(0.0, 8.0))
+    x0 = rear_at_seen - v_cut * t_seen + kind.length / 2
+    spawn = Spawn(kind, _color(rng, kind), float(x0), lane_center(spec, lane), v_cut, 1, "drive", lane=lane,
+                  v_desired=v_cut, lane_change=LaneChange(start, lane_center(spec, ego_lane), lateral))
+    return spawn, lane
+
+
+def _pedestrian_behind_parked(rng: np.random.Generator, spec: MapSpec, ego_lane: int, v0: float,
+                              p: Mapping[str, float]) -> list[Spawn]:
+    """A van parked on the kerb right of the ego's (outermost) lane and a pedestrian hidden behind it
+    who steps out across the road, entering the ego's lane with clearance for the fastest ego."""
+    van = VEHICLE_TYPES[[t.name for t in VEHICLE_TYPES].index("van")]
+    lane_y = lane_center(spec, ego_lane)
+    half_lane = spec.lane_width / 2
+    car_y = spec.road_right - van.width / 2 - 0.15  # wholly outside the lane: never in path
+    for _ in range(200):
+        kind = PEDESTRIAN_TYPES[int(rng.integers(len(PEDESTRIAN_TYPES)))]
+        speed = float(rng.uniform(1.0, 1.8))
+        y0 = car_y + float(rng.uniform(-0.3, 0.3))
+        reach = half_lane + kind.width / 2
+        start = float(rng.uniform(0.5, 3.0))
+        t_in = start + (abs(lane_y - y0) - reach) / speed
+        t_out = start + (abs(lane_y - y0) + reach) / speed
+        x_seen, v_seen = _fastest_ego(v0, p["a_max"], p["v_lim"], t_in + p["dt"])
+        rear = (x_seen + float(clearance(p, v_seen, 0.0, kind.a_brake, False)) + CLEARANCE_MARGIN
+                + float(rng.uniform(0.0, 4.0)))
+        if _time_to_reach(rear, v0, p["a_max"], p["v_lim"]) < t_out - 0.4:
+            van_front = rear - float(rng.uniform(0.3, 0.9))
+            return [Spawn(van, _color(rng, van), van_front - van.length / 2, car_y, 0.0, 1, "parked"),
+                    Spawn(kind, _color(rng, kind), rear + kind.length / 2, y0, speed, 1, "cross",
+                          cross_start=start, cross_to_y=spec.road_left + 0.7)]
+    raise ValueError("could not place a pedestrian behind a parked van that a blind ego would meet; "
                      f"check a_brake={p['a_brake']:g}, a_max={p['a_max']:g}, v_lim={p['v_lim']:g}")
 
 
@@ -176,12 +283,49 @@ def make_scenario(family: str, map_name: str, seed: int, params: Mapping[str, fl
     p = {k: float(params[k]) for k in _REQUIRED_PARAMS}
     check_braking_limits(p["a_brake"])
     rng = _rng(seed, family, map_name)
+    scenario_v_lim = None
+    if family == "highway_lead_brake":
+        scenario_v_lim = float(HIGHWAY_SPEED_LIMITS[int(rng.integers(len(HIGHWAY_SPEED_LIMITS)))])
+        p["v_lim"] = scenario_v_lim
     v_lim = p["v_lim"]
     ego_lane = int(rng.integers(spec.n_forward))
+    if family == "ped_behind_parked":
+        ego_lane = 0  # the outermost lane, beside the kerb the van is parked on
     ego_y = lane_center(spec, ego_lane)
     spawns: list[Spawn] = []
 
-    if family == "empty_road":
+    if family == "fog_stopped_vehicle":
+        v0 = v_lim
+        kind = _vehicle_type(rng)
+        gap = max(float(rng.uniform(80.0, 140.0)),
+                  float(clearance(p, v0, 0.0, kind.a_brake, True)) + CLEARANCE_MARGIN + 5.0)
+        spawns.append(Spawn(kind, _color(rng, kind), gap + kind.length / 2, ego_y, 0.0, 1, "parked",
+                            lane=ego_lane))
+        spawns += _other_lanes_traffic(rng, spec, ego_lane, 0.5, v_lim, brake_prob=0.0)
+        spawns += _sidewalk_pedestrians(rng, spec, int(rng.integers(0, 3)), at_kerb=False)
+    elif family == "highway_lead_brake":
+        v0 = v_lim
+        kind = _vehicle_type(rng)
+        v_lead = float(rng.uniform(0.6, 0.9) * v_lim)
+        gap = float(clearance(p, v0, v_lead, kind.a_brake, True)) + CLEARANCE_MARGIN + float(rng.uniform(5.0, 25.0))
+        brake = BrakeEvent(float(rng.uniform(1.0, 3.0)), float(rng.uniform(0.7, 1.0) * kind.a_brake),
+                           float(rng.uniform(3.0, 8.0)))
+        spawns.append(Spawn(kind, _color(rng, kind), gap + kind.length / 2, ego_y, v_lead, 1, "drive",
+                            lane=ego_lane, v_desired=v_lead, brake=brake))
+        spawns += _other_lanes_traffic(rng, spec, ego_lane, 0.5, v_lim, brake_prob=0.0)
+    elif family == "cut_in":
+        v0 = float(rng.uniform(0.85, 1.0) * v_lim)
+        cutter, lane = _cut_in_vehicle(rng, spec, ego_lane, v0, p)
+        spawns.append(cutter)
+        # no other traffic in the two lanes the cut-in uses: its speed stays constant until it is in
+        spawns += [sp for sp in _other_lanes_traffic(rng, spec, ego_lane, 0.5, v_lim, brake_prob=0.0)
+                   if sp.lane != lane]
+        spawns += _sidewalk_pedestrians(rng, spec, int(rng.integers(0, 3)), at_kerb=False)
+    elif family == "ped_behind_parked":
+        v0 = float(rng.uniform(0.7, 1.0) * v_lim)
+        spawns += _pedestrian_behind_parked(rng, spec, ego_lane, v0, p)
+        spawns += _other_lanes_traffic(rng, spec, ego_lane, 0.5, v_lim, brake_prob=0.0)
+    elif family == "empty_road":
         v0 = float(rng.uniform(0.0, 0.9) * v_lim)
         spawns += _sidewalk_pedestrians(rng, spec, int(rng.integers(0, 3)), at_kerb=False)
     elif family == "distractors":
@@ -192,7 +336,7 @@ def make_scenario(family: str, map_name: str, seed: int, params: Mapping[str, fl
         v0 = float(rng.uniform(0.6, 1.0) * v_lim)
         kind = _vehicle_type(rng)
         v_lead = float(rng.uniform(0.5, 0.95) * v_lim)
-        gap = required_clearance(v0, v_lead, p["a_brake"], kind.a_brake, True) + CLEARANCE_MARGIN
+        gap = float(clearance(p, v0, v_lead, kind.a_brake, True)) + CLEARANCE_MARGIN
         gap += float(rng.uniform(1.0, 12.0))
         brake = BrakeEvent(float(rng.uniform(1.0, 3.5)), float(rng.uniform(0.6, 1.0) * kind.a_brake),
                            float(rng.uniform(1.5, 5.0)))
@@ -208,10 +352,10 @@ def make_scenario(family: str, map_name: str, seed: int, params: Mapping[str, fl
     else:  # stopped_vehicle
         v0 = float(rng.uniform(0.6, 1.0) * v_lim)
         kind = _vehicle_type(rng)
-        gap = max(v0**2 / (2 * p["a_brake"]) + CLEARANCE_MARGIN + float(rng.uniform(2.0, 15.0)),
-                  float(rng.uniform(20.0, 70.0)))
+        gap = max(float(clearance(p, v0, 0.0, kind.a_brake, True)) + CLEARANCE_MARGIN
+                  + float(rng.uniform(2.0, 15.0)), float(rng.uniform(20.0, 70.0)))
         spawns.append(Spawn(kind, _color(rng, kind), gap + kind.length / 2, ego_y, 0.0, 1, "parked",
                             lane=ego_lane))
         spawns += _other_lanes_traffic(rng, spec, ego_lane, 0.5, v_lim, brake_prob=0.2)
         spawns += _sidewalk_pedestrians(rng, spec, int(rng.integers(0, 3)), at_kerb=False)
-    return Scenario(family, map_name, int(seed), ego_lane, v0, tuple(spawns))
+    return Scenario(family, map_name, int(seed), ego_lane, v0, tuple(spawns), scenario_v_lim)

@@ -34,6 +34,19 @@ class BrakeEvent:
 
 
 @dataclass(frozen=True)
+class LaneChange:
+    """A scripted lane change (a cut-in): from `start` (s) move sideways at `speed` until y = `to_y`."""
+
+    start: float
+    to_y: float  # world y of the target lane's centre
+    speed: float  # m/s, > 0
+
+    def __post_init__(self) -> None:
+        if self.speed <= 0:
+            raise ValueError(f"a lane change needs a positive lateral speed, got {self.speed}")
+
+
+@dataclass(frozen=True)
 class Spawn:
     """One actor of a scenario at t = 0."""
 
@@ -49,6 +62,7 @@ class Spawn:
     brake: BrakeEvent | None = None
     cross_start: float = 0.0  # "cross": when it steps off the kerb (s)
     cross_to_y: float = 0.0  # "cross": y where it stops walking (the far sidewalk)
+    lane_change: LaneChange | None = None  # "drive": a scripted cut-in into another lane
 
     def __post_init__(self) -> None:
         if self.behaviour not in BEHAVIOURS:
@@ -70,6 +84,7 @@ class Traffic:
         self.speed = np.array([s.speed if s.behaviour != "cross" else 0.0 for s in spawns], dtype=np.float64)
         self.heading = np.array([s.heading for s in spawns], dtype=np.float64)
         self.accel = np.zeros(n)
+        self.lateral = np.zeros(n)  # m/s sideways during the last step (crossers, lane changers)
         self.t = 0.0
         self._driving = np.array([s.behaviour == "drive" for s in spawns], dtype=bool)
         self._lane = np.array([s.lane for s in spawns], dtype=np.int64)
@@ -126,6 +141,7 @@ class Traffic:
                 self._stopped_at[i] = self.t + dt
         self.x += np.where(self._driving, distance * self.heading, 0.0)
         self.speed = np.where(self._driving, new_speed, self.speed)
+        y_before = self.y.copy()
         for i, s in enumerate(self.spawns):
             if s.behaviour == "walk":
                 self.x[i] += s.speed * s.heading * dt
@@ -133,6 +149,11 @@ class Traffic:
                 walked = s.speed * (self.t + dt - max(self.t, s.cross_start))
                 remaining = s.cross_to_y - self.y[i]
                 self.y[i] += np.sign(remaining) * min(walked, abs(remaining))
+            elif s.lane_change is not None and self._driving[i] and self.t + dt > s.lane_change.start:
+                moved = s.lane_change.speed * (self.t + dt - max(self.t, s.lane_change.start))
+                remaining = s.lane_change.to_y - self.y[i]
+                self.y[i] += np.sign(remaining) * min(moved, abs(remaining))
+        self.lateral = (self.y - y_before) / dt
         self.t += dt
         self._place_all()
 
