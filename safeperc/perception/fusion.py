@@ -1,0 +1,179 @@
+"""Camera + radar fusion: 2D boxes, the depth image and the radar scan -> one measurement per box.
+
+Data flow: a frame's 2D boxes (a detector's or the exact ones) -> `camera_measurements` (the box's
+pixels unprojected at their metric depth: the near face of what stands above the road inside the
+box) -> `associate` radar returns (world/loop.py puts the scan in `frame.radar`) -> `measure` ->
+`Measurements` (gap, lateral offset, along-lane speed where the radar saw the object, noise) ->
+perception/tracker.py.
+
+Camera depth. Every pixel of the box is unprojected at its own z-depth (camera.unproject), which
+gives exact 3D points for the rendered depth buffer; points less than `min_height` above the road
+(road, kerb, markings) and background pixels are dropped; the gap is the `near_percentile`-th
+percentile of the remaining points' x (the object's near face: what stands behind it is farther) and
+the lateral offset from the object's inner edge (`camera_measurements`). A box without a single
+point above the road holds no object and is dropped (the plausibility filter NOTES.md asks for:
+fog makes a detector emit boxes on empty road). This does not depend on where the box's bottom edge
+is, so a vehicle whose lower body leaves the image, or a motorbike whose box is its rider's, still
+gets the gap of its nearest visible part.
+
+Association. A radar return becomes a point at the radar's height; it may pair with a box when it
+projects into the box's columns (± `gate_px`) and its x lies within `gate_abs + gate_rel · gap` of the
+camera gap; pairs are taken greedily, closest in x first, each box and return at most once. A paired
+box takes the radar's range (x = range · cos azimuth) and its speed (ego speed + range-rate ·
+range / x; lateral motion neglected, exact for vehicles in their lanes); the lateral offset stays the
+camera's (the camera is better at angles, the radar at range).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from safeperc.perception.radar import RadarSpec
+
+
+@dataclass(frozen=True)
+class FusionSpec:
+    """Parameters of the camera measurement, the radar gate and the measurement noise the tracker uses."""
+
+    score_threshold: float = 0.5  # boxes below this detector score are not objects
+    min_height: float = 0.2  # m: points lower than this are road, kerb or markings
+    near_percentile: float = 10.0  # of the above-road points' x: the near face
+    side_depth: float = 1.5  # m behind the near face whose points give the inner edge (lateral offset)
+    edge_percentile: float = 3.0  # robust min / max of those points' y
+    gate_px: float = 1.5  # columns a radar return may fall outside a box
+    gate_abs: float = 1.5  # m
+    gate_rel: float = 0.1  # of the camera gap
+    camera_sigma: float = 0.1  # m, gap noise of the camera measurement at 0 m ...
+    camera_sigma_per_m: float = 0.01  # ... growing with the gap
+    truncated_sigma: float = 5.0  # m, gap noise of a box cut by the image border without a radar return
+    lateral_sigma: float = 0.1  # m ...
+    lateral_sigma_per_m: float = 0.005  # ... growing with the gap
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """K per-box measurements of one frame (ego frame, at the frame's instant)."""
+
+    gap: np.ndarray  # (K,) m, ego's front bumper to the object's near face along the lane
+    lateral: np.ndarray  # (K,) m, y of the object's centre (left > 0)
+    speed: np.ndarray  # (K,) m/s along the lane; NaN where no radar return was associated
+    sigma: np.ndarray  # (K, 3) standard deviations of gap, lateral, speed (speed: inf without radar)
+    cls: np.ndarray  # (K,) int64
+    score: np.ndarray  # (K,) float
+    radar: np.ndarray  # (K,) int64 index of the associated return in frame.radar, -1 for none
+
+    def __len__(self) -> int:
+        return len(self.gap)
+
+
+def _points(frame: Any) -> np.ndarray:
+    """(H, W, 3) ego-frame point of every pixel, at its metric depth (pixel centres)."""
+    n = frame.depth.shape[0]
+    v, u = np.mgrid[0:n, 0:n].astype(np.float64) + 0.5
+    return frame.camera.unproject(u, v, frame.depth.astype(np.float64))
+
+
+def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec: FusionSpec = FusionSpec()
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(gap, lateral, has_object (bool), truncated (bool)) of each pixel box [x_min, x_max, y_min, y_max].
+
+    The lateral offset comes from the object's inner edge (the one nearest the ego's centre line, what
+    obj.in_path depends on): the `edge_percentile`-th percentile of |y| over the points within
+    `side_depth` of the near face, plus half the class's nominal width; an object whose points straddle
+    the centre line gets the middle of their y range. A box touching the image's left or right border
+    is `truncated`: its nearest visible point need not be the object's nearest point.
+    """
+    from safeperc.world.actors import class_type
+
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    k = len(boxes)
+    gap, lateral, ok = np.zeros(k), np.zeros(k), np.zeros(k, dtype=bool)
+    n = frame.depth.shape[0]
+    truncated = (boxes[:, 0] <= 0.5) | (boxes[:, 1] >= n - 0.5)
+    if k == 0:
+        return gap, lateral, ok, truncated
+    points = _points(frame)
+    solid = (points[..., 2] >= spec.min_height) & (frame.depth < frame.camera.far * 0.999)
+    for i, (x0, x1, y0, y1) in enumerate(boxes):
+        c0, c1 = int(np.clip(np.floor(x0), 0, n - 1)), int(np.clip(np.ceil(x1), 1, n))
+        r0, r1 = int(np.clip(np.floor(y0), 0, n - 1)), int(np.clip(np.ceil(y1), 1, n))
+        window = points[r0:max(r1, r0 + 1), c0:max(c1, c0 + 1)]
+        mask = solid[r0:max(r1, r0 + 1), c0:max(c1, c0 + 1)]
+        if not mask.any():
+            continue
+        pts = window[mask]
+        near = float(np.percentile(pts[:, 0], spec.near_percentile))
+        ys = pts[pts[:, 0] <= near + spec.side_depth, 1]
+        lo, hi = np.percentile(ys, [spec.edge_percentile, 100 - spec.edge_percentile])
+        if lo < 0 < hi:
+            y = (lo + hi) / 2
+        else:
+            half = class_type(int(classes[i])).width / 2
+            y = lo + half if lo >= 0 else hi - half
+        gap[i], lateral[i], ok[i] = near, float(y), True
+    return gap, lateral, ok, truncated
+
+
+def associate(frame: Any, boxes: np.ndarray, camera_gap: np.ndarray, radar: RadarSpec,
+              spec: FusionSpec = FusionSpec()) -> np.ndarray:
+    """(K,) index of the radar return paired with each box, -1 for none (module docstring)."""
+    scan = frame.radar
+    k = len(camera_gap)
+    pairing = np.full(k, -1, dtype=np.int64)
+    if scan is None or len(scan) == 0 or k == 0:
+        return pairing
+    x = scan.range * np.cos(scan.azimuth)
+    y = scan.range * np.sin(scan.azimuth)
+    pts = np.stack([x, y, np.full_like(x, radar.height)], axis=1)
+    u, _, z = frame.camera.project(pts)
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    in_cols = ((u[None, :] >= boxes[:, :1] - spec.gate_px) & (u[None, :] <= boxes[:, 1:2] + spec.gate_px)
+               & (z[None, :] > 0))
+    dx = np.abs(x[None, :] - camera_gap[:, None])  # (K, R)
+    ok = in_cols & (dx <= spec.gate_abs + spec.gate_rel * np.maximum(camera_gap[:, None], 0.0))
+    cost = np.where(ok, dx, np.inf)
+    for flat in np.argsort(cost, axis=None):
+        i, j = divmod(int(flat), cost.shape[1])
+        if not np.isfinite(cost[i, j]):
+            break
+        if pairing[i] < 0 and j not in pairing:
+            pairing[i] = j
+    return pairing
+
+
+def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarray, radar: RadarSpec,
+            spec: FusionSpec = FusionSpec()) -> Measurements:
+    """One frame's boxes (score >= threshold, with something above the road) -> `Measurements`."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    classes = np.asarray(classes, dtype=np.int64).reshape(-1)
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+    keep = scores >= spec.score_threshold
+    boxes, classes, scores = boxes[keep], classes[keep], scores[keep]
+    boxes[:, 1] = np.maximum(boxes[:, 1], boxes[:, 0] + 1.0)  # quantized boxes can be 0 px wide
+    boxes[:, 3] = np.maximum(boxes[:, 3], boxes[:, 2] + 1.0)
+    gap, lateral, ok, truncated = camera_measurements(frame, boxes, classes, spec)
+    boxes, classes, scores, gap, lateral, truncated = (boxes[ok], classes[ok], scores[ok], gap[ok], lateral[ok],
+                                                       truncated[ok])
+    pairing = associate(frame, boxes, gap, radar, spec)
+    speed = np.full(len(gap), np.nan)
+    sigma = np.stack([spec.camera_sigma + spec.camera_sigma_per_m * np.abs(gap),
+                      spec.lateral_sigma + spec.lateral_sigma_per_m * np.abs(gap),
+                      np.full(len(gap), np.inf)], axis=1).reshape(-1, 3)
+    sigma[truncated, 0] = spec.truncated_sigma
+    paired = np.flatnonzero(pairing >= 0)
+    if len(paired):
+        scan = frame.radar
+        j = pairing[paired]
+        r, az, rate = scan.range[j], scan.azimuth[j], scan.range_rate[j]
+        x = r * np.cos(az)
+        gap[paired] = x
+        sigma[paired, 0] = radar.sigma_range + radar.range_noise_per_m * r
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = r / x
+        usable = np.isfinite(ratio) & (x > 0.3) & (ratio < 2.0)  # within 60 degrees of the lane
+        speed[paired[usable]] = frame.ego_v + rate[usable] * ratio[usable]
+        sigma[paired[usable], 2] = radar.sigma_range_rate * ratio[usable] + 0.05
+    return Measurements(gap, lateral, speed, sigma, classes, scores, pairing)
