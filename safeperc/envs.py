@@ -4,7 +4,10 @@ environment), the paper's MDP of section III-B with the rulebook as the reward.
 Data flow: reset(seed) -> scenarios.make_scenario -> world.loop.Episode; step(action) ->
 `decode_action` (a fixed-size array of 3D boxes) -> Episode.step (the rule file's controller on those
 boxes, the ground truth scored by the rule file) -> (next image, reward = −(sum of this state's
-violations), terminated = a collision, truncated = the step budget, info).
+violations), terminated = a collision (world.loop.contact_states: the contact state is scored, then the
+episode ends; info["collision"] holds its impact speed), truncated = the step budget, info).
+
+The rule file defaults to rules/repaired.rb (world/rules.py); `rules="paper"` selects the paper's.
 
 Action layout: float64 array (max_objects, 9) (float64 so that ground truth round-trips exactly), one
 row per perceived object, columns ACTION_COLUMNS: present (> 0.5 means the row is an object); x, y, z
@@ -24,13 +27,13 @@ import numpy as np
 from safeperc.world.actors import CLASSES
 from safeperc.world.camera import CameraSpec, Frame
 from safeperc.world.loop import DEFAULT_MAX_OBJECTS, Episode, RuleBook
+from safeperc.world.rules import DEFAULT_RULES, rule_file
 from safeperc.world.scenarios import FAMILIES, make_scenario
 from safeperc.world.schema import Box3D, LaneFrame, in_path
 
 ACTION_COLUMNS: tuple[str, ...] = ("present", "x", "y", "z", "length", "width", "height", "speed", "class")
 _LOW = np.array([0.0, -20.0, -40.0, -5.0, 0.1, 0.1, 0.1, -40.0, 0.0], dtype=np.float64)
 _HIGH = np.array([1.0, 200.0, 40.0, 10.0, 20.0, 5.0, 6.0, 40.0, len(CLASSES) - 1], dtype=np.float64)
-DEFAULT_RULES = Path(__file__).resolve().parents[1] / "rules" / "paper.rb"
 
 
 def encode_boxes(boxes: Sequence[Box3D], max_objects: int, lane: LaneFrame | None = None) -> np.ndarray:
@@ -76,7 +79,7 @@ class PerceptionEnv(gymnasium.Env):
         if isinstance(rules, str | Path):
             import rulebook
 
-            self.book: RuleBook = rulebook.load(rules, params=params)
+            self.book: RuleBook = rulebook.load(rule_file(rules), params=params)
         else:
             self.book = rules
         self.map_name = map_name
@@ -101,6 +104,7 @@ class PerceptionEnv(gymnasium.Env):
             "scenario": self.episode.scenario.family,
             "scenario_seed": self.episode.scenario.seed,
             "step": self.episode.t,
+            "collision": self.episode.collision,
         }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -121,13 +125,14 @@ class PerceptionEnv(gymnasium.Env):
     def step(self, action: np.ndarray):
         if self.episode is None:
             raise RuntimeError("call reset() before step()")
+        if self.episode.done:
+            raise RuntimeError("the episode ended with a collision (terminated=True); call reset()")
         record = self.episode.step(decode_action(action))
         self.frame = self.episode.observe()
-        names = tuple(self.book.rule_names)
-        collided = "collision" in names and record.violations[names.index("collision")] > 0
         reward = -float(record.violations.sum())
-        truncated = self.episode.t >= self.steps
-        return self.frame.rgb, reward, bool(collided), bool(truncated), self._info(record.violations, record.command)
+        truncated = self.episode.t >= self.steps and not self.episode.done
+        return (self.frame.rgb, reward, self.episode.done, bool(truncated),
+                self._info(record.violations, record.command))
 
     def ground_truth_action(self) -> np.ndarray:
         """The action a perfect perception would take now."""

@@ -14,7 +14,7 @@ from pathlib import Path
 from safeperc.world.maps import MAPS
 from safeperc.world.scenarios import FAMILIES
 
-PERCEPTIONS = ("ground_truth", "blind")
+PERCEPTIONS = ("ground_truth", "perfect_boxes", "blind")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -27,11 +27,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--fog", type=float, default=0.0, help="fog density 0-100 (default: 0)")
     p.add_argument("--out", type=Path, default=Path("ep.gif"), help="output GIF (default: ep.gif)")
     p.add_argument("--steps", type=int, default=100, help="steps of dt (default: 100)")
-    p.add_argument("--rules", type=Path, default=Path("rules/paper.rb"),
-                   help="rule file (default: rules/paper.rb)")
+    p.add_argument("--rules", default="repaired",
+                   help="rule file: a path, or `repaired` (rules/repaired.rb, the default) or `paper`")
     p.add_argument("--resolution", type=int, default=96, help="camera resolution in pixels (default: 96)")
     p.add_argument("--perception", choices=PERCEPTIONS, default="ground_truth",
-                   help="what the controller sees (default: ground_truth; blind sees nothing)")
+                   help="what the controller sees (default: ground_truth; perfect_boxes: exact 2D boxes through radar + tracker; blind sees nothing)")
     p.set_defaults(func=cmd_sim)
 
 
@@ -56,15 +56,24 @@ def cmd_sim(args: argparse.Namespace) -> int:
         return _usage_error(f"--steps must be >= 1, got {args.steps}")
     if not 16 <= args.resolution <= 1024:
         return _usage_error(f"--resolution must be within 16..1024, got {args.resolution}")
-    if not args.rules.is_file():
-        return _usage_error(f"rule file {str(args.rules)!r} does not exist")
+    from safeperc.world.rules import rule_file
+
+    try:
+        rules = rule_file(args.rules)
+    except FileNotFoundError as e:
+        return _usage_error(str(e))
     if not args.out.parent.exists():
         return _usage_error(f"output folder {str(args.out.parent)!r} does not exist")
     try:
-        book = rulebook.load(args.rules)
+        book = rulebook.load(rules)
     except rulebook.RulebookError as e:
         return _usage_error(str(e))
-    perception = "ground_truth" if args.perception == "ground_truth" else blind
+    if args.perception == "perfect_boxes":
+        from safeperc.perception.stack import TrackedPerception, perfect_boxes
+
+        perception = TrackedPerception(perfect_boxes)
+    else:
+        perception = "ground_truth" if args.perception == "ground_truth" else blind
     try:
         result = run_episode(book, args.scenario, perception, map_name=args.map, seed=args.seed,
                              fog=args.fog, steps=args.steps, camera=CameraSpec(resolution=args.resolution),
@@ -83,5 +92,6 @@ def cmd_sim(args: argparse.Namespace) -> int:
         table.add_row(name, f"{total:.4g}")
     console = Console()
     console.print(table)
-    console.print(f"wrote {args.out} ({args.steps} frames)")
+    ended = f", ended by a collision at {result.collision.impact_speed:.2f} m/s" if result.collision else ""
+    console.print(f"wrote {args.out} ({len(result.commands)} frames{ended})")
     return 0

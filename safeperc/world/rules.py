@@ -22,6 +22,6 @@ def rule_file(rules: str | Path) -> Path:
     path = RULES_DIR / NAMED_RULES[rules] if isinstance(rules, str) and rules in NAMED_RULES else Path(rules)
     if not path.is_file():
         names = ", ".join(NAMED_RULES)
-        raise FileNotFoundError(f"rule file {path} not found (give a path or one of: {names}; "
+        raise FileNotFoundError(f"rule file {path} does not exist (give a path or one of: {names}; "
                                 f"named files are looked up in {RULES_DIR})")
     return path

@@ -50,6 +50,33 @@ def test_encode_decode_round_trip():
 
 def test_bad_configuration_is_refused(book):
     with pytest.raises(ValueError, match="unknown scenario"):
-        PerceptionEnv(book, scenario="cut_in")
+        PerceptionEnv(book, scenario="moon_landing")
     with pytest.raises(ValueError, match="render_mode"):
         PerceptionEnv(book, render_mode="human")
+
+
+def test_default_rules_are_the_repaired_file_and_paper_is_selectable():
+    env = PerceptionEnv(steps=5, resolution=32)
+    assert env.book.params["d_0"] == 1.0 and "a_tol" in env.book.params
+    paper = PerceptionEnv(rules="paper", steps=5, resolution=32)
+    assert "d_0" not in paper.book.params
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        PerceptionEnv(rules="no/such.rb")
+
+
+def test_a_collision_terminates_with_the_contact_state_scored():
+    env = PerceptionEnv(scenario="stopped_vehicle", steps=100, resolution=32)
+    env.reset(seed=1)
+    nothing = np.zeros(env.action_space.shape)
+    for _ in range(100):
+        _, reward, terminated, truncated, info = env.step(nothing)
+        if terminated:
+            break
+    hit = info["collision"]
+    assert terminated and not truncated and hit is not None
+    assert info["violations"][0] == pytest.approx(hit.impact_speed ** 2) and reward < 0
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(nothing)
+    env.reset(seed=1)
+    assert env.episode.collision is None
+    env.close()

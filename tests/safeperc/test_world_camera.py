@@ -40,8 +40,8 @@ def test_depth_buffer_endpoints_and_midpoint():
 
 
 def test_rendered_wall_depth_is_its_distance(client):
-    """A wall 12 m ahead of a level camera reads z = 12 m in every pixel it covers."""
-    cam = CameraSpec(resolution=32, pitch_deg=0.0)
+    """A wall 12 m ahead of a level camera on the bumper reads z = 12 m in every pixel it covers."""
+    cam = CameraSpec(resolution=32, pitch_deg=0.0, mount_x=0.0)
     wall = _box_body(client, [12.0 + 0.5, 0.0, 1.5], [0.5, 30.0, 30.0])
     _, depth, seg = render_buffers(client, cam, 0.0, 0.0)
     assert (seg == wall).all()

@@ -28,5 +28,5 @@ def test_bad_input_exits_2(argv, message, capsys):
 
 def test_unknown_scenario_is_a_usage_error(capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["sim", "--scenario", "cut_in"])
+        main(["sim", "--scenario", "moon_landing"])
     assert exc.value.code == 2

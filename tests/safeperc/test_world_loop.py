@@ -1,12 +1,24 @@
-"""loop.py: the closed loop with the real rule file — zero violations with ground truth, collisions when
-blind, determinism, and per-step scores equal to scoring the whole realization."""
+"""loop.py: the closed loop with the real rule file (rules/repaired.rb) — zero violations with ground
+truth, collisions when blind (which end the episode), determinism, and per-step scores equal to scoring
+the whole realization; rules/paper.rb's exceptions pinned separately."""
 
 import numpy as np
 import pytest
 
 import rulebook
-from safeperc.world.loop import Episode, blind, run_episode, step_lockstep
-from safeperc.world.scenarios import FAMILIES, make_scenario
+from safeperc.world.loop import (
+    COLLISION_GAP,
+    Episode,
+    EpisodeOver,
+    blind,
+    collided,
+    contact_states,
+    run_episode,
+    scenario_book,
+    step_lockstep,
+)
+from safeperc.world.rules import DEFAULT_RULES, PAPER_RULES
+from safeperc.world.scenarios import FAMILIES, PAPER_FAMILIES, make_scenario
 
 TOL = 1e-9  # states exactly on the clearance bound score ~1e-15 after an exact step (docs/world.md)
 SEEDS = range(4)  # benchmarks/bench_world.py --check runs 50 seeds per family and map
@@ -14,37 +26,83 @@ SEEDS = range(4)  # benchmarks/bench_world.py --check runs 50 seeds per family a
 
 @pytest.fixture(scope="module")
 def book():
-    return rulebook.load("rules/paper.rb")
+    return rulebook.load(DEFAULT_RULES)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return rulebook.load(PAPER_RULES)
 
 
 @pytest.mark.parametrize("family", FAMILIES)
-def test_ground_truth_keeps_collision_and_clearance_at_zero(book, family):
-    """Lemma 1: with ground-truth perception r1 and r2 stay zero on both maps."""
+def test_ground_truth_keeps_every_rule_at_zero_and_the_gap_positive(book, family):
+    """With the repaired rulebook and ground truth, all four rules are exactly 0 on both maps and no
+    state has an in-path object at d < d_0 (so none below 0: no contact)."""
+    d_0 = book.params["d_0"]
     for map_name in ("train", "eval"):
         for seed in SEEDS:
             r = run_episode(book, family, map_name=map_name, seed=seed, render=False)
-            assert r.violations[:, :2].max() <= TOL, (family, map_name, seed)
+            assert r.violations.max() == 0.0, (family, map_name, seed)
+            assert r.collision is None and len(r.commands) == 100
+            gaps = np.where(r.realization["obj.in_path"], r.realization["obj.d"], np.inf)
+            assert gaps.min() >= d_0 - 1e-9, (family, map_name, seed, gaps.min())
 
 
-@pytest.mark.parametrize("family", FAMILIES)
-def test_ground_truth_brakes_unnecessarily_only_after_overshooting_v_lim(book, family):
-    """Any r3/r4 violation with ground truth sits at a state where the ego is above v_lim (the paper's
-    CTRL does not cap speed when O is non-empty; docs/world.md). Vacuous once the rule file caps it."""
-    v_lim = book.params["v_lim"]
+@pytest.mark.parametrize("family", PAPER_FAMILIES)
+def test_paper_ctrl_brakes_unnecessarily_only_after_overshooting_v_lim(paper, family):
+    """rules/paper.rb: any r3/r4 violation with ground truth sits at a state where the ego is above
+    v_lim (the paper's CTRL does not cap speed when O is non-empty; docs/world.md)."""
+    v_lim = paper.params["v_lim"]
     for seed in SEEDS:
-        r = run_episode(book, family, map_name="train", seed=seed, render=False)
+        r = run_episode(paper, family, map_name="train", seed=seed, render=False)
         bad = np.flatnonzero(r.violations[:, 2:].max(axis=1) > TOL)
         assert (r.realization["ego.v"][bad] > v_lim).all(), (family, seed)
 
 
-@pytest.mark.parametrize("family", ["lead_brake", "ped_crossing", "stopped_vehicle"])
-def test_blind_perception_collides(book, family):
-    """The rules are not vacuous: seeing nothing ends in a collision."""
+def test_paper_ctrl_drives_the_gap_to_zero_and_touches(paper):
+    """rules/paper.rb keeps no standstill gap: behind a standing vehicle the gap converges to 0 and
+    floating point puts it just below, which the loop counts as contact (at ~0 m/s)."""
+    touched = 0
+    for seed in SEEDS:
+        r = run_episode(paper, "stopped_vehicle", map_name="train", seed=seed, steps=300, render=False)
+        gaps = np.where(r.realization["obj.in_path"], r.realization["obj.d"], np.inf).min(axis=1)
+        assert gaps.min() < 0.05
+        if r.collision is not None:
+            touched += 1
+            assert r.collision.impact_speed < 0.05 and len(r.commands) == r.collision.step + 1
+    assert touched > 0
+
+
+@pytest.mark.parametrize("family", ["lead_brake", "ped_crossing", "stopped_vehicle", "fog_stopped_vehicle",
+                                    "highway_lead_brake", "cut_in", "ped_behind_parked"])
+def test_blind_perception_collides_and_the_collision_ends_the_episode(book, family):
+    """The rules are not vacuous: seeing nothing ends in a collision; the contact state is the last
+    state, it is scored (r1 = v_e^2 > 0 there), and the episode refuses another step."""
     for seed in SEEDS:
         with Episode(book, make_scenario(family, "eval", seed, book.params)) as ep:
             for _ in range(100):
                 ep.step([])
-            assert ep.violations()[:, 0].sum() > 0, seed
+                if ep.done:
+                    break
+            assert ep.collision is not None, (family, seed)
+            real, viol = ep.realization(), ep.violations()
+            assert ep.collision.step == len(viol) - 1
+            assert contact_states(real).tolist() == [False] * (len(viol) - 1) + [True]
+            assert viol[-1, 0] == pytest.approx(ep.collision.impact_speed ** 2) and viol[-1, 0] > 0
+            assert ep.collision.impact_speed == real["ego.v"][-1]
+            with pytest.raises(EpisodeOver, match="collision"):
+                ep.step([])
+
+
+def test_contact_is_one_definition_on_states_and_realizations():
+    """contact_states: an in-path valid object strictly below COLLISION_GAP; nothing else counts."""
+    d = np.array([[5.0, COLLISION_GAP], [COLLISION_GAP - 1e-12, 3.0], [-2.0, 4.0], [-3.0, 1.0]])
+    in_path = np.array([[True, True], [True, False], [False, True], [True, True]])
+    valid = np.array([[True, True], [True, True], [True, True], [False, True]])
+    world = {"obj.d": d, "obj.in_path": in_path, "obj.valid": valid}
+    assert contact_states(world).tolist() == [False, True, False, False]
+    assert collided(world) and not collided({k: v[[0, 2, 3]] for k, v in world.items()})
+    assert bool(contact_states({k: v[1] for k, v in world.items()})) is True
 
 
 def test_same_seed_same_images_and_realization(book):
@@ -62,6 +120,8 @@ def test_per_step_scores_equal_scoring_the_realization(book):
     r = run_episode(book, "lead_brake", seed=1, steps=60, perception=blind)
     assert np.allclose(r.violations, book.score(r.realization))
     assert r.violations[:, 0].sum() > 0 or r.violations[:, 1].sum() > 0
+    if r.collision is not None:
+        assert len(r.commands) == r.collision.step + 1 < 60
 
 
 def test_controller_sees_ground_truth_as_the_rules_do(book):
@@ -103,7 +163,7 @@ def test_bad_arguments(book):
     with pytest.raises(ValueError, match="render"):
         run_episode(book, "lead_brake", perception=blind, render=False)
     with pytest.raises(ValueError, match="unknown scenario"):
-        run_episode(book, "cut_in")
+        run_episode(book, "moon_landing")
 
 
 def test_lockstep_equals_stepping_alone(book):
@@ -123,3 +183,50 @@ def test_lockstep_equals_stepping_alone(book):
         ep.close()
     with pytest.raises(ValueError, match="perceived"):
         step_lockstep(episodes[:2], [None])
+
+
+def test_lockstep_skips_episodes_that_ended(book):
+    """A collided episode is not stepped again by step_lockstep (its record is None); the others go on."""
+    scenarios = [make_scenario("stopped_vehicle", "eval", 0, book.params),
+                 make_scenario("empty_road", "eval", 0, book.params)]
+    episodes = [Episode(book, sc) for sc in scenarios]
+    try:
+        ended_at = None
+        for t in range(100):
+            records = step_lockstep(episodes, [[], None])
+            if episodes[0].done and ended_at is None:
+                ended_at = t
+            elif ended_at is not None:
+                assert records[0] is None and records[1] is not None
+        assert ended_at is not None and len(episodes[0].records) == ended_at + 1
+        assert len(episodes[1].records) == 100
+    finally:
+        for ep in episodes:
+            ep.close()
+
+
+def test_highway_scenarios_run_their_own_speed_limit(book):
+    """A scenario with its own v_lim runs the book re-parameterized (controller and scores alike),
+    and lockstep batches episodes of different limits correctly."""
+    sc = make_scenario("highway_lead_brake", "eval", 3, book.params)
+    assert sc.v_lim is not None and sc.v_lim > book.params["v_lim"]
+    r = run_episode(book, sc, render=False)
+    assert r.realization["ego.v"].max() == pytest.approx(sc.v_lim)
+    assert scenario_book(book, sc).params["v_lim"] == sc.v_lim and book.params["v_lim"] == 15.0
+    other = make_scenario("lead_brake", "eval", 3, book.params)
+    episodes = [Episode(book, s) for s in (sc, other)]
+    try:
+        for _ in range(20):
+            step_lockstep(episodes, [None, None])
+        for ep, s in zip(episodes, (sc, other)):
+            ref = run_episode(book, s, render=False, steps=20).realization
+            assert all(np.array_equal(ep.realization()[k], ref[k]) for k in ref)
+    finally:
+        for ep in episodes:
+            ep.close()
+
+    class NoParams:
+        params = dict(book.params)
+        rule_names = book.rule_names
+    with pytest.raises(ValueError, match="with_params"):
+        scenario_book(NoParams(), sc)

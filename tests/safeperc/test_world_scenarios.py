@@ -26,7 +26,7 @@ def test_initial_states_respect_the_lemmas(family):
         lane = LaneFrame(spec.lane_width, EGO_LENGTH)
         for seed in range(10):
             sc = make_scenario(family, map_name, seed, PARAMS)
-            assert 0 <= sc.ego_speed <= PARAMS["v_lim"]
+            assert 0 <= sc.ego_speed <= (sc.v_lim or PARAMS["v_lim"])
             ego_y = lane_center(spec, sc.ego_lane)
             for spawn in sc.spawns:
                 gap = spawn.x - spawn.actor_type.length / 2
@@ -65,7 +65,7 @@ def test_vehicles_never_brake_harder_than_their_limit():
 
 def test_bad_requests_are_refused():
     with pytest.raises(ValueError, match="unknown scenario"):
-        make_scenario("cut_in", "train", 0, PARAMS)
+        make_scenario("moon_landing", "train", 0, PARAMS)
     with pytest.raises(ValueError, match="unknown map"):
         make_scenario("lead_brake", "mars", 0, PARAMS)
     with pytest.raises(ValueError, match="a_brake"):
