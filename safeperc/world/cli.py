@@ -31,7 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="rule file: a path, or `repaired` (rules/repaired.rb, the default) or `paper`")
     p.add_argument("--resolution", type=int, default=96, help="camera resolution in pixels (default: 96)")
     p.add_argument("--perception", choices=PERCEPTIONS, default="ground_truth",
-                   help="what the controller sees (default: ground_truth; perfect_boxes: exact 2D boxes through radar + tracker; blind sees nothing)")
+                   help="what the controller sees (default: ground_truth; perfect_boxes: exact 2D boxes "
+                        "through radar + tracker; blind sees nothing)")
     p.set_defaults(func=cmd_sim)
 
 
