@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-CACHE_VERSION = 1  # bump when the packing below changes
+CACHE_VERSION = 2  # bump when the packing below or the frames themselves change (2: camera behind the
+# windscreen, near-field in-path objects at 0-3 m; world/frames.py)
 
 
 def default_cache_dir() -> Path:

@@ -1,6 +1,7 @@
 """Random static scenes for building a detector data set: `sample_frames`.
 
 Data flow: a seed -> random layouts (vehicles in every lane at random distances, in-path and not,
+in-path vehicles and pedestrians also in the near field at 0-3 m where they fill the frame,
 pedestrians on the kerb, the sidewalk and in the road) -> bodies moved with
 resetBasePositionAndOrientation in one `Scene` (no simulation steps) -> camera.make_frame -> `Frame`s
 with exact 2D boxes, classes, d, v, in_path and 3D boxes. The map's own clutter (trees, poles,
@@ -28,6 +29,8 @@ FRAMES_PER_RANDOM_MAP = 50
 POOL_PER_TYPE = 6  # bodies of each actor type available to one frame
 _VEHICLE_WEIGHTS = np.array([0.5, 0.2, 0.18, 0.12])
 MAX_SPEED = 16.0  # m/s, radar speeds of sampled vehicles lie in [0, MAX_SPEED] (sign by direction)
+NEAR_FIELD = (0.0, 3.0)  # m: gaps of the "near field" in-path objects, down to frame-filling ones
+NEAR_FIELD_SHARE = 0.2  # of in-path vehicles and in-road pedestrians placed in NEAR_FIELD
 
 
 class _Pool:
@@ -67,10 +70,13 @@ def _layout(rng: np.random.Generator, spec: MapSpec, ego_lane: int) -> list[Plac
     """(type, x ahead of the ego's bumper, world y, heading, signed speed) of every actor."""
     ego_y = lane_center(spec, ego_lane)
     candidates: list[Placement] = []
-    # the ego's lane: often one or two vehicles, near enough to matter
+    # the ego's lane: often one or two vehicles, near enough to matter; a share of them in the near
+    # field (0-3 m, where the closed loop stops d_0 = 1 m short of a standing vehicle, and where they
+    # fill the frame)
     for _ in range(int(rng.choice([0, 1, 1, 2]))):
         kind = VEHICLE_TYPES[int(rng.choice(len(VEHICLE_TYPES), p=_VEHICLE_WEIGHTS))]
-        x = float(rng.uniform(3.0, 70.0))
+        near = rng.random() < NEAR_FIELD_SHARE
+        x = float(rng.uniform(*NEAR_FIELD)) if near else float(rng.uniform(3.0, 70.0))
         candidates.append((kind, x + kind.length / 2, ego_y + float(rng.normal(0, 0.2)), 1,
                            float(rng.uniform(0, MAX_SPEED))))
     # the other lanes
@@ -88,7 +94,11 @@ def _layout(rng: np.random.Generator, spec: MapSpec, ego_lane: int) -> list[Plac
         kind = PEDESTRIAN_TYPES[int(rng.integers(len(PEDESTRIAN_TYPES)))]
         x = float(rng.uniform(3.0, 50.0))
         if rng.random() < 0.3:
-            y = float(rng.uniform(spec.road_right + 0.3, spec.road_left - 0.3))
+            if rng.random() < NEAR_FIELD_SHARE:  # in the ego's lane, in the near field
+                x = float(rng.uniform(*NEAR_FIELD)) + kind.length / 2
+                y = ego_y + float(rng.uniform(-0.8, 0.8))
+            else:
+                y = float(rng.uniform(spec.road_right + 0.3, spec.road_left - 0.3))
             speed = 0.0  # crossing: no speed along the lane
         else:
             side = int(rng.choice([-1, 1]))

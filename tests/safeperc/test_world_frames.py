@@ -42,3 +42,14 @@ def test_same_seed_same_frames():
 def test_resolution_and_camera():
     (f,) = sample_frames("train", 1, seed=1, resolution=48)
     assert f.rgb.shape == (48, 48, 3) and f.camera == CameraSpec(resolution=48)
+
+
+def test_frames_hold_near_field_in_path_objects_that_fill_the_frame():
+    """The detector's frames include in-path objects at 0-3 m, some covering most of the image."""
+    near = fill = 0
+    for f in sample_frames("random", 150, seed=3):
+        for b, d, ip in zip(f.boxes, f.d, f.in_path):
+            if ip and 0.0 <= d < 3.0:
+                near += 1
+                fill += (b[1] - b[0]) * (b[3] - b[2]) > 0.5 * f.rgb.shape[0] * f.rgb.shape[1]
+    assert near >= 15 and fill >= 3, (near, fill)
