@@ -158,8 +158,8 @@ def _fmt(x, nd: int = 2) -> str:
 
 def print_tables(out: dict) -> None:
     if "gt" in out:
-        print("\n| family | map | episodes | r1 | r2 | r3 | r4 | collisions | states d < 0 | states d < d_0 | min gap (m) "
-              "| r3/r4 states: reason |")
+        print("\n| family | map | episodes | r1 | r2 | r3 | r4 | collisions | states d < 0 | states d < d_0 "
+              "| min gap (m) | r3/r4 states: reason |")
         print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for row in out["gt"]:
             t = list(row["totals"].values())

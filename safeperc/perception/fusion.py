@@ -11,7 +11,8 @@ gives exact 3D points for the rendered depth buffer; points less than `min_heigh
 (road, kerb, markings) and background pixels are dropped; the gap is the `near_percentile`-th
 percentile of the remaining points' x (the object's near face: what stands behind it is farther) and
 the lateral offset from the object's inner edge (`camera_measurements`). A box without a single
-point above the road holds no object and is dropped (the plausibility filter NOTES.md asks for:
+point above the road holds no object and is dropped, and so is a box cut by one side of the image
+with no radar return (an object leaving the view beside the ego) (the plausibility filter NOTES.md asks for:
 fog makes a detector emit boxes on empty road). This does not depend on where the box's bottom edge
 is, so a vehicle whose lower body leaves the image, or a motorbike whose box is its rider's, still
 gets the gap of its nearest visible part.
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from safeperc.perception.radar import RadarSpec
+from safeperc.world.actors import class_type
 
 
 @dataclass(frozen=True)
@@ -43,12 +45,12 @@ class FusionSpec:
     near_percentile: float = 10.0  # of the above-road points' x: the near face
     side_depth: float = 1.5  # m behind the near face whose points give the inner edge (lateral offset)
     edge_percentile: float = 3.0  # robust min / max of those points' y
+    face_tolerance: float = 0.3  # m in front of the near face still counted as the object
     gate_px: float = 1.5  # columns a radar return may fall outside a box
     gate_abs: float = 1.5  # m
     gate_rel: float = 0.1  # of the camera gap
     camera_sigma: float = 0.1  # m, gap noise of the camera measurement at 0 m ...
     camera_sigma_per_m: float = 0.01  # ... growing with the gap
-    truncated_sigma: float = 5.0  # m, gap noise of a box cut by the image border without a radar return
     lateral_sigma: float = 0.1  # m ...
     lateral_sigma_per_m: float = 0.005  # ... growing with the gap
 
@@ -84,15 +86,15 @@ def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec
     obj.in_path depends on): the `edge_percentile`-th percentile of |y| over the points within
     `side_depth` of the near face, plus half the class's nominal width; an object whose points straddle
     the centre line gets the middle of their y range. A box touching the image's left or right border
-    is `truncated`: its nearest visible point need not be the object's nearest point.
+    on one side only is `truncated`: the object is leaving the view sideways (beside the ego), and its
+    nearest visible point need not be its nearest point, nor its visible edge its inner edge. (A box
+    cut on both sides is an object straight ahead that fills the view: its near face is in view.)
     """
-    from safeperc.world.actors import class_type
-
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     k = len(boxes)
     gap, lateral, ok = np.zeros(k), np.zeros(k), np.zeros(k, dtype=bool)
     n = frame.depth.shape[0]
-    truncated = (boxes[:, 0] <= 0.5) | (boxes[:, 1] >= n - 0.5)
+    truncated = (boxes[:, 0] <= 0.5) ^ (boxes[:, 1] >= n - 0.5)  # cut on one side: leaving the view
     if k == 0:
         return gap, lateral, ok, truncated
     points = _points(frame)
@@ -105,8 +107,11 @@ def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec
         if not mask.any():
             continue
         pts = window[mask]
-        near = float(np.percentile(pts[:, 0], spec.near_percentile))
-        ys = pts[pts[:, 0] <= near + spec.side_depth, 1]
+        near = float(np.percentile(pts[:, 0], spec.near_percentile, method="nearest"))  # an actual point
+        # the near face and the side behind it; points well in front of the near face are occluders
+        # (they are fewer than near_percentile of the box), not the object
+        face = (pts[:, 0] >= near - spec.face_tolerance) & (pts[:, 0] <= near + spec.side_depth)
+        ys = pts[face, 1]
         lo, hi = np.percentile(ys, [spec.edge_percentile, 100 - spec.edge_percentile])
         if lo < 0 < hi:
             y = (lo + hi) / 2
@@ -158,11 +163,16 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
     boxes, classes, scores, gap, lateral, truncated = (boxes[ok], classes[ok], scores[ok], gap[ok], lateral[ok],
                                                        truncated[ok])
     pairing = associate(frame, boxes, gap, radar, spec)
+    # a box leaving the view sideways with no radar return measures nothing reliable: dropped (its
+    # track, if any, coasts); with a return, the radar gives its range
+    usable_box = ~truncated | (pairing >= 0)
+    boxes, classes, scores, gap, lateral, pairing, truncated = (
+        boxes[usable_box], classes[usable_box], scores[usable_box], gap[usable_box], lateral[usable_box],
+        pairing[usable_box], truncated[usable_box])
     speed = np.full(len(gap), np.nan)
     sigma = np.stack([spec.camera_sigma + spec.camera_sigma_per_m * np.abs(gap),
                       spec.lateral_sigma + spec.lateral_sigma_per_m * np.abs(gap),
                       np.full(len(gap), np.inf)], axis=1).reshape(-1, 3)
-    sigma[truncated, 0] = spec.truncated_sigma
     paired = np.flatnonzero(pairing >= 0)
     if len(paired):
         scan = frame.radar
@@ -170,6 +180,13 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
         r, az, rate = scan.range[j], scan.azimuth[j], scan.range_rate[j]
         x = r * np.cos(az)
         gap[paired] = x
+        # a box cut by the image side: the return's point (the footprint's nearest corner) gives the
+        # inner edge where the camera sees only part of the object
+        cut = truncated[paired]
+        if cut.any():
+            y_in = (r * np.sin(az))[cut]
+            half = np.array([class_type(int(c)).width / 2 for c in classes[paired][cut]])
+            lateral[paired[cut]] = y_in + np.sign(y_in) * half
         sigma[paired, 0] = radar.sigma_range + radar.range_noise_per_m * r
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = r / x

@@ -305,7 +305,9 @@ def make_scenario(family: str, map_name: str, seed: int, params: Mapping[str, fl
         spawns += _sidewalk_pedestrians(rng, spec, int(rng.integers(0, 3)), at_kerb=False)
     elif family == "highway_lead_brake":
         v0 = v_lim
-        kind = _vehicle_type(rng)
+        # no motorbikes: 0.8 m wide, one is under the 96 px camera's 4-pixel box limit beyond ~60 m,
+        # short of its clearance at 25 m/s; even perfect 2D boxes would see it too late
+        kind = VEHICLE_TYPES[int(rng.choice(3, p=_VEHICLE_WEIGHTS[:3] / _VEHICLE_WEIGHTS[:3].sum()))]
         v_lead = float(rng.uniform(0.6, 0.9) * v_lim)
         gap = float(clearance(p, v0, v_lead, kind.a_brake, True)) + CLEARANCE_MARGIN + float(rng.uniform(5.0, 25.0))
         brake = BrakeEvent(float(rng.uniform(1.0, 3.0)), float(rng.uniform(0.7, 1.0) * kind.a_brake),
