@@ -48,7 +48,7 @@ class FusionSpec:
     face_tolerance: float = 0.3  # m in front of the near face still counted as the object
     gate_px: float = 1.5  # columns a radar return may fall outside a box
     gate_abs: float = 1.5  # m
-    gate_rel: float = 0.1  # of the camera gap
+    gate_rel: float = 0.02  # of the camera gap (the camera's depth points are exact to centimetres)
     camera_sigma: float = 0.1  # m, gap noise of the camera measurement at 0 m ...
     camera_sigma_per_m: float = 0.01  # ... growing with the gap
     lateral_sigma: float = 0.1  # m ...

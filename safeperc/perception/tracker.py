@@ -13,7 +13,8 @@ the radar gave no speed, the VX row of H is zero (with unit R), which removes it
 exactly.
 
 Association. Mahalanobis distance of each measurement to each predicted track on (X, Y); pairs
-beyond the chi-square gate (`gate`, 2 degrees of freedom) are never matched; the rest greedily,
+beyond the chi-square gate (`gate`, 2 degrees of freedom) are never matched, nor pairs whose radar
+speed lies more than `speed_gate` standard deviations from the track's; the rest greedily,
 closest first (global nearest neighbour; no scipy here for an optimal assignment, and with objects
 metres apart the greedy and the optimal assignment agree).
 
@@ -49,6 +50,7 @@ class TrackerSpec:
     sigma_ay: float = 1.5  # m/s^2, sideways
     init_speed_sigma: float = 8.0  # m/s, of a track opened without a radar speed
     gate: float = 13.8  # chi-square, 2 dof, 99.9 %
+    speed_gate: float = 4.0  # standard deviations a radar speed may lie from the track's speed
     confirm_hits: int = 2
     confirm_window: int = 3
     max_coast: int = 8  # frames a confirmed track survives without a measurement
@@ -115,8 +117,9 @@ class Tracker:
         self.x = self.x @ self._F.T
         self.P = self._F @ self.P @ self._F.T + self._Q
 
-    def _gate_costs(self, z: np.ndarray, r: np.ndarray) -> np.ndarray:
-        """(T, K) squared Mahalanobis distance on (X, Y); inf outside the gate."""
+    def _gate_costs(self, z: np.ndarray, r: np.ndarray, has_speed: np.ndarray) -> np.ndarray:
+        """(T, K) squared Mahalanobis distance on (X, Y); inf outside the gate, or where a radar speed
+        is more than `speed_gate` standard deviations from the track's speed."""
         if len(self.ids) == 0 or len(z) == 0:
             return np.full((len(self.ids), len(z)), np.inf)
         innov = z[None, :, :2] - self.x[:, None, :2]  # (T, K, 2)
@@ -125,7 +128,10 @@ class Tracker:
         det = a * d - b * c
         i0, i1 = innov[..., 0], innov[..., 1]
         d2 = (d * i0 * i0 - (b + c) * i0 * i1 + a * i1 * i1) / det
-        return np.where(d2 <= self.spec.gate, d2, np.inf)
+        dv = np.abs(z[None, :, 2] - self.x[:, None, _VX])
+        sv = np.sqrt(self.P[:, None, _VX, _VX] + r[None, :, 2, 2])
+        speed_ok = ~has_speed[None, :] | (dv <= self.spec.speed_gate * sv)
+        return np.where((d2 <= self.spec.gate) & speed_ok, d2, np.inf)
 
     def _update(self, t: np.ndarray, z: np.ndarray, H: np.ndarray, R: np.ndarray) -> None:
         """Kalman update of tracks t (A,) with measurements z (A, 3), H (A, 3, 4), R (A, 3, 3) (Joseph form)."""
@@ -158,7 +164,7 @@ class Tracker:
         H[:, 0, _X] = H[:, 1, _Y] = 1.0
         H[:, 2, _VX] = has_speed.astype(np.float64)
 
-        cost = self._gate_costs(z, R)
+        cost = self._gate_costs(z, R, has_speed)
         track_of = np.full(k, -1, dtype=np.int64)
         taken = np.zeros(len(self.ids), dtype=bool)
         if cost.size:
