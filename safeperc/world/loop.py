@@ -108,14 +108,27 @@ def first_collision(realization: Mapping[str, np.ndarray], classes: Sequence[int
 
 @functools.lru_cache(maxsize=64)
 def _with_speed_limit(book: RuleBook, v_lim: float) -> RuleBook:
-    return book.with_params({"v_lim": v_lim})  # type: ignore[attr-defined]
+    if hasattr(book, "with_params"):
+        return book.with_params({"v_lim": v_lim})  # type: ignore[attr-defined]
+    # a frozen dataclass of rule books (rl.books.ClosedLoopBook: reward + controller): each member
+    # that has a v_lim gets the scenario's
+    changes = {f.name: getattr(book, f.name).with_params({"v_lim": v_lim})
+               for f in dataclasses.fields(book)  # type: ignore[arg-type]
+               if hasattr(getattr(book, f.name), "with_params") and "v_lim" in getattr(book, f.name).params}
+    return dataclasses.replace(book, **changes)  # type: ignore[type-var]
+
+
+def _reparameterizable(book: RuleBook) -> bool:
+    return hasattr(book, "with_params") or (
+        dataclasses.is_dataclass(book)
+        and any(hasattr(getattr(book, f.name), "with_params") for f in dataclasses.fields(book)))
 
 
 def scenario_book(book: RuleBook, scenario: Scenario) -> RuleBook:
     """The rule book an episode of `scenario` runs: `book`, or `book` at the scenario's own v_lim."""
     if scenario.v_lim is None or float(book.params.get("v_lim", np.nan)) == scenario.v_lim:
         return book
-    if not hasattr(book, "with_params"):
+    if not _reparameterizable(book):
         raise ValueError(f"scenario {scenario.family!r} drives at v_lim = {scenario.v_lim:g} m/s, but this rule "
                          f"book ({type(book).__name__}) has no with_params() to set its v_lim")
     return _with_speed_limit(book, float(scenario.v_lim))

@@ -230,3 +230,22 @@ def test_highway_scenarios_run_their_own_speed_limit(book):
         rule_names = book.rule_names
     with pytest.raises(ValueError, match="with_params"):
         scenario_book(NoParams(), sc)
+
+
+def test_a_dataclass_of_rule_books_is_reparameterized_member_by_member(book):
+    """A book made of rule books (as rl.books.ClosedLoopBook: reward + controller) gets the scenario's
+    v_lim in each member that has one."""
+    import dataclasses
+
+    @dataclasses.dataclass(frozen=True)
+    class Pair:
+        reward: object
+        controller: object
+
+        @property
+        def params(self):
+            return self.controller.params
+
+    sc = make_scenario("highway_lead_brake", "eval", 1, book.params)
+    pair = scenario_book(Pair(book, book), sc)
+    assert pair.reward.params["v_lim"] == pair.controller.params["v_lim"] == sc.v_lim
