@@ -15,28 +15,45 @@ Public contract (other packages depend on these names):
   schema.Box3D, boxes_to_state, world_state, stack_states, LaneFrame
   camera.box_from_detection    2D box + depth + radar speed -> Box3D
   loop.Episode, step_lockstep, run_episode, EpisodeResult, ground_truth, blind
-  scenarios.FAMILIES, make_scenario; maps.MAPS
+  loop.contact_states, collided, first_collision, Collision, EpisodeOver   (what a collision is)
+  scenarios.FAMILIES (= PAPER_FAMILIES + PERCEPTION_FAMILIES), make_scenario; maps.MAPS
+  rules.DEFAULT_RULES (rules/repaired.rb), PAPER_RULES, rule_file
+The perception stack (radar, fusion, tracker) is safeperc.perception.
 """
 
 from safeperc.world.actors import CLASSES, PEDESTRIAN_CLASS
 from safeperc.world.camera import CameraSpec, Frame, apply_fog, box_from_detection, fog_extinction
 from safeperc.world.frames import sample_frames
 from safeperc.world.loop import (
+    Collision,
     Episode,
+    EpisodeOver,
     EpisodeResult,
     StepRecord,
     blind,
+    collided,
+    contact_states,
+    first_collision,
     ground_truth,
     run_episode,
     step_lockstep,
 )
 from safeperc.world.maps import MAPS
-from safeperc.world.scenarios import EGO_LENGTH, FAMILIES, Scenario, make_scenario
+from safeperc.world.rules import DEFAULT_RULES, PAPER_RULES, rule_file
+from safeperc.world.scenarios import (
+    EGO_LENGTH,
+    FAMILIES,
+    PAPER_FAMILIES,
+    PERCEPTION_FAMILIES,
+    Scenario,
+    make_scenario,
+)
 from safeperc.world.schema import Box3D, LaneFrame, boxes_to_state, stack_states, world_state
 
 __all__ = [
-    "CLASSES", "EGO_LENGTH", "FAMILIES", "MAPS", "PEDESTRIAN_CLASS", "Box3D", "CameraSpec", "Episode",
-    "EpisodeResult", "Frame", "LaneFrame", "Scenario", "StepRecord", "apply_fog", "blind",
-    "box_from_detection", "boxes_to_state", "fog_extinction", "ground_truth", "make_scenario", "run_episode",
-    "sample_frames", "stack_states", "step_lockstep", "world_state",
+    "CLASSES", "DEFAULT_RULES", "EGO_LENGTH", "FAMILIES", "MAPS", "PAPER_FAMILIES", "PAPER_RULES",
+    "PEDESTRIAN_CLASS", "PERCEPTION_FAMILIES", "Box3D", "CameraSpec", "Collision", "Episode", "EpisodeOver",
+    "EpisodeResult", "Frame", "LaneFrame", "Scenario", "StepRecord", "apply_fog", "blind", "box_from_detection",
+    "boxes_to_state", "collided", "contact_states", "first_collision", "fog_extinction", "ground_truth",
+    "make_scenario", "rule_file", "run_episode", "sample_frames", "stack_states", "step_lockstep", "world_state",
 ]
