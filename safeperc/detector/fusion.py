@@ -7,7 +7,11 @@ front of whatever else the box holds) and a radar speed (`radar_speeds`) -> `cam
 ground truth goes through, so the controller consumes perceived objects in exactly the format the
 rules consume real ones.
 
-The radar is simulated from the frame: a box's reading is the speed of the actor that owns the most
+This is the untracked, per-frame fusion (kept for RL fine-tuning's per-box attribution). The closed
+loop's controller reads safeperc/perception/ instead: the simulated radar (range, range-rate) paired
+with camera boxes, depth from unprojected pixels, and a Kalman tracker (docs/world.md).
+
+The radar here is simulated from the frame: a box's reading is the speed of the actor that owns the most
 pixels inside it (from the segmentation buffer), and 0 m/s when no actor does (the radar sees a
 static return from road, clutter or nothing).
 """
