@@ -27,6 +27,7 @@ camera's (the camera is better at angles, the radar at range).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -71,11 +72,24 @@ class Measurements:
         return len(self.gap)
 
 
-def _points(frame: Any) -> np.ndarray:
-    """(H, W, 3) ego-frame point of every pixel, at its metric depth (pixel centres)."""
-    n = frame.depth.shape[0]
+@functools.lru_cache(maxsize=8)
+def _pixel_rays(camera: Any) -> np.ndarray:
+    """(H, W, 3) ego-frame ray of every pixel centre, scaled to unit z-depth (cached per camera)."""
+    n = camera.resolution
     v, u = np.mgrid[0:n, 0:n].astype(np.float64) + 0.5
-    return frame.camera.unproject(u, v, frame.depth.astype(np.float64))
+    return camera.rays(u, v)
+
+
+def _points(frame: Any, rows: slice = slice(None), cols: slice = slice(None)) -> np.ndarray:
+    """(h, w, 3) ego-frame point of each pixel of a window, at its metric depth (pixel centres)."""
+    rays = _pixel_rays(frame.camera)[rows, cols]
+    return frame.camera.position + frame.depth[rows, cols, None].astype(np.float64) * rays
+
+
+def _quantile(x: np.ndarray, q: float) -> float:
+    """The element of rank round(q (len - 1)) (an actual value, like method="nearest"), by partition."""
+    k = int(round(q * (len(x) - 1)))
+    return float(np.partition(x, k)[k])
 
 
 def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec: FusionSpec = FusionSpec()
@@ -97,27 +111,33 @@ def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec
     truncated = (boxes[:, 0] <= 0.5) ^ (boxes[:, 1] >= n - 0.5)  # cut on one side: leaving the view
     if k == 0:
         return gap, lateral, ok, truncated
-    points = _points(frame)
-    solid = (points[..., 2] >= spec.min_height) & (frame.depth < frame.camera.far * 0.999)
-    for i, (x0, x1, y0, y1) in enumerate(boxes):
-        c0, c1 = int(np.clip(np.floor(x0), 0, n - 1)), int(np.clip(np.ceil(x1), 1, n))
-        r0, r1 = int(np.clip(np.floor(y0), 0, n - 1)), int(np.clip(np.ceil(y1), 1, n))
-        window = points[r0:max(r1, r0 + 1), c0:max(c1, c0 + 1)]
-        mask = solid[r0:max(r1, r0 + 1), c0:max(c1, c0 + 1)]
-        if not mask.any():
+    rays = _pixel_rays(frame.camera)
+    position = frame.camera.position
+    far = frame.camera.far * 0.999
+    halves = [class_type(int(c)).width / 2 for c in classes]
+    c0s = np.clip(np.floor(boxes[:, 0]), 0, n - 1).astype(int)
+    c1s = np.maximum(np.clip(np.ceil(boxes[:, 1]), 1, n).astype(int), c0s + 1)
+    r0s = np.clip(np.floor(boxes[:, 2]), 0, n - 1).astype(int)
+    r1s = np.maximum(np.clip(np.ceil(boxes[:, 3]), 1, n).astype(int), r0s + 1)
+    for i in range(k):
+        depth = frame.depth[r0s[i]:r1s[i], c0s[i]:c1s[i]]
+        window = position + depth[..., None].astype(np.float64) * rays[r0s[i]:r1s[i], c0s[i]:c1s[i]]
+        pts = window[(window[..., 2] >= spec.min_height) & (depth < far)]  # above the road, not sky
+        if len(pts) == 0:
             continue
-        pts = window[mask]
-        near = float(np.percentile(pts[:, 0], spec.near_percentile, method="nearest"))  # an actual point
+        xs = pts[:, 0]
+        near = _quantile(xs, spec.near_percentile / 100)  # an actual point
         # the near face and the side behind it; points well in front of the near face are occluders
         # (they are fewer than near_percentile of the box), not the object
-        face = (pts[:, 0] >= near - spec.face_tolerance) & (pts[:, 0] <= near + spec.side_depth)
-        ys = pts[face, 1]
-        lo, hi = np.percentile(ys, [spec.edge_percentile, 100 - spec.edge_percentile])
+        ys = pts[(xs >= near - spec.face_tolerance) & (xs <= near + spec.side_depth), 1]
+        q = spec.edge_percentile / 100
+        kl, kh = int(round(q * (len(ys) - 1))), int(round((1 - q) * (len(ys) - 1)))
+        part = np.partition(ys, (kl, kh))
+        lo, hi = float(part[kl]), float(part[kh])
         if lo < 0 < hi:
             y = (lo + hi) / 2
         else:
-            half = class_type(int(classes[i])).width / 2
-            y = lo + half if lo >= 0 else hi - half
+            y = lo + halves[i] if lo >= 0 else hi - halves[i]
         gap[i], lateral[i], ok[i] = near, float(y), True
     return gap, lateral, ok, truncated
 

@@ -39,6 +39,7 @@ import numpy as np
 from safeperc.perception.fusion import Measurements
 
 _X, _Y, _VX, _VY = range(4)
+_POPCOUNT = np.array([bin(i).count("1") for i in range(1 << 10)], dtype=np.int64)  # hits in a history word
 
 
 @dataclass(frozen=True)
@@ -60,8 +61,8 @@ class TrackerSpec:
     n_classes: int = 5
 
     def __post_init__(self) -> None:
-        if not 1 <= self.confirm_hits <= self.confirm_window <= 30:
-            raise ValueError(f"need 1 <= confirm_hits <= confirm_window <= 30, got {self.confirm_hits}, "
+        if not 1 <= self.confirm_hits <= self.confirm_window <= 10:
+            raise ValueError(f"need 1 <= confirm_hits <= confirm_window <= 10, got {self.confirm_hits}, "
                              f"{self.confirm_window}")
         if self.dt <= 0 or self.max_coast < 0:
             raise ValueError("need dt > 0 and max_coast >= 0")
@@ -184,7 +185,7 @@ class Tracker:
         self.history = (self.history << 1) & ((1 << spec.confirm_window) - 1)
         self.history[taken] |= 1
         self.misses = np.where(taken, 0, self.misses + 1)
-        recent = np.array([bin(int(h)).count("1") for h in self.history], dtype=np.int64)
+        recent = _POPCOUNT[self.history]
         self.confirmed |= recent >= spec.confirm_hits
         # deletion
         # a tentative track with this many misses in a row cannot reach confirm_hits in its window
