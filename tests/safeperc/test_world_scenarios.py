@@ -72,3 +72,49 @@ def test_bad_requests_are_refused():
         make_scenario("lead_brake", "train", 0, {**PARAMS, "a_brake": 7.0})
     with pytest.raises(ValueError, match="needs rule parameters"):
         make_scenario("lead_brake", "train", 0, {"a_brake": 3.0})
+
+
+def test_clearance_is_the_rule_files():
+    """c_i comes from rules/repaired.rb through rulebook's API (hand-checked values of the paper's c_i)."""
+    from safeperc.world.scenarios import clearance
+
+    c = clearance(PARAMS, [15.0, 15.0, 5.0, 12.0], [10.0, 0.0, 15.0, 0.0], [8.0, 10.0, 8.0, 8.0],
+                  [True, False, True, True])
+    assert np.allclose(c, [15**2 / 6 - 10**2 / 16, 15**2 / 6, 0.0, 12**2 / 6])
+    assert clearance({**PARAMS, "a_brake": 2.0}, 10.0, 0.0, 8.0, False) == pytest.approx(25.0)
+
+
+def test_perception_families_do_what_they_say():
+    """fog_stopped_vehicle: ego at v_lim, a parked vehicle 80-140 m ahead; highway: its own v_lim above
+    the file's; cut_in: a vehicle in the adjacent lane with a lane change into the ego's; ped_behind_parked:
+    ego in lane 0, a van off the road, a pedestrian behind it (farther along x) that crosses."""
+    spec = MAPS["eval"]
+    for seed in range(5):
+        sc = make_scenario("fog_stopped_vehicle", "eval", seed, PARAMS)
+        assert sc.ego_speed == PARAMS["v_lim"] and 80.0 <= sc.spawns[0].x - sc.spawns[0].actor_type.length / 2 <= 140
+        hw = make_scenario("highway_lead_brake", "eval", seed, PARAMS)
+        assert hw.v_lim in (20.0, 22.5, 25.0) and hw.ego_speed == hw.v_lim
+        assert hw.spawns[0].actor_type.name != "motorbike" and hw.spawns[0].brake is not None
+        ci = make_scenario("cut_in", "eval", seed, PARAMS)
+        ego_y = lane_center(spec, ci.ego_lane)
+        lc = ci.spawns[0].lane_change
+        assert lc is not None and lc.to_y == ego_y and abs(abs(ci.spawns[0].y - ego_y) - spec.lane_width) < 1e-9
+        pb = make_scenario("ped_behind_parked", "eval", seed, PARAMS)
+        van, ped = pb.spawns[0], pb.spawns[1]
+        assert pb.ego_lane == 0 and van.behaviour == "parked" and ped.behaviour == "cross"
+        assert van.y + van.actor_type.width / 2 < spec.road_right and ped.x > van.x + van.actor_type.length / 2
+
+
+def test_pedestrian_behind_the_van_is_hidden_at_first():
+    """At t = 0 the camera shows no pixel of the pedestrian and the radar gives it no return."""
+    import rulebook
+    from safeperc.world.loop import Episode
+    from safeperc.world.rules import DEFAULT_RULES
+
+    book = rulebook.load(DEFAULT_RULES)
+    for seed in range(3):
+        with Episode(book, make_scenario("ped_behind_parked", "eval", seed, book.params)) as ep:
+            frame = ep.observe()
+            ped_body = ep._traffic.body_ids[1]
+            assert ped_body not in frame.body_ids.tolist()
+            assert 1 not in frame.radar.actor.tolist()
