@@ -1,0 +1,216 @@
+"""Camera + radar fusion: 2D boxes, the depth image and the radar scan -> one measurement per box.
+
+Data flow: a frame's 2D boxes (a detector's or the exact ones) -> `camera_measurements` (the box's
+pixels unprojected at their metric depth: the near face of what stands above the road inside the
+box) -> `associate` radar returns (world/loop.py puts the scan in `frame.radar`) -> `measure` ->
+`Measurements` (gap, lateral offset, along-lane speed where the radar saw the object, noise) ->
+perception/tracker.py.
+
+Camera depth. Every pixel of the box is unprojected at its own z-depth (camera.unproject), which
+gives exact 3D points for the rendered depth buffer; points less than `min_height` above the road
+(road, kerb, markings) and background pixels are dropped; the gap is the `near_percentile`-th
+percentile of the remaining points' x (the object's near face: what stands behind it is farther) and
+the lateral offset from the object's inner edge (`camera_measurements`). A box without a single
+point above the road holds no object and is dropped, and so is a box cut by one side of the image
+with no radar return (an object leaving the view beside the ego) (the plausibility filter NOTES.md asks for:
+fog makes a detector emit boxes on empty road). This does not depend on where the box's bottom edge
+is, so a vehicle whose lower body leaves the image, or a motorbike whose box is its rider's, still
+gets the gap of its nearest visible part.
+
+Association. A radar return becomes a point at the radar's height; it may pair with a box when it
+projects into the box's columns (± `gate_px`) and its x lies within `gate_abs + gate_rel · gap` of the
+camera gap; pairs are taken greedily, closest in x first, each box and return at most once. A paired
+box takes the radar's range (x = range · cos azimuth) and its speed (ego speed + range-rate ·
+range / x; lateral motion neglected, exact for vehicles in their lanes); the lateral offset stays the
+camera's (the camera is better at angles, the radar at range).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from safeperc.perception.radar import RadarSpec
+from safeperc.world.actors import class_type
+
+
+@dataclass(frozen=True)
+class FusionSpec:
+    """Parameters of the camera measurement, the radar gate and the measurement noise the tracker uses."""
+
+    score_threshold: float = 0.5  # boxes below this detector score are not objects
+    min_height: float = 0.2  # m: points lower than this are road, kerb or markings
+    near_percentile: float = 10.0  # of the above-road points' x: the near face
+    side_depth: float = 1.5  # m behind the near face whose points give the inner edge (lateral offset)
+    edge_percentile: float = 3.0  # robust min / max of those points' y
+    face_tolerance: float = 0.3  # m in front of the near face still counted as the object
+    gate_px: float = 1.5  # columns a radar return may fall outside a box
+    gate_abs: float = 1.5  # m
+    gate_rel: float = 0.02  # of the camera gap (the camera's depth points are exact to centimetres)
+    camera_sigma: float = 0.1  # m, gap noise of the camera measurement at 0 m ...
+    camera_sigma_per_m: float = 0.01  # ... growing with the gap
+    lateral_sigma: float = 0.1  # m ...
+    lateral_sigma_per_m: float = 0.005  # ... growing with the gap
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """K per-box measurements of one frame (ego frame, at the frame's instant)."""
+
+    gap: np.ndarray  # (K,) m, ego's front bumper to the object's near face along the lane
+    lateral: np.ndarray  # (K,) m, y of the object's centre (left > 0)
+    speed: np.ndarray  # (K,) m/s along the lane; NaN where no radar return was associated
+    sigma: np.ndarray  # (K, 3) standard deviations of gap, lateral, speed (speed: inf without radar)
+    cls: np.ndarray  # (K,) int64
+    score: np.ndarray  # (K,) float
+    radar: np.ndarray  # (K,) int64 index of the associated return in frame.radar, -1 for none
+
+    def __len__(self) -> int:
+        return len(self.gap)
+
+
+@functools.lru_cache(maxsize=8)
+def _pixel_rays(camera: Any) -> np.ndarray:
+    """(H, W, 3) ego-frame ray of every pixel centre, scaled to unit z-depth (cached per camera)."""
+    n = camera.resolution
+    v, u = np.mgrid[0:n, 0:n].astype(np.float64) + 0.5
+    return camera.rays(u, v)
+
+
+def _points(frame: Any, rows: slice = slice(None), cols: slice = slice(None)) -> np.ndarray:
+    """(h, w, 3) ego-frame point of each pixel of a window, at its metric depth (pixel centres)."""
+    rays = _pixel_rays(frame.camera)[rows, cols]
+    return frame.camera.position + frame.depth[rows, cols, None].astype(np.float64) * rays
+
+
+def _quantile(x: np.ndarray, q: float) -> float:
+    """The element of rank round(q (len - 1)) (an actual value, like method="nearest"), by partition."""
+    k = int(round(q * (len(x) - 1)))
+    return float(np.partition(x, k)[k])
+
+
+def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec: FusionSpec = FusionSpec()
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(gap, lateral, has_object (bool), truncated (bool)) of each pixel box [x_min, x_max, y_min, y_max].
+
+    The lateral offset comes from the object's inner edge (the one nearest the ego's centre line, what
+    obj.in_path depends on): the `edge_percentile`-th percentile of |y| over the points within
+    `side_depth` of the near face, plus half the class's nominal width; an object whose points straddle
+    the centre line gets the middle of their y range. A box touching the image's left or right border
+    on one side only is `truncated`: the object is leaving the view sideways (beside the ego), and its
+    nearest visible point need not be its nearest point, nor its visible edge its inner edge. (A box
+    cut on both sides is an object straight ahead that fills the view: its near face is in view.)
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    k = len(boxes)
+    gap, lateral, ok = np.zeros(k), np.zeros(k), np.zeros(k, dtype=bool)
+    n = frame.depth.shape[0]
+    truncated = (boxes[:, 0] <= 0.5) ^ (boxes[:, 1] >= n - 0.5)  # cut on one side: leaving the view
+    if k == 0:
+        return gap, lateral, ok, truncated
+    rays = _pixel_rays(frame.camera)
+    position = frame.camera.position
+    far = frame.camera.far * 0.999
+    halves = [class_type(int(c)).width / 2 for c in classes]
+    c0s = np.clip(np.floor(boxes[:, 0]), 0, n - 1).astype(int)
+    c1s = np.maximum(np.clip(np.ceil(boxes[:, 1]), 1, n).astype(int), c0s + 1)
+    r0s = np.clip(np.floor(boxes[:, 2]), 0, n - 1).astype(int)
+    r1s = np.maximum(np.clip(np.ceil(boxes[:, 3]), 1, n).astype(int), r0s + 1)
+    for i in range(k):
+        depth = frame.depth[r0s[i]:r1s[i], c0s[i]:c1s[i]]
+        window = position + depth[..., None].astype(np.float64) * rays[r0s[i]:r1s[i], c0s[i]:c1s[i]]
+        pts = window[(window[..., 2] >= spec.min_height) & (depth < far)]  # above the road, not sky
+        if len(pts) == 0:
+            continue
+        xs = pts[:, 0]
+        near = _quantile(xs, spec.near_percentile / 100)  # an actual point
+        # the near face and the side behind it; points well in front of the near face are occluders
+        # (they are fewer than near_percentile of the box), not the object
+        ys = pts[(xs >= near - spec.face_tolerance) & (xs <= near + spec.side_depth), 1]
+        q = spec.edge_percentile / 100
+        kl, kh = int(round(q * (len(ys) - 1))), int(round((1 - q) * (len(ys) - 1)))
+        part = np.partition(ys, (kl, kh))
+        lo, hi = float(part[kl]), float(part[kh])
+        if lo < 0 < hi:
+            y = (lo + hi) / 2
+        else:
+            y = lo + halves[i] if lo >= 0 else hi - halves[i]
+        gap[i], lateral[i], ok[i] = near, float(y), True
+    return gap, lateral, ok, truncated
+
+
+def associate(frame: Any, boxes: np.ndarray, camera_gap: np.ndarray, radar: RadarSpec,
+              spec: FusionSpec = FusionSpec()) -> np.ndarray:
+    """(K,) index of the radar return paired with each box, -1 for none (module docstring)."""
+    scan = frame.radar
+    k = len(camera_gap)
+    pairing = np.full(k, -1, dtype=np.int64)
+    if scan is None or len(scan) == 0 or k == 0:
+        return pairing
+    x = scan.range * np.cos(scan.azimuth)
+    y = scan.range * np.sin(scan.azimuth)
+    pts = np.stack([x, y, np.full_like(x, radar.height)], axis=1)
+    u, _, z = frame.camera.project(pts)
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    in_cols = ((u[None, :] >= boxes[:, :1] - spec.gate_px) & (u[None, :] <= boxes[:, 1:2] + spec.gate_px)
+               & (z[None, :] > 0))
+    dx = np.abs(x[None, :] - camera_gap[:, None])  # (K, R)
+    ok = in_cols & (dx <= spec.gate_abs + spec.gate_rel * np.maximum(camera_gap[:, None], 0.0))
+    cost = np.where(ok, dx, np.inf)
+    for flat in np.argsort(cost, axis=None):
+        i, j = divmod(int(flat), cost.shape[1])
+        if not np.isfinite(cost[i, j]):
+            break
+        if pairing[i] < 0 and j not in pairing:
+            pairing[i] = j
+    return pairing
+
+
+def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarray, radar: RadarSpec,
+            spec: FusionSpec = FusionSpec()) -> Measurements:
+    """One frame's boxes (score >= threshold, with something above the road) -> `Measurements`."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    classes = np.asarray(classes, dtype=np.int64).reshape(-1)
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+    keep = scores >= spec.score_threshold
+    boxes, classes, scores = boxes[keep], classes[keep], scores[keep]
+    boxes[:, 1] = np.maximum(boxes[:, 1], boxes[:, 0] + 1.0)  # quantized boxes can be 0 px wide
+    boxes[:, 3] = np.maximum(boxes[:, 3], boxes[:, 2] + 1.0)
+    gap, lateral, ok, truncated = camera_measurements(frame, boxes, classes, spec)
+    boxes, classes, scores, gap, lateral, truncated = (boxes[ok], classes[ok], scores[ok], gap[ok], lateral[ok],
+                                                       truncated[ok])
+    pairing = associate(frame, boxes, gap, radar, spec)
+    # a box leaving the view sideways with no radar return measures nothing reliable: dropped (its
+    # track, if any, coasts); with a return, the radar gives its range
+    usable_box = ~truncated | (pairing >= 0)
+    boxes, classes, scores, gap, lateral, pairing, truncated = (
+        boxes[usable_box], classes[usable_box], scores[usable_box], gap[usable_box], lateral[usable_box],
+        pairing[usable_box], truncated[usable_box])
+    speed = np.full(len(gap), np.nan)
+    sigma = np.stack([spec.camera_sigma + spec.camera_sigma_per_m * np.abs(gap),
+                      spec.lateral_sigma + spec.lateral_sigma_per_m * np.abs(gap),
+                      np.full(len(gap), np.inf)], axis=1).reshape(-1, 3)
+    paired = np.flatnonzero(pairing >= 0)
+    if len(paired):
+        scan = frame.radar
+        j = pairing[paired]
+        r, az, rate = scan.range[j], scan.azimuth[j], scan.range_rate[j]
+        x = r * np.cos(az)
+        gap[paired] = x
+        # a box cut by the image side: the return's point (the footprint's nearest corner) gives the
+        # inner edge where the camera sees only part of the object
+        cut = truncated[paired]
+        if cut.any():
+            y_in = (r * np.sin(az))[cut]
+            half = np.array([class_type(int(c)).width / 2 for c in classes[paired][cut]])
+            lateral[paired[cut]] = y_in + np.sign(y_in) * half
+        sigma[paired, 0] = radar.sigma_range + radar.range_noise_per_m * r
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = r / x
+        usable = np.isfinite(ratio) & (x > 0.3) & (ratio < 2.0)  # within 60 degrees of the lane
+        speed[paired[usable]] = frame.ego_v + rate[usable] * ratio[usable]
+        sigma[paired[usable], 2] = radar.sigma_range_rate * ratio[usable] + 0.05
+    return Measurements(gap, lateral, speed, sigma, classes, scores, pairing)
