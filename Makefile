@@ -17,6 +17,7 @@ install: $(STAMP)
 
 lint: install
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy rulebook
 
 test: install lint
 	$(VENV)/bin/python -m pytest

@@ -140,7 +140,7 @@ class Rulebook:
             checked = validate_world(self.program, world, needed, check_finite=False)
             arrays = {k: np.asarray(v.cpu() if hasattr(v, "cpu") else v) for k, v in checked.items()}
             floats = [k for k, v in arrays.items() if v.dtype == np.float64]
-            fully_checked = []
+            fully_checked: list[bool] = []
 
             def check_chunk(chunk):  # NaN/inf, chunk by chunk; the full check names the first bad value
                 if not fully_checked and not all(np.isfinite(chunk[k].sum()) for k in floats):
@@ -191,6 +191,7 @@ class Rulebook:
             values = out
         if not bad_any:
             return
+        assert values is not None  # both branches set it whenever bad_any
         with np.errstate(invalid="ignore"):
             bad = ~(values >= 0)
         i, k = (int(x) for x in np.argwhere(bad)[0])

@@ -14,6 +14,7 @@ import sys
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -196,9 +197,11 @@ def _score_world(book, args: argparse.Namespace) -> int:
     from rich.table import Table
 
     table = Table(title=f"{args.file} on {args.inputs[0]} ({n} states)")
-    for col, justify in (("rule", "left"), ("over", "left"), ("violation", "right"), ("max/state", "right"),
-                         ("states>0", "right"), ("first>0", "right")):
-        table.add_column(col, justify=justify)
+    headings: tuple[tuple[str, Literal["left", "right"]], ...] = (
+        ("rule", "left"), ("over", "left"), ("violation", "right"), ("max/state", "right"),
+        ("states>0", "right"), ("first>0", "right"))
+    for heading, justify in headings:
+        table.add_column(heading, justify=justify)
     for row in rows:
         first = "-" if row["first_violation"] is None else str(row["first_violation"])
         table.add_row(row["rule"], row["over"], f"{float(row['total']):.6g}", f"{float(row['max']):.6g}",
@@ -335,8 +338,8 @@ def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
         try:
             from safeperc.cli import register
         except ImportError:
-            register = None
-        if register is not None:
+            pass
+        else:
             register(sub)
     return parser
 

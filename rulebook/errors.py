@@ -8,6 +8,7 @@ what the CLI prints (it never prints a traceback).
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,7 +120,7 @@ class BackendError(RulebookError, NotImplementedError):
     """A backend refuses an operation by name instead of compiling it wrongly."""
 
 
-def did_you_mean(name: str, candidates: object) -> str:
+def did_you_mean(name: str, candidates: Iterable[object]) -> str:
     """' (did you mean `x`?)' for the closest candidate, or ''."""
     close = difflib.get_close_matches(name, sorted(str(c) for c in candidates), n=1, cutoff=0.6)
     return f" (did you mean `{close[0]}`?)" if close else ""

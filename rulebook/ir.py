@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 from rulebook.errors import Span
 from rulebook.units import Dim
@@ -150,9 +151,11 @@ class Aggregate(Node):
 
 
 _NODE_TYPES = (Const, Param, EgoField, ObjField, DefRef, Unary, Binary, Call, Piecewise, Aggregate)
-_HASHED = {cls: tuple(f.name for f in fields(cls) if f.compare) for cls in _NODE_TYPES}
+_HASHED: dict[type[Node], tuple[str, ...]] = {
+    cls: tuple(f.name for f in fields(cls) if f.compare) for cls in _NODE_TYPES}
 for _cls in _NODE_TYPES:
-    _cls.__hash__ = lambda self: _cached_hash(self)  # noqa: B023 (the same function for every class)
+    # mypy forbids assigning to a method; a frozen dataclass's generated __hash__ is replaced on purpose here.
+    _cls.__hash__ = lambda self: _cached_hash(self)  # type: ignore[method-assign, arg-type]  # noqa: B023 (the same function for every class)
 
 
 NEXT = "next:"  # prefix of a field or definition at x_{t+dt} (lemmas only)
@@ -169,7 +172,7 @@ def to_next(node: Node) -> Node:
         return node
     if isinstance(node, EgoField | ObjField | DefRef):
         return replace(node, name=_next(node.name))
-    changes = {}
+    changes: dict[str, Any] = {}
     for f in fields(node):
         value = getattr(node, f.name)
         if isinstance(value, Node):

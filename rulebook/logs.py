@@ -241,6 +241,7 @@ class LogFile:
             if not (pa.types.is_floating(ty) or pa.types.is_integer(ty)):
                 raise LogError(f"{where} must be float64 times, got {ty}")
             return
+        assert field_ty is not None  # every column but the log id and the time is a world field
         if key.startswith("obj."):
             if pa.types.is_fixed_size_binary(ty):
                 itemsize = _slot_dtype(field_ty).itemsize
@@ -380,11 +381,11 @@ def check_batch(log: LogFile, batch: Batch, last: dict[str, float], finished: se
             last[name] = -np.inf
         seg = t[s:end]
         prev_t = np.concatenate([[last[name]], seg[:-1]])
-        bad = np.flatnonzero(~(seg > prev_t))
-        if len(bad):
-            row = int(s + bad[0])
+        stuck = np.flatnonzero(~(seg > prev_t))  # positions in seg where the time does not increase
+        if len(stuck):
+            row = int(s + stuck[0])
             raise LogError(f"{log.where(TIME, ids, batch.first_row, row)}: t = {t[row]:g} does not increase "
-                           f"(previous {prev_t[bad[0]]:g}); sort each log by time")
+                           f"(previous {prev_t[stuck[0]]:g}); sort each log by time")
         last[name] = float(seg[-1])
     fields = required_fields(log.program)
     valid = batch.world["obj.valid"]
@@ -508,10 +509,11 @@ class LogTotals:
         if codes is None:
             names, inverse = np.unique(log_ids, return_inverse=True)
         else:
+            assert names is not None  # `codes` index into `names`: the two come together
             inverse = codes
         counts = np.bincount(inverse, minlength=len(names))
         present = np.flatnonzero(counts)
-        entries = [self._entry(str(names[g])) if counts[g] else None for g in range(len(names))]
+        entries = {g: self._entry(str(names[g])) for g in present}  # the groups with rows, in order
         for g in present:
             entries[g]["states"] += int(counts[g])
         for k, over in enumerate(self.overs):
@@ -702,7 +704,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
     work = out.with_name(out.name + ".partial")
     config = _config_key(book, backend, per_state is not None)
     manifest_path = work / "manifest.json"
-    manifest = {"config": config, "done": {}}
+    manifest: dict[str, Any] = {"config": config, "done": {}}  # {"config": ..., "done": {file key: part name}}
     if manifest_path.is_file():
         old = json.loads(manifest_path.read_text())
         if old.get("config") == config:

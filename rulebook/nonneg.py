@@ -274,6 +274,7 @@ def prove_rule(program: ir.Program, rule: ir.RuleIR) -> NonnegResult:
     except BackendError as e:  # an encoding this proof cannot make: not proved, said by name
         return NonnegResult(rule.name, "unknown", f"the z3 encoding failed: {e.message}")
     if found == "sat":
+        assert cex is not None  # _search pairs "sat" with the replayed world
         return NonnegResult(rule.name, "counterexample", _describe(cex, score))
     why = "z3 gave up" if "unknown" in (verdict, found) else "no proof"
     return NonnegResult(rule.name, "unknown",

@@ -10,7 +10,11 @@ from __future__ import annotations
 import enum
 from collections.abc import Mapping, Sequence
 
+import numpy as np
+
 from rulebook import ir
+
+Totals = Sequence[float] | np.ndarray  # per-rule totals, in the order of the rule names
 
 
 class Comparison(str, enum.Enum):
@@ -20,7 +24,7 @@ class Comparison(str, enum.Enum):
     INCOMPARABLE = "incomparable"
 
 
-def at_least_as_good(s1: Sequence[float], s2: Sequence[float], names: Sequence[str],
+def at_least_as_good(s1: Totals, s2: Totals, names: Sequence[str],
                      above: Mapping[str, frozenset[str]], tol: float) -> bool:
     index = {n: i for i, n in enumerate(names)}
     for i, r in enumerate(names):
@@ -30,7 +34,7 @@ def at_least_as_good(s1: Sequence[float], s2: Sequence[float], names: Sequence[s
     return True
 
 
-def compare_scores(s1: Sequence[float], s2: Sequence[float], names: Sequence[str], priority: ir.Priority,
+def compare_scores(s1: Totals, s2: Totals, names: Sequence[str], priority: ir.Priority,
                    tol: float = 1e-9) -> Comparison:
     """Compare two realizations given their per-rule totals (same order as `names`)."""
     a = at_least_as_good(s1, s2, names, priority.above, tol)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -95,6 +96,7 @@ def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_s
     rules, overs = book.rule_names, tuple(r.over for r in book.rules)
     by_path = {str(Path(f).resolve()): i for f, i in zip(files, indices)}
     merged = {i: LogTotals(rules, overs) for i in indices}
+    part: Any  # batch_format="pyarrow": a pyarrow Table (ray types the batch as any of its formats)
     for part in scored.iter_batches(batch_format="pyarrow", batch_size=None):
         cols = part.to_pydict()
         for path in set(cols[PATH]):

@@ -214,6 +214,8 @@ class _ToSyntax(Transformer):
         return Span(self.file, meta.line, meta.column, meta.end_line, meta.end_column)
 
     def _tok_span(self, tok: Token) -> Span:
+        # Tokens come from lark's lexer, which always sets their line and column.
+        assert tok.line is not None and tok.column is not None
         return Span(self.file, tok.line, tok.column, tok.end_line, tok.end_column)
 
     # -- units
@@ -528,7 +530,8 @@ def parse_text(text: str, file: str = "<string>") -> list[Decl]:
         tree = _parser().parse(text)
     except lark.exceptions.UnexpectedCharacters as e:
         span = Span(file, e.line, e.column)
-        found = text[e.pos_in_stream] if 0 <= e.pos_in_stream < len(text) else "?"
+        pos = e.pos_in_stream
+        found = text[pos] if pos is not None and 0 <= pos < len(text) else "?"
         allowed = _describe_expected(set(e.allowed or ()))
         msg = f"unexpected character {found!r}" + (f"; expected {allowed}" if allowed else "")
         raise RuleSyntaxError(msg, span, text) from None

@@ -135,13 +135,14 @@ class _Checker:
     # ------------------------------------------------------------ types
     def field_type(self, f: syntax.FieldDecl) -> ir.Type:
         if f.kind == "float":
+            assert f.unit is not None  # the grammar gives every float field a unit: `float UNIT`
             return F(resolve_unit(f.unit)[1])
         if f.kind == "bool":
             return BOOL
         return ir.EnumT(f.members)
 
     def field_info(self, f: syntax.FieldDecl) -> ir.FieldInfo:
-        scale = resolve_unit(f.unit)[0] if f.kind == "float" else 1.0
+        scale = resolve_unit(f.unit)[0] if f.kind == "float" and f.unit is not None else 1.0
         return ir.FieldInfo(f.name, self.field_type(f), f.span, scale, _unit_text(f.unit) if f.kind == "float" else "")
 
     def param_dim(self, name: str) -> Dim:
@@ -398,6 +399,7 @@ class _Checker:
             # The body depends only on which object it gets and how deep it sits: lowered once per
             # pair, so `def f2(o) = f1(o) + f1(o)` chained 40 times shares f1's tree, not 2^40 copies.
             key = (fn, scope.vars[args[0].id], scope.depth, self.lemma_mode)
+            assert d.param is not None  # object_defs holds only the definitions that take an object
             if key not in self.lowered_calls:
                 self.in_progress.append(fn)
                 self.lowered_calls[key] = self.lower(d.body, _Scope({d.param: scope.vars[args[0].id]}, scope.depth))
@@ -439,8 +441,8 @@ class _Checker:
         if fn == "sqrt":
             return ir.Call(F(None if dims[0] is None else dims[0] ** Fraction(1, 2)), fn, tuple(nodes))
         dim = dims[0]
-        for d, a in zip(dims[1:], args[1:]):
-            dim = self.unify_dims(dim, d, a.span, f"the arguments of `{fn}` have")
+        for arg_dim, a in zip(dims[1:], args[1:]):
+            dim = self.unify_dims(dim, arg_dim, a.span, f"the arguments of `{fn}` have")
         return ir.Call(F(dim), fn, tuple(nodes))
 
     def lower_aggregate(self, e: syntax.Aggregate, scope: _Scope) -> ir.Node:
@@ -492,6 +494,7 @@ class _Checker:
             self.lower_def(name, d.span)
         for name, d in self.object_defs.items():  # check bodies once even if never called
             if (name, "o1", 1, False) not in self.lowered_calls:
+                assert d.param is not None  # object_defs holds only the definitions that take an object
                 self.in_progress.append(name)
                 self.lowered_calls[(name, "o1", 1, False)] = self.lower(d.body, _Scope({d.param: "o1"}, 1))
                 self.in_progress.pop()
@@ -532,6 +535,7 @@ class _Checker:
                 raise RuleNameError(f"unknown controller `{using}`{did_you_mean(using, self.controllers)}", d.span)
             scope, member = _Scope({}), ()
             if d.for_var is not None:
+                assert d.for_set is not None  # the grammar's `for o in SET` gives both or neither
                 member = self.set_conditions(d.for_set, "o1", d.span, 1)
                 scope = _Scope({d.for_var: "o1"}, 1)
             assumptions = []

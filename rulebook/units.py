@@ -7,6 +7,7 @@ world field is read (world.py multiplies a scaled field's array). docs/language.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -16,6 +17,12 @@ from rulebook.syntax import UnitExpr
 BASE = ("m", "s", "kg")
 
 
+def _dim(exps: Iterable[Fraction]) -> Dim:
+    """A Dim from the three exponents an elementwise operation produced."""
+    m, s, kg = exps
+    return Dim((m, s, kg))
+
+
 @dataclass(frozen=True)
 class Dim:
     """Exponents of (m, s, kg); Dim() is dimensionless."""
@@ -23,13 +30,13 @@ class Dim:
     exps: tuple[Fraction, Fraction, Fraction] = (Fraction(0), Fraction(0), Fraction(0))
 
     def __mul__(self, other: Dim) -> Dim:
-        return Dim(tuple(a + b for a, b in zip(self.exps, other.exps)))
+        return _dim(a + b for a, b in zip(self.exps, other.exps))
 
     def __truediv__(self, other: Dim) -> Dim:
-        return Dim(tuple(a - b for a, b in zip(self.exps, other.exps)))
+        return _dim(a - b for a, b in zip(self.exps, other.exps))
 
     def __pow__(self, k: Fraction | int) -> Dim:
-        return Dim(tuple(a * Fraction(k) for a in self.exps))
+        return _dim(a * Fraction(k) for a in self.exps)
 
     @property
     def dimensionless(self) -> bool:

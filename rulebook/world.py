@@ -87,7 +87,7 @@ def _check_field(key: str, ty: ir.Type, value: Any, shape: tuple[int, ...], vali
     if use_torch:
         import torch
 
-        arr = torch.as_tensor(value, device=valid.device)
+        arr: Any = torch.as_tensor(value, device=valid.device)  # a tensor or an ndarray: both duck-typed below
     else:
         arr = np.asarray(value)
     if tuple(arr.shape) != shape:

@@ -539,7 +539,7 @@ class FusedProgram:
         src = self.source(roots)
         n = len(world["obj.valid"])
         out = np.empty((n, len(roots)), dtype=np.float64)
-        args = [_contiguous(world[k]) for k in src.fields]
+        args: list[Any] = [_contiguous(world[k]) for k in src.fields]  # the kernel's arrays, then its floats
         args += [float(params[p]) for p in src.params]
         if threads == 1:
             self.kernel(roots, parallel=False)(*args, out)
@@ -573,6 +573,7 @@ def _load_module(text: str, cache_dir: Path) -> types.ModuleType:
         if name in sys.modules:
             return sys.modules[name]
         spec = importlib.util.spec_from_file_location(name, path)
+        assert spec is not None and spec.loader is not None  # a path ending in .py always gets a source loader
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module  # numba's cache re-imports the module by name when it loads
         spec.loader.exec_module(module)

@@ -60,8 +60,8 @@ def _reduce_with_where(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndar
     if op == "max":
         return masked.max(axis=-1, initial=-np.inf)
     if op == "all":
-        return masked.all(axis=-1)
-    return masked.any(axis=-1)
+        return np.all(masked, axis=-1)
+    return np.any(masked, axis=-1)
 
 
 def _fold_columns(f: np.ufunc, x: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from rulebook import ir
 
@@ -150,7 +151,7 @@ class Interpreter:
         return float(self.eval(ctrl.body, state))
 
 
-def states_from_world(world: Mapping[str, object], program: ir.Program) -> list[State]:
+def states_from_world(world: Mapping[str, Any], program: ir.Program) -> list[State]:
     """Split a validated world dict into per-state `State`s (slow; for the oracle and for tests)."""
     import numpy as np
 
@@ -168,7 +169,7 @@ def states_from_world(world: Mapping[str, object], program: ir.Program) -> list[
     return states
 
 
-def _py(x: object) -> Value:
+def _py(x: Any) -> Value:
     if isinstance(x, bool | int | float):
         return x
     item = x.item()  # a numpy scalar

@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -225,7 +226,7 @@ class SympyTranslator:
         key = f"obj.{name}[{var}]"
         return sp.Symbol(key) if isinstance(ty, ir.BoolT) else sp.Symbol(key, real=True)
 
-    def translate(self, node: ir.Node, env: Mapping[str, object] | None = None) -> sp.Basic:
+    def translate(self, node: ir.Node, env: Mapping[str, str | int] | None = None) -> sp.Basic:
         env = env or {}
         t = self.translate
         if isinstance(node, ir.Const):
@@ -358,7 +359,7 @@ class DisplayTranslator:
         if isinstance(node.value, bool):
             return sp.true if node.value else sp.false
         if isinstance(node.ty, ir.EnumT):
-            return DisplaySymbol(f'"{node.ty.members[node.value]}"#{node.value}')
+            return DisplaySymbol(f'"{node.ty.members[int(node.value)]}"#{node.value}')  # an enum's code
         if node.value == float("inf"):
             return sp.oo
         if node.value == float("-inf"):
@@ -438,7 +439,7 @@ def _operator(name: str, latex_fmt: str, text_fmt: str) -> type:
 
     def wrap(printer, arg, right: bool, latex_mode: bool):
         out = printer._print(arg)
-        mine, theirs = _PRECEDENCE[name], _PRECEDENCE.get(getattr(arg, "op", None), 9)
+        mine, theirs = _PRECEDENCE[name], _PRECEDENCE.get(getattr(arg, "op", ""), 9)
         if latex_mode and name == "div" or latex_mode and name == "pow" and right:
             return out  # \frac and a superscript group their operands
         # a right operand of equal precedence keeps its parentheses: `a - (b - c)`, `a + (b + c)` (rounding)
@@ -566,7 +567,7 @@ def lambdify_rule(program: ir.Program, node: ir.Node,
                      printer=_NumpyPrinter)
 
     def run(world: Mapping[str, np.ndarray], params: Mapping[str, float]) -> np.ndarray:
-        args = []
+        args: list[Any] = []  # lambdify's arguments: arrays and float64 scalars
         for s in symbols:
             name = s.name
             if "[" in name:

@@ -48,7 +48,7 @@ def intern(node: ir.Node, table: dict[ir.Node, ir.Node] | None = None,
     if hit is not None and hit[0] is node:
         return hit[1]
     original = node
-    changes = {}
+    changes: dict[str, Any] = {}
     for f in fields(node):
         value = getattr(node, f.name)
         if isinstance(value, ir.Node):
@@ -133,11 +133,11 @@ class VectorizedEvaluator:
 
             return definition
         if isinstance(node, ir.Unary):
-            f, x = ops.unary[node.op], self.compiled(node.operand, depth)
-            return lambda ctx: f(x(ctx))
+            unary_op, x = ops.unary[node.op], self.compiled(node.operand, depth)
+            return lambda ctx: unary_op(x(ctx))
         if isinstance(node, ir.Binary):
-            f, a, b = ops.binary[node.op], self.compiled(node.left, depth), self.compiled(node.right, depth)
-            return lambda ctx: f(a(ctx), b(ctx))
+            binary_op, a, b = ops.binary[node.op], self.compiled(node.left, depth), self.compiled(node.right, depth)
+            return lambda ctx: binary_op(a(ctx), b(ctx))
         if isinstance(node, ir.Call):
             f, args = ops.call[node.fn], [self.compiled(a, depth) for a in node.args]
             return lambda ctx: f(*(a(ctx) for a in args))

@@ -146,6 +146,7 @@ class Monitor:
 
     def _to_columns(self, value: np.ndarray, column: np.ndarray) -> np.ndarray:
         """(R, M) per slot -> (R, K) per tracked column (absent columns: 0 / False)."""
+        assert self.max_objects is not None  # columns exist only when objects are followed by id
         out = np.zeros((self.n_runs, self.max_objects), dtype=value.dtype)
         runs, slots = np.nonzero(column >= 0)
         out[runs, column[runs, slots]] = value[runs, slots]
@@ -155,6 +156,7 @@ class Monitor:
         """(len, R, K) per column at samples first.. -> (len, R, M) per slot of each sample (with ids)."""
         if "__column__" not in self._buffers or values.ndim < 3:
             return values
+        assert self.max_objects is not None  # a "__column__" buffer exists only when objects are followed by id
         samples = first + np.arange(values.shape[0])
         column = self._buffers["__column__"][samples % self.capacity]  # (len, R, M)
         values = np.broadcast_to(values, (*values.shape[:2], self.max_objects))

@@ -217,6 +217,13 @@ def _window_samples(node: Any, timeline: Timeline) -> tuple[int, int | None]:
     return timeline.samples(node.window.lo, node.window.hi, what)
 
 
+def _future_window_samples(node: Any, timeline: Timeline) -> tuple[int, int]:
+    """(lo, hi) of a future window, which _window_samples has refused unless it is bounded."""
+    lo, hi = _window_samples(node, timeline)
+    assert hi is not None  # an unbounded future window raised WorldError above
+    return lo, hi
+
+
 def future_horizon(node: Any, timeline: Timeline) -> int:
     """How many samples after i the value at i reads (exactly): the delay of an online monitor."""
     h = [future_horizon(c, timeline) for c in children(node)]
@@ -229,26 +236,28 @@ def future_horizon(node: Any, timeline: Timeline) -> int:
     if isinstance(node, Next):
         return h[0] + 1
     if isinstance(node, Aggregate):
-        lo, hi = _window_samples(node, timeline)
-        return h[0] + hi if node.future else max(h[0] - lo, 0)
+        if node.future:
+            return h[0] + _future_window_samples(node, timeline)[1]
+        return max(h[0] - _window_samples(node, timeline)[0], 0)
     if isinstance(node, (Eventually, Always)):
-        return h[0] + _window_samples(node, timeline)[1]
+        return h[0] + _future_window_samples(node, timeline)[1]
     if isinstance(node, (Once, Historically)):
         return max(h[0] - _window_samples(node, timeline)[0], 0)
     if isinstance(node, Since):
         lo, hi = _window_samples(node, timeline)
         return max(h[1] - lo, h[0] if hi is None or hi >= 1 else 0, 0)
     if isinstance(node, Until):
-        lo, hi = _window_samples(node, timeline)
+        lo, hi = _future_window_samples(node, timeline)
         return max(hi + h[1], hi - 1 + h[0] if hi >= 1 else 0)
     return max(h)
 
 
 def past_depth(node: Any, timeline: Timeline) -> int | None:
     """How many samples before i the value at i reads; None if unbounded (a past window [a, inf))."""
-    d = [past_depth(c, timeline) for c in children(node)]
-    if any(x is None for x in d):
+    maybe = [past_depth(c, timeline) for c in children(node)]
+    if any(x is None for x in maybe):
         return None
+    d = [x for x in maybe if x is not None]  # every one of them, by the test above
     if isinstance(node, (Var, Const)):
         return 0
     if isinstance(node, (PrevValue, Prev)):
@@ -269,7 +278,7 @@ def past_depth(node: Any, timeline: Timeline) -> int | None:
     if isinstance(node, (Eventually, Always)):
         return max(d[0] - _window_samples(node, timeline)[0], 0)
     if isinstance(node, Until):
-        lo, hi = _window_samples(node, timeline)
+        lo, hi = _future_window_samples(node, timeline)
         return max(d[1] - lo, d[0] if hi >= 1 else 0, 0)
     return max(d)
 
@@ -445,7 +454,7 @@ def _prepare(node: Any, signals: Mapping[str, Any], timeline: Timeline, present:
     if backend == "numpy":
         kernels: Any = _NumpyKernels
         values = _signals(node, signals, timeline, lambda a: np.asarray(a, dtype=np.float64))
-        mask = None if present is None else np.asarray(present, dtype=bool)
+        mask: Any = None if present is None else np.asarray(present, dtype=bool)  # an ndarray or a tensor
         _check_finite(values, mask)
     elif backend == "torch":
         import torch

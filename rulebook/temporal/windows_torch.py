@@ -9,6 +9,8 @@ the error bound of sums.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 
@@ -34,7 +36,9 @@ def _accumulate(blocks: torch.Tensor, op: str) -> torch.Tensor:
 
 
 def _combine(a: torch.Tensor, b: torch.Tensor, op: str) -> torch.Tensor:
-    return {"max": torch.maximum, "min": torch.minimum, "sum": torch.add}[op](a, b)
+    ops: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
+        "max": torch.maximum, "min": torch.minimum, "sum": torch.add}
+    return ops[op](a, b)
 
 
 def _trailing(values: torch.Tensor, offsets: np.ndarray, w: int, op: str) -> torch.Tensor:
