@@ -4,7 +4,7 @@ set -euo pipefail
 RB=.venv/bin/rulebook
 mkdir -p runs
 echo "== lint every rule file (syntax, names, types, units, priorities, z3 proof that rules are >= 0)"
-$RB lint rules/paper.rb rules/examples/*.rb
+$RB lint rules/paper.rb rules/repaired.rb rules/examples/*.rb
 echo "== the paper's rulebook"
 $RB show rules/paper.rb
 echo "== score a random realization of 1000 states x 8 objects"
@@ -16,6 +16,12 @@ PY
 $RB score rules/paper.rb runs/demo_world.npz
 echo "== prove the paper's lemmas under every one-step model (docs/paper.md reads the verdicts)"
 $RB check proofs/paper.rb --save runs/counterexamples || echo "(a lemma lacks its expected verdict: see the table)"
+echo "== the repaired rulebook (rules/repaired.rb): Lemmas 1-3 and the corollary under the exact model"
+$RB check proofs/repaired.rb --model exact || echo "(a lemma lacks its expected verdict: see the table)"
+echo "== a synthetic fleet of Parquet logs, scored per log by the fused backend"
+rm -rf runs/demo_fleet runs/demo_fleet_scores.parquet
+$RB fleet --logs 20 --steps 200 --seed 0 --out runs/demo_fleet
+$RB score rules/repaired.rb runs/demo_fleet --out runs/demo_fleet_scores.parquet --backend fused
 echo "== one closed-loop episode with ground-truth perception, as a GIF"
 $RB sim --map train --scenario lead_brake --seed 3 --fog 40 --out runs/demo_lead_brake.gif
 echo "== the shipped detector, per fog level"
