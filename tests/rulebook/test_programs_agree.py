@@ -24,8 +24,8 @@ from tests.rulebook.worlds import params, worlds
 
 ARRAY_BACKENDS = [b for b in BACKENDS if b != "reference"]
 # Shares of the profile's examples (1,000 programs under `ci`): 1,150 programs in all, about two minutes.
-# fused compiles each program with numba (1-3 s each): a small share here, more in test_fused_random.py.
-SHARE = {"numpy": 0.6, "sympy": 0.05, "display": 0.2, "z3": 0.1, "fused": 0.02}
+# fused compiles each program with numba (1-3 s each): a small share (30 programs under `ci`).
+SHARE = {"numpy": 0.6, "sympy": 0.05, "display": 0.2, "z3": 0.1, "fused": 0.03}
 OTHER_ARRAY_SHARE = 0.2  # torch, and any backend added to rulebook.api.BACKENDS
 TOL = dict(rtol=1e-9, atol=1e-9)
 
