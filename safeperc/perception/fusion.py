@@ -67,6 +67,7 @@ class Measurements:
     cls: np.ndarray  # (K,) int64
     score: np.ndarray  # (K,) float
     radar: np.ndarray  # (K,) int64 index of the associated return in frame.radar, -1 for none
+    box: np.ndarray | None = None  # (K,) int64 index of the input box each measurement came from
 
     def __len__(self) -> int:
         return len(self.gap)
@@ -176,12 +177,14 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
     classes = np.asarray(classes, dtype=np.int64).reshape(-1)
     scores = np.asarray(scores, dtype=np.float64).reshape(-1)
     keep = scores >= spec.score_threshold
+    source = np.flatnonzero(keep)  # which input box each kept row is (the RL attribution needs it)
     boxes, classes, scores = boxes[keep], classes[keep], scores[keep]
     boxes[:, 1] = np.maximum(boxes[:, 1], boxes[:, 0] + 1.0)  # quantized boxes can be 0 px wide
     boxes[:, 3] = np.maximum(boxes[:, 3], boxes[:, 2] + 1.0)
     gap, lateral, ok, truncated = camera_measurements(frame, boxes, classes, spec)
     boxes, classes, scores, gap, lateral, truncated = (boxes[ok], classes[ok], scores[ok], gap[ok], lateral[ok],
                                                        truncated[ok])
+    source = source[ok]
     pairing = associate(frame, boxes, gap, radar, spec)
     # a box leaving the view sideways with no radar return measures nothing reliable: dropped (its
     # track, if any, coasts); with a return, the radar gives its range
@@ -189,6 +192,7 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
     boxes, classes, scores, gap, lateral, pairing, truncated = (
         boxes[usable_box], classes[usable_box], scores[usable_box], gap[usable_box], lateral[usable_box],
         pairing[usable_box], truncated[usable_box])
+    source = source[usable_box]
     speed = np.full(len(gap), np.nan)
     sigma = np.stack([spec.camera_sigma + spec.camera_sigma_per_m * np.abs(gap),
                       spec.lateral_sigma + spec.lateral_sigma_per_m * np.abs(gap),
@@ -213,4 +217,4 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
         usable = np.isfinite(ratio) & (x > 0.3) & (ratio < 2.0)  # within 60 degrees of the lane
         speed[paired[usable]] = frame.ego_v + rate[usable] * ratio[usable]
         sigma[paired[usable], 2] = radar.sigma_range_rate * ratio[usable] + 0.05
-    return Measurements(gap, lateral, speed, sigma, classes, scores, pairing)
+    return Measurements(gap, lateral, speed, sigma, classes, scores, pairing, source)

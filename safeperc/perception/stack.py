@@ -77,6 +77,19 @@ class PerceptionStack:
         self.last_tracks = self.tracker.update(meas, frame.odometry)
         return track_boxes(self.last_tracks)
 
+    def box_tracks(self, n_boxes: int) -> np.ndarray:
+        """(n_boxes,) for each 2D box of the last update: the index in `last_tracks` (and so in the
+        returned `Box3D`s) of the confirmed track its measurement updated or opened, -1 where the box
+        reached no confirmed track (below threshold, dropped by fusion, or a tentative track)."""
+        out = np.full(n_boxes, -1, dtype=np.int64)
+        meas = self.last_measurements
+        if meas is None or meas.box is None:
+            return out
+        position = {t.track_id: i for i, t in enumerate(self.last_tracks)}
+        for b, tid in zip(meas.box, self.tracker.last_track_ids):
+            out[int(b)] = position.get(int(tid), -1)
+        return out
+
 
 class TrackedPerception:
     """A loop `Perception` with state: `source` boxes through a `PerceptionStack`; `reset()` per episode."""

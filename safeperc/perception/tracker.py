@@ -109,6 +109,7 @@ class Tracker:
         self.hits = np.zeros(0, dtype=np.int64)
         self._next_id = 0
         self._started = False
+        self.last_track_ids = np.zeros(0, dtype=np.int64)  # per measurement of the last update: its track's id
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -166,6 +167,7 @@ class Tracker:
         H[:, 2, _VX] = has_speed.astype(np.float64)
 
         cost = self._gate_costs(z, R, has_speed)
+        ids_before = self.ids.copy()
         track_of = np.full(k, -1, dtype=np.int64)
         taken = np.zeros(len(self.ids), dtype=bool)
         if cost.size:
@@ -197,6 +199,10 @@ class Tracker:
         self._select(keep)
         # births
         new = np.flatnonzero(track_of < 0)
+        assigned = np.full(k, -1, dtype=np.int64)
+        assigned[matched] = ids_before[track_of[matched]]
+        assigned[new] = self._next_id + np.arange(len(new))  # _birth numbers them in this order
+        self.last_track_ids = assigned
         if len(new):
             self._birth(z[new], R[new], has_speed[new], meas.cls[new], meas.score[new])
         return self.views(odometry)

@@ -1,9 +1,9 @@
 """Per-box attribution of violations: which wrong box of which step is charged for which rule.
 
-Data flow: a finished rollout (train.py: per step the detector's boxes, the fused 3D boxes the
-controller saw, the ground truth and the command) -> `attribute` -> per step a `BoxBlame`: for each
-predicted box and each missed ground-truth object, the per-rule violation it is charged with ->
-rewards.py turns blames into the rulebook reward r_rb of section V-D.
+Data flow: a finished rollout (train.py: per step the detector's boxes, the tracked 3D boxes the
+controller saw and which track each box fed, the ground truth and the command) -> `attribute` ->
+per step a `BoxBlame`: for each predicted box and each missed ground-truth object, the per-rule
+violation it is charged with -> rewards.py turns blames into the rulebook reward r_rb of section V-D.
 
 The paper (V-D): "if [a box] is a wrong detection result and triggers the violation with rule r_i,
 then r_rb_i = rb_i(x) [...] the realization at time step t is x = [x_t, ..., x_T]". We make
@@ -18,7 +18,10 @@ then r_rb_i = rb_i(x) [...] the realization at time step t is x = [x_t, ..., x_T
    mislocalised or misclassified detection is both (a false positive and a miss).
 2. *Triggers* (a one-step counterfactual on the controller): a missed object triggers if adding its
    true box to what the controller saw lowers the command u_t by more than `control_tol`; a false
-   positive triggers if removing it raises u_t. A false positive below the fusion score threshold
+   positive triggers if removing it raises u_t. With the tracked perception (rl/perception.py)
+   "removing it" removes the confirmed track its measurement fed this step (`box_track`); a box
+   that fed no confirmed track (a tentative one, or dropped by fusion) did not change what the
+   controller saw at this step and cannot trigger. A false positive below the fusion score threshold
    never reached the controller and cannot trigger. Errors that did not change the decision are
    charged nothing, however bad the outcome.
 3. *The violation it is charged with* splits each state's violation of rule i into
@@ -51,7 +54,8 @@ class StepPerception:
     pred_boxes: np.ndarray  # (P, 4) pixel boxes [x_min, x_max, y_min, y_max] decoded from the tokens
     pred_classes: np.ndarray  # (P,) class indices
     used: np.ndarray  # (P,) bool: the box passed fusion (score threshold) and reached the controller
-    perceived: tuple[Box3D, ...]  # the fused 3D boxes of the used boxes, in the order of `used`
+    perceived: tuple[Box3D, ...]  # what the controller saw: with `box_track`, the confirmed tracks;
+    # without it, one fused 3D box per used box in the order of `used` (a stateless perception)
     gt_boxes: np.ndarray  # (G, 4) pixel boxes of the visible objects (Frame.boxes)
     gt_classes: np.ndarray  # (G,)
     gt_boxes3d: tuple[Box3D, ...]  # (G) their true 3D boxes
@@ -59,6 +63,7 @@ class StepPerception:
     true_boxes: tuple[Box3D, ...]  # (A) every actor's true box (occluded ones too), in spawn order
     ego_v: float  # v_e at x_t
     command: float  # u_t, the command taken on `perceived`
+    box_track: np.ndarray | None = None  # (P,) index into `perceived` of the track each box fed, -1 none
 
 
 @dataclass(frozen=True)
@@ -186,7 +191,10 @@ def counterfactual_commands(control: Callable[[Mapping[str, Any]], np.ndarray], 
     for t, s in enumerate(steps):
         used = np.flatnonzero(s.used)
         for pos, p in enumerate(used):
-            rest = s.perceived[:pos] + s.perceived[pos + 1:]
+            drop = pos if s.box_track is None else int(s.box_track[p])
+            if drop < 0:  # the box fed no confirmed track: without it the controller saw the same
+                continue
+            rest = s.perceived[:drop] + s.perceived[drop + 1:]
             states.append(world_state(s.ego_v, 0.0, rest, lane, max_objects))
             index.append((t, "minus", int(p)))
         for g, box in enumerate(s.gt_boxes3d):

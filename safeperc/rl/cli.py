@@ -152,7 +152,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="comma-separated one-model arms: ground-truth, perfect-boxes, pretrained "
                         "(default ground-truth,pretrained)")
     e.add_argument("--rules", default=None,
-                   help="rule file of the reward and controller (default: the runs' own, else rules/paper.rb)")
+                   help="rule file of the reward and controller (default: the runs' own, else rules/repaired.rb)")
     e.add_argument("--fog", default="0,20,40,60", help="comma-separated fog densities 0-100")
     e.add_argument("--episodes", type=int, default=50, help="held-out episodes per fog level (default 50)")
     e.add_argument("--steps", type=int, default=100, help="steps per episode (default 100)")

@@ -14,16 +14,17 @@ import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+from safeperc.world.rules import DEFAULT_RULES
 from safeperc.world.scenarios import FAMILIES
 
 REWARDS: tuple[str, ...] = ("pc", "rb", "mix", "control")
 ESTIMATORS: tuple[str, ...] = ("paper", "loo")
-DEFAULT_CONTROLLER_RULES = "rules/paper.rb"
+DEFAULT_CONTROLLER_RULES = str(DEFAULT_RULES)  # rules/repaired.rb (safeperc.world.rules)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    rules: str = "rules/paper.rb"
+    rules: str = str(DEFAULT_RULES)
     """Rule file whose rules give the violations (the reward). Any `.rb` works: when it declares no
     controller, or lacks the parameters the simulator needs, `controller_rules` drives the car."""
     controller_rules: str = DEFAULT_CONTROLLER_RULES
@@ -44,7 +45,7 @@ class TrainConfig:
     rollouts: int = 5
     """max_traj of Algorithm 1: rollouts per epoch, run in lockstep (one batched forward pass per step)."""
     steps: int = 100
-    """T of Algorithm 2: simulation steps per rollout (dt from the rule file, 0.1 s in paper.rb)."""
+    """T of Algorithm 2: simulation steps per rollout (dt from the rule file, 0.1 s in repaired.rb)."""
     seed: int = 0
     """Seeds the weights' fine-tuning: scenarios, token sampling and mini-batch order derive from it."""
     init: str | None = None

@@ -3,27 +3,28 @@
 Data flow: a model (a baseline or a run folder's detector.pt) + the rule book + the held-out
 scenarios of the evaluation map (`eval_scenarios`: another map than training, every family, seeds
 from EVAL_SEED, the same for every model and fog level) -> `drive` (all episodes in lockstep,
-greedy decoding, perception through perception.perceive) -> one record per episode -> a cell
+greedy decoding, perception through perception.perceive: fusion with radar and the Kalman tracker,
+one stack per episode; an episode ends at a collision) -> one record per episode -> a cell
 (`make_cell`: the records plus what the model is) written to cells/NAME/fog{F}.json with the hash
 of everything it depends on (`cell_key`) -> stats.py (seed-level tables) and report.py (reports).
 
 Models (the names are `rulebook eval --baselines` values and JSON keys):
 * ground-truth: the loop fed every actor's true 3D box (nothing rendered);
 * perfect-boxes: the frame's exact 2D boxes from the segmentation buffer (score 1) through the same
-  perception as the detector (perception.perceive);
+  tracked perception as the detector (perception.perceive);
 * pretrained: the starting checkpoint (the shipped detector unless the runs started elsewhere);
 * a run folder: its detector.pt, keyed by the folder's name, arm = its config's reward.
 
 An episode record (docs/results.md repeats the definitions): outcomes.episode_outcome's raw
-per-rule totals (no state cap), collision, impact speed, distance, mean speed; `capped_total`, the
-total with every state's rule value capped at STATE_CAP (how much single huge states weigh);
-counts for recall and precision on prioritized objects (visible objects in the ego's lane ahead:
-obj.in_path, the set the paper's rules judge) and non-prioritized ones (every other visible object):
+per-rule totals (no state cap: every rule of rules/repaired.rb is bounded per state), collision
+(the loop's contact state), impact speed, distance, mean speed; counts for recall and precision
+on prioritized objects (visible objects in the ego's lane ahead: obj.in_path, the set the paper's
+rules judge) and non-prioritized ones (every other visible object):
 * recall = objects matched (IoU >= 0.5, same class) by a box that reached the controller (score >=
   the fusion threshold) / visible objects; Table III's "accuracy" is this recall;
-* precision = boxes that reached the controller and match an object / those boxes, a box counting
-  as prioritized when its object is in path or, for a box that matches nothing, when its fused 3D
-  box is in path.
+* precision = boxes that reached the controller (score >= the threshold) and match an object / those
+  boxes, a box counting as prioritized when its object is in path or, for a box that matches
+  nothing, when the confirmed track it fed is in path (one that fed none counts as not prioritized).
 """
 
 from __future__ import annotations
@@ -37,18 +38,19 @@ from pathlib import Path
 
 import numpy as np
 
-from safeperc.detector.fusion import FusionConfig, fuse
 from safeperc.detector.policy import DetectorPolicy
+from safeperc.perception.fusion import FusionSpec
+from safeperc.perception.radar import RadarSpec
+from safeperc.perception.tracker import TrackerSpec
 from safeperc.rl.attribution import match_used_first
 from safeperc.rl.books import ClosedLoopBook
-from safeperc.rl.outcomes import COLLISION_GAP, episode_outcome
-from safeperc.rl.perception import perceive, perfect_detections
+from safeperc.rl.outcomes import episode_outcome
+from safeperc.rl.perception import SCORE_THRESHOLD, Perceived, new_stacks, perceive, perfect_detections
 from safeperc.rl.runs import sha256_file, source_hash, write_json_atomic
-from safeperc.world.loop import Episode, step_lockstep
+from safeperc.world.loop import COLLISION_GAP, Episode, step_lockstep
 from safeperc.world.scenarios import FAMILIES, Scenario, make_scenario
 from safeperc.world.schema import in_path
 
-STATE_CAP = 1000.0  # only for `capped_total`; the totals are raw
 EVAL_SEED = 70_001  # training scenarios draw seeds below 2**30 on map "train"; these are on map "eval"
 GROUND_TRUTH, PERFECT_BOXES, PRETRAINED = "ground-truth", "perfect-boxes", "pretrained"
 BASELINES = (GROUND_TRUTH, PERFECT_BOXES, PRETRAINED)
@@ -76,14 +78,16 @@ def eval_scenarios(book: ClosedLoopBook, episodes: int, map_name: str = "eval",
 # =====================================================================================================
 # Driving
 # =====================================================================================================
-def _counts(detections, frame, lane, fusion: FusionConfig) -> np.ndarray:
+def _counts(detections, frame, perceived: Perceived, lane) -> np.ndarray:
     """The eight recall/precision counts of one step (module docstring), in COUNT_KEYS order."""
-    used = detections.scores >= fusion.score_threshold
+    used = detections.scores >= SCORE_THRESHOLD
     match, missed = match_used_first(detections.boxes, detections.classes, used, frame.boxes, frame.classes, 0.5)
     prio = np.asarray(frame.in_path, dtype=bool)
-    fused_in_path = np.array([in_path(b, lane) for b in fuse(detections, frame, fusion)], dtype=bool)
+    # a box that matches no object is prioritized when the track it fed is in path
+    track_in_path = np.array([t >= 0 and in_path(perceived.boxes[t], lane) for t in perceived.box_track[used]],
+                             dtype=bool)
     m_used = match[used]
-    box_prio = np.where(m_used >= 0, prio[np.maximum(m_used, 0)] if len(prio) else False, fused_in_path)
+    box_prio = np.where(m_used >= 0, prio[np.maximum(m_used, 0)] if len(prio) else False, track_in_path)
     hit = ~missed
     return np.array([(hit & prio).sum(), prio.sum(), ((m_used >= 0) & box_prio).sum(), box_prio.sum(),
                      (hit & ~prio).sum(), (~prio).sum(), ((m_used >= 0) & ~box_prio).sum(), (~box_prio).sum()],
@@ -92,35 +96,39 @@ def _counts(detections, frame, lane, fusion: FusionConfig) -> np.ndarray:
 
 def drive(model: Model, policy: DetectorPolicy | None, book: ClosedLoopBook, scenarios: Sequence[Scenario],
           fog: float, steps: int, batch: int = 50, on_step: Callable[[], None] | None = None) -> list[dict]:
-    """Drive every scenario once with `model` (greedy detections); one record per episode (module docstring)."""
-    fusion = FusionConfig()
+    """Drive every scenario once with `model` (greedy detections); one record per episode (module docstring).
+
+    An episode that reaches a contact state ends there (world/loop.py); its record covers the states
+    up to and including the contact state."""
     dt = float(book.params["dt"])
     records: list[dict] = []
     for lo in range(0, len(scenarios), batch):
         group = list(scenarios[lo:lo + batch])
         episodes = [Episode(book, sc, fog=fog) for sc in group]
+        stacks = new_stacks(episodes)
         counts = np.zeros((len(group), len(COUNT_KEYS)), dtype=np.int64)
         try:
             for _ in range(steps):
-                if model.arm == GROUND_TRUTH:
-                    perceived: list = [None] * len(episodes)
-                else:
-                    frames = [ep.observe() for ep in episodes]
+                live = [i for i, ep in enumerate(episodes) if not ep.done]
+                if not live:
+                    break
+                perceived: list = [None] * len(episodes)  # None: ground truth (and ignored for ended ones)
+                if model.arm != GROUND_TRUTH:
+                    frames = [episodes[i].observe() for i in live]
                     if policy is None:
                         detections = [perfect_detections(f) for f in frames]
                     else:
                         detections = policy.detect(np.stack([f.rgb for f in frames]))
-                    perceived = perceive(episodes, frames, detections, fusion)
-                    for i, (d, f) in enumerate(zip(detections, frames)):
-                        counts[i] += _counts(d, f, episodes[i].lane, fusion)
+                    seen = perceive([stacks[i] for i in live], frames, detections)
+                    for j, i in enumerate(live):
+                        perceived[i] = seen[j].boxes
+                        counts[i] += _counts(detections[j], frames[j], seen[j], episodes[i].lane)
                 step_lockstep(episodes, perceived)
                 if on_step is not None:
                     on_step()
             for i, (ep, sc) in enumerate(zip(episodes, group)):
-                violations = ep.violations()
                 record = {"episode": lo + i, "family": sc.family, "scenario_seed": sc.seed,
-                          **episode_outcome(ep.realization(), violations, book.overs, dt),
-                          "capped_total": float(np.minimum(violations, STATE_CAP).sum()),
+                          **episode_outcome(ep.realization(), ep.violations(), book.overs, dt, ep.collision),
                           **{k: int(c) for k, c in zip(COUNT_KEYS, counts[i])}}
                 records.append(record)
         finally:
@@ -141,12 +149,14 @@ def cell_key(model: Model, rule_files: Sequence[str], fog: float, scenarios: Seq
     """sha256 of everything a cell's numbers depend on: the detector's bytes (or the baseline's name),
     the text of the reward and controller rule files, fog, steps, the scenarios themselves (their
     frozen dataclasses' repr: every spawn, speed and seed), the code version (source_hash: every .py
-    and .lark file of rulebook/ and safeperc/), the fusion settings, STATE_CAP and COLLISION_GAP."""
+    and .lark file of rulebook/ and safeperc/), the perception's settings (fusion, radar, tracker)
+    and the loop's COLLISION_GAP."""
     h = hashlib.sha256()
     h.update((sha256_file(model.detector) if model.detector is not None else model.arm).encode())
     for path in rule_files:
         h.update(Path(path).read_bytes())
-    h.update(f"fog={fog:g};steps={steps};cap={STATE_CAP!r};gap={COLLISION_GAP!r};{FusionConfig()!r}".encode())
+    h.update(f"fog={fog:g};steps={steps};gap={COLLISION_GAP!r};{FusionSpec()!r};{RadarSpec()!r};"
+             f"{TrackerSpec()!r}".encode())
     h.update(repr(tuple(scenarios)).encode())
     h.update(_code_version().encode())
     return h.hexdigest()

@@ -6,10 +6,12 @@ Data flow: a realization (the loop's ground-truth states x_t: ego.* (N,), obj.* 
 aggregation (`aggregate_realization`: sum, or max for `over max` rules), never re-implemented here.
 
 Definitions (docs/results.md repeats them):
-* collision: some state has an in-path object with obj.d < COLLISION_GAP (-1 cm; the centimetre
-  ignores floating-point contact of an ego creeping up to a standing obstacle, docs/world.md);
-* impact speed: the ego's speed minus the object's along-lane speed (>= 0) at the first colliding
-  state, for the object that collides first; 0 without a collision;
+* collision: the realization has a contact state (`safeperc.world.loop.contact_states`, the one
+  definition: an in-path object with obj.d < loop.COLLISION_GAP = 0); the loop ends the episode
+  there, so the contact state is the realization's last and it is scored;
+* impact speed: the closing speed at the contact state, max(0, ego speed - the contacted object's
+  along-lane speed), from the loop's `Collision` record when the episode has one (else computed the
+  same way by `loop.first_collision`); 0 without a collision;
 * distance: the ego's travel over the episode, each state advanced by its command for dt exactly as
   the loop moves it (kinematics.advance); mean speed = distance / (N dt).
 """
@@ -22,29 +24,13 @@ import numpy as np
 
 from rulebook.api import aggregate_realization
 from safeperc.world.kinematics import advance
-
-COLLISION_GAP = -0.01  # m
-
-
-def collision_mask(realization: dict[str, np.ndarray]) -> np.ndarray:
-    """(N, M) bool: in-path objects more than 1 cm behind the ego's front."""
-    return (realization["obj.d"] < COLLISION_GAP) & realization["obj.in_path"] & realization["obj.valid"]
+from safeperc.world.loop import Collision, collided, first_collision
 
 
-def collided(realization: dict[str, np.ndarray]) -> bool:
-    """Whether the ego's front passed an in-path object's rear by more than 1 cm in some state."""
-    return bool(collision_mask(realization).any())
-
-
-def impact_speed(realization: dict[str, np.ndarray]) -> float:
-    """Closing speed (m/s, >= 0) at the first colliding state (module docstring); 0 without a collision."""
-    hit = collision_mask(realization)
-    states = np.flatnonzero(hit.any(axis=1))
-    if len(states) == 0:
-        return 0.0
-    t = int(states[0])
-    k = int(np.flatnonzero(hit[t])[0])
-    return float(max(realization["ego.v"][t] - realization["obj.v"][t, k], 0.0))
+def impact_speed(realization: dict[str, np.ndarray], collision: Collision | None = None) -> float:
+    """Closing speed (m/s, >= 0) at the contact state (module docstring); 0 without a collision."""
+    hit = collision if collision is not None else first_collision(realization)
+    return 0.0 if hit is None else float(max(hit.closing_speed, 0.0))
 
 
 def distance_travelled(realization: dict[str, np.ndarray], dt: float) -> float:
@@ -60,11 +46,11 @@ def rule_totals(violations: np.ndarray, overs: Sequence[str]) -> tuple[float, ..
 
 
 def episode_outcome(realization: dict[str, np.ndarray], violations: np.ndarray, overs: Sequence[str],
-                    dt: float) -> dict:
+                    dt: float, collision: Collision | None = None) -> dict:
     """The per-episode numbers of a cell (module docstring): raw totals (no cap), collision, impact
-    speed, distance and mean speed, the number of states."""
+    speed, distance and mean speed, the number of states. `collision`: the episode's `Collision`."""
     n = int(len(realization["ego.v"]))
     distance = distance_travelled(realization, dt)
-    return {"totals": list(rule_totals(violations, overs)), "collided": collided(realization),
-            "impact_speed": impact_speed(realization), "distance": distance,
+    return {"totals": list(rule_totals(violations, overs)), "collided": collision is not None or collided(realization),
+            "impact_speed": impact_speed(realization, collision), "distance": distance,
             "mean_speed": distance / (n * dt) if n else 0.0, "states": n}

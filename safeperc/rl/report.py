@@ -2,9 +2,9 @@
 
 Data flow: run folders (config.json + detector.pt, read through runs.py, never through the training
 script) and the requested baselines -> `Model`s -> one `ClosedLoopBook` (`--rules`, else the runs'
-rule file, else rules/paper.rb) -> the held-out scenarios (evaluate.eval_scenarios) -> per model and
-fog level a cell (evaluate.cached_or_driven: reused when its content key matches) ->
-stats.summarize_cells -> OUT/tables.json, OUT/tables.md, figures (losses.png: Fig. 3,
+rule file, else safeperc.world.rules.DEFAULT_RULES: rules/repaired.rb) -> the held-out scenarios
+(evaluate.eval_scenarios) -> per model and fog level a cell (evaluate.cached_or_driven: reused when
+its content key matches) -> stats.summarize_cells -> OUT/tables.json, OUT/tables.md, figures (losses.png: Fig. 3,
 detections.png: Fig. 2, violations_per_fog.png) -> evaluate.baseline_json on stdout with --json.
 `from_cells` recomputes the tables from committed cells alone (no model, no simulator).
 """
@@ -34,7 +34,7 @@ from safeperc.rl.evaluate import (
 from safeperc.rl.runs import CONFIG, DETECTOR, init_path, read_metrics, write_json_atomic, write_text_atomic
 from safeperc.world.loop import Episode
 
-DEFAULT_RULES = "rules/paper.rb"
+DEFAULT_RULES = DEFAULT_CONTROLLER_RULES  # rules/repaired.rb
 
 
 @dataclass(frozen=True)
@@ -145,7 +145,7 @@ def _ci(entry: dict, key: str = "ci", digits: int = 2) -> str:
     return f"[{_num(lo, digits)}, {_num(hi, digits)}]"
 
 
-TABLE_METRICS = ("total", "collision_rate", "impact_speed", "distance", "mean_speed", "capped_total")
+TABLE_METRICS = ("total", "collision_rate", "impact_speed", "distance", "mean_speed")
 RECALL_METRICS = ("prioritized_recall", "prioritized_precision", "non_prioritized_recall",
                   "non_prioritized_precision")
 

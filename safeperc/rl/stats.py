@@ -155,7 +155,6 @@ METRICS: dict[str, tuple[str, str]] = {
     "impact_speed": ("impact_if_collided", "collided"),  # mean over colliding episodes
     "distance": ("distance", "1"),
     "mean_speed": ("mean_speed", "1"),
-    "capped_total": ("capped_total", "1"),
     "prioritized_recall": ("prio_hit", "prio_total"),
     "prioritized_precision": ("prio_pred_hit", "prio_pred"),
     "non_prioritized_recall": ("other_hit", "other_total"),

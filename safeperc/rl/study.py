@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-from safeperc.rl.config import REWARDS, TrainConfig
+from safeperc.rl.config import DEFAULT_CONTROLLER_RULES, REWARDS, TrainConfig
 from safeperc.rl.evaluate import BASELINES, PRETRAINED, Model, cached_or_driven, eval_scenarios
 from safeperc.rl.runs import (
     CONFIG,
@@ -57,8 +57,8 @@ class StudySpec:
     """Steps per rollout."""
     lr: float = 1e-4
     """Adam learning rate of every run (a sweep is one study per value, on one seed)."""
-    rules: str = "rules/paper.rb"
-    """Rule file of the reward, the controller and the evaluation (e.g. rules/repaired.rb)."""
+    rules: str = DEFAULT_CONTROLLER_RULES
+    """Rule file of the reward, the controller and the evaluation (default rules/repaired.rb)."""
     init: str | None = None
     """Starting detector of every run (None: the shipped checkpoint)."""
     fogs: tuple[float, ...] = (0.0, 20.0, 40.0, 60.0)

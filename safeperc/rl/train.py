@@ -2,9 +2,11 @@
 
 Data flow, one epoch (Algorithm 1):
   for each of `rollouts` rollouts, a random initial state (a scenario of the training map) ->
-  Algorithm 2, all rollouts in lockstep, for T steps: the frame s_t -> tokens sampled from pi_theta
-  (policy.sample) -> 3D fusion (fusion.fuse) -> the rule file's controller -> one world step; the
-  realization's per-step violations from the compiled rules ->
+  Algorithm 2, all rollouts in lockstep, for T steps (fewer for a rollout that collides: the loop
+  ends it at its contact state, which is scored): the frame s_t -> tokens sampled from pi_theta
+  (policy.sample) -> the tracked perception (rl/perception.py: fusion with radar, Kalman tracker; one
+  stack per rollout) -> the rule file's controller -> one world step; the realization's per-step
+  violations from the compiled rules ->
   rewards: per-box attribution (attribution.py) -> per-token targets and weights (rewards.py) ->
   Loss = -(1/N) sum_i sum_j log pi(A_ij | T_i) R_ij, gradients accumulated over every image of every
   rollout, one Adam step (lr 1e-4, clip 1.0) -> checkpoint + one JSONL line, written atomically.
@@ -39,13 +41,12 @@ import numpy as np
 import torch
 
 from safeperc.detector.checkpoint import export_detector, load_policy, save_atomic
-from safeperc.detector.fusion import FusionConfig
 from safeperc.detector.policy import DetectorPolicy
 from safeperc.rl.attribution import BoxBlame, StepPerception, attribute
 from safeperc.rl.books import ClosedLoopBook, closed_loop_book
 from safeperc.rl.config import TrainConfig
-from safeperc.rl.outcomes import collided, rule_totals
-from safeperc.rl.perception import perceive
+from safeperc.rl.outcomes import rule_totals
+from safeperc.rl.perception import SCORE_THRESHOLD, new_stacks, perceive
 from safeperc.rl.rewards import (
     corrected_sequence,
     loo_advantages,
@@ -66,7 +67,7 @@ from safeperc.rl.runs import (
     write_json_atomic,
     write_text_atomic,
 )
-from safeperc.world.loop import Episode, step_lockstep
+from safeperc.world.loop import Collision, Episode, step_lockstep
 from safeperc.world.scenarios import Scenario, make_scenario
 
 RESUMABLE_CHANGES = ("epochs", "threads")  # settings a resumed run may change
@@ -86,8 +87,9 @@ class Rollout:
     log_probs: np.ndarray  # (T, L) their log-probs under the sampling policy (0 after EOS)
     token_starts: tuple[np.ndarray, ...]  # (T) first token of each decoded box
     steps: tuple[StepPerception, ...]  # (T) boxes, ground truth, command
-    violations: np.ndarray  # (T, K) per-step violations of x_t
-    collided: bool  # an in-path object's gap went below 0 at some state
+    violations: np.ndarray  # (T, K) per-step violations of x_t (T < steps after a collision)
+    collided: bool  # the rollout reached a contact state (world.loop.contact_states) and ended there
+    collision: Collision | None = None  # the loop's record of it (step, impact speed)
 
 
 def scenario_for(config: TrainConfig, book: ClosedLoopBook, epoch: int, rollout: int) -> Scenario:
@@ -103,11 +105,15 @@ def scenario_for(config: TrainConfig, book: ClosedLoopBook, epoch: int, rollout:
 
 
 def sample_rollouts(policy: DetectorPolicy, episodes: list[Episode], scenarios: list[Scenario], steps: int,
-                    temperature: float, generator: torch.Generator, fusion: FusionConfig,
-                    on_step=None) -> list[Rollout]:
-    """Run all episodes in lockstep for `steps` steps with tokens sampled from the policy."""
+                    temperature: float, generator: torch.Generator, on_step=None) -> list[Rollout]:
+    """Run all episodes in lockstep for up to `steps` steps with tokens sampled from the policy.
+
+    Each episode restarts from its scenario with a fresh perception stack (rl/perception.py); an
+    episode that reaches a contact state ends there (world/loop.py: its contact state is recorded and
+    scored, it takes no further step), so its rollout has fewer than `steps` steps."""
     for ep, sc in zip(episodes, scenarios):
         ep.reset(sc)
+    stacks = new_stacks(episodes)
     R = len(episodes)
     images = [[] for _ in range(R)]
     tokens = [[] for _ in range(R)]
@@ -115,31 +121,36 @@ def sample_rollouts(policy: DetectorPolicy, episodes: list[Episode], scenarios: 
     starts = [[] for _ in range(R)]
     records: list[list[StepPerception]] = [[] for _ in range(R)]
     for _ in range(steps):
-        frames = [ep.observe() for ep in episodes]
-        batch = np.stack([f.rgb for f in frames])  # (R, H, W, 3)
+        live = [r for r in range(R) if not episodes[r].done]
+        if not live:
+            break
+        frames = [episodes[r].observe() for r in live]
+        batch = np.stack([f.rgb for f in frames])  # (live, H, W, 3)
         samples = policy.sample(batch, temperature=temperature, generator=generator)
         detections = policy.detections(samples)
-        perceived = perceive(episodes, frames, detections, fusion)
-        truths = [tuple(ep.true_boxes()) for ep in episodes]
-        speeds = [ep.ego_v for ep in episodes]
+        seen = perceive([stacks[r] for r in live], frames, detections)
+        truths = [tuple(episodes[r].true_boxes()) for r in live]
+        speeds = [episodes[r].ego_v for r in live]
+        perceived: list = [()] * R
+        for j, r in enumerate(live):
+            perceived[r] = seen[j].boxes
         done = step_lockstep(episodes, perceived)
-        for r in range(R):
-            f, d = frames[r], detections[r]
-            actor_of = {box: i for i, box in enumerate(truths[r])}
+        for j, r in enumerate(live):
+            f, d = frames[j], detections[j]
+            actor_of = {box: i for i, box in enumerate(truths[j])}
             records[r].append(StepPerception(
-                pred_boxes=d.boxes, pred_classes=d.classes, used=d.scores >= fusion.score_threshold,
-                perceived=tuple(perceived[r]), gt_boxes=f.boxes, gt_classes=f.classes, gt_boxes3d=f.boxes3d,
-                gt_actor=np.array([actor_of[b] for b in f.boxes3d], dtype=np.int64), true_boxes=truths[r],
-                ego_v=float(speeds[r]), command=float(done[r].command)))
+                pred_boxes=d.boxes, pred_classes=d.classes, used=d.scores >= SCORE_THRESHOLD,
+                perceived=seen[j].boxes, gt_boxes=f.boxes, gt_classes=f.classes, gt_boxes3d=f.boxes3d,
+                gt_actor=np.array([actor_of[b] for b in f.boxes3d], dtype=np.int64), true_boxes=truths[j],
+                ego_v=float(speeds[j]), command=float(done[r].command), box_track=seen[j].box_track))
             images[r].append(f.rgb)
-            tokens[r].append(samples.tokens[r].numpy())
-            log_probs[r].append(samples.log_probs[r].detach().numpy())
+            tokens[r].append(samples.tokens[j].numpy())
+            log_probs[r].append(samples.log_probs[j].detach().numpy())
             starts[r].append(d.token_start)
         if on_step is not None:
             on_step()
     return [Rollout(sc, np.stack(images[r]), np.stack(tokens[r]), np.stack(log_probs[r]), tuple(starts[r]),
-                    tuple(records[r]),
-                    ep.violations(), collided(ep.realization()))
+                    tuple(records[r]), ep.violations(), ep.collision is not None, ep.collision)
             for r, (ep, sc) in enumerate(zip(episodes, scenarios))]
 
 
@@ -191,10 +202,17 @@ def paper_targets(policy: DetectorPolicy, rollouts: list[Rollout], blames: list[
 def loo_targets(policy: DetectorPolicy, rollouts: list[Rollout], blames: list[list[BoxBlame]],
                 config: TrainConfig, epoch: int = 0) -> EpochTargets:
     """REINFORCE: sampled tokens weighted by leave-one-out advantages of the returns-to-go."""
-    r_pc = np.array([[perception_step_reward(b, config.w_percp) for b in bl] for bl in blames])  # (R, T)
+    # rollouts that ended at a collision are shorter: their missing steps earn 0 reward (padding), and
+    # only their real steps carry tokens
+    lengths = [len(ro.steps) for ro in rollouts]
+    T = max(lengths)
+    r_pc, r_rb = np.zeros((len(rollouts), T)), np.zeros((len(rollouts), T))
     cap = np.inf if config.state_cap is None else config.state_cap
-    r_rb = -np.stack([np.minimum(ro.violations, cap).sum(axis=1) for ro in rollouts])  # (R, T): less is better
+    for r, (ro, bl) in enumerate(zip(rollouts, blames)):
+        r_pc[r, :lengths[r]] = [perception_step_reward(b, config.w_percp) for b in bl]
+        r_rb[r, :lengths[r]] = -np.minimum(ro.violations, cap).sum(axis=1)  # less is better
     a_pc, a_rb = (loo_advantages(returns_to_go(r)) for r in (r_pc, r_rb))
+    a_pc, a_rb = (np.concatenate([a[r, :n] for r, n in enumerate(lengths)]) for a in (a_pc, a_rb))
     if config.normalize:  # each part to unit scale before mixing (NOTES: the parts differ by 10-100x)
         a_pc, a_rb = (a / (np.abs(a).mean() + 1e-12) / a.size for a in (a_pc, a_rb))
     tokens = np.concatenate([ro.tokens for ro in rollouts])  # (B, L)
@@ -370,7 +388,6 @@ def train(config: TrainConfig, out: Path | str, resume: bool = False, progress: 
             export_detector(policy.model, policy.tokenizer, policy.rules.max_objects,
                             {**meta, "epochs_done": start}, out / DETECTOR)
     policy.model.eval()
-    fusion = FusionConfig()
     lane_book = book
     episodes: list[Episode] = []
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -391,7 +408,7 @@ def train(config: TrainConfig, out: Path | str, resume: bool = False, progress: 
                 generator = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
                 bar.reset(steps_task, total=config.steps)
                 rollouts = sample_rollouts(policy, episodes, scenarios, config.steps, config.temperature, generator,
-                                           fusion, on_step=lambda: bar.advance(steps_task))
+                                           on_step=lambda: bar.advance(steps_task))
                 t_roll = time.perf_counter() - t0
                 # ---- rewards from violations
                 lane, max_objects = episodes[0].lane, episodes[0].max_objects

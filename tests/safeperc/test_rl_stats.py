@@ -61,7 +61,7 @@ def _cell(arm, seed, values, fog=40.0, collided=None, extra=None):
     for e, v in enumerate(values):
         rec = {"episode": e, "family": "lead_brake" if e % 2 == 0 else "empty_road", "totals": [v, 0.0],
                "collided": bool(collided[e]) if collided is not None else False, "impact_speed": 2.0,
-               "distance": 10.0 * (1 + seed), "mean_speed": 1.0, "capped_total": v, "prio_hit": 1, "prio_total": 2,
+               "distance": 10.0 * (1 + seed), "mean_speed": 1.0, "prio_hit": 1, "prio_total": 2,
                "prio_pred_hit": 1, "prio_pred": 1, "other_hit": 0, "other_total": 1, "other_pred_hit": 0,
                "other_pred": 0}
         rec.update(extra or {})

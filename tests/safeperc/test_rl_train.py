@@ -112,7 +112,6 @@ def test_attribution_rescores_exactly_the_rollouts_violations(tiny_detector):
     import numpy as np
 
     from safeperc.detector.checkpoint import load_policy
-    from safeperc.detector.fusion import FusionConfig
     from safeperc.rl.attribution import object_shares
     from safeperc.rl.books import closed_loop_book
     from safeperc.rl.train import sample_rollouts, scenario_for
@@ -124,7 +123,7 @@ def test_attribution_rescores_exactly_the_rollouts_violations(tiny_detector):
     episodes = [Episode(book, sc) for sc in scenarios]
     try:
         rollouts = sample_rollouts(load_policy(tiny_detector), episodes, scenarios, 8, 1.0,
-                                   torch.Generator().manual_seed(0), FusionConfig())
+                                   torch.Generator().manual_seed(0))
         for ro in rollouts:
             violation, phi, psi = object_shares(book.score, ro.steps, episodes[0].lane, episodes[0].max_objects)
             np.testing.assert_allclose(violation, ro.violations)
