@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import rulebook
+from safeperc.world import loop
 from safeperc.rl.outcomes import collided, distance_travelled, episode_outcome, impact_speed, rule_totals
 
 
@@ -34,9 +35,15 @@ def test_impact_speed_is_the_closing_speed_at_first_contact():
     # gaps 5, 1, -0.5 (first collision at state 2: ego 8 m/s, object 3 m/s -> 5 m/s), -2
     r = _realization([10, 9, 8, 7], [-1, -1, -1, -1], [5, 1, -0.5, -2], [3, 3, 3, 3])
     assert collided(r) and impact_speed(r) == 5.0
-    # creeping contact within 1 cm is not a collision
-    r = _realization([1, 0.5, 0], [-5, -5, 0], [0.2, 0.0, -0.005], [0, 0, 0])
+    # the loop's one definition (world.loop.contact_states): a gap of exactly 0 is no contact, any
+    # gap below it is (no tolerance), and a stopped ego creeping into a stopped object hits it at 0 m/s
+    assert collided is loop.collided
+    r = _realization([1, 0.5, 0], [-5, -5, 0], [0.2, 0.0, 0.0], [0, 0, 0])
     assert not collided(r) and impact_speed(r) == 0.0
+    r = _realization([1, 0.5, 0], [-5, -5, 0], [0.2, 0.0, -0.005], [0, 0, 0])
+    assert collided(r) and impact_speed(r) == 0.0
+    # the loop's Collision record, when given, is the impact speed's source
+    assert impact_speed(r, loop.Collision(2, 4.0, 3.0, 0)) == 3.0
     # an object outside the ego's path never collides
     r = _realization([10, 9], [0, 0], [-1, -2], [0, 0], in_path=False)
     assert not collided(r)
