@@ -197,8 +197,9 @@ def _figures(request: EvalRequest, models: list[Model], configs: list[TrainConfi
              book) -> None:
     out = request.out
     runs = [(m, c) for m, c in zip(models[len(models) - len(configs):], configs)]
-    figures.training_losses([(f"{c.reward} s{c.seed}", c.reward, read_metrics(m.detector.parent)) for m, c in runs],
-                            out / "losses.png")
+    if runs:  # baselines alone have no training curves (Fig. 3 needs at least one run)
+        figures.training_losses([(f"{c.reward} s{c.seed}", c.reward, read_metrics(m.detector.parent))
+                                 for m, c in runs], out / "losses.png")
     figures.violations_per_fog(summary, out / "violations_per_fog.png")
     detectors = [m for m in models if m.detector is not None]
     if not detectors:
@@ -207,6 +208,8 @@ def _figures(request: EvalRequest, models: list[Model], configs: list[TrainConfi
     scene = next((s for s in scenarios if s.family in ("lead_brake", "stopped_vehicle")), scenarios[0])
     first = detectors[0]
     tuned = next((m for m in detectors if m.arm == "rb"), detectors[-1])
+    if tuned is first:  # the pretrained detector alone: there is no "after"
+        return
     with Episode(book, scene, fog=0.0) as ep:
         frame = ep.observe()
     before = load_policy(first.detector).detect(frame.rgb[None])[0]

@@ -333,3 +333,14 @@ def test_control_targets_are_rbs_weights_on_other_boxes(tiny_detector):
     assert torch.equal(again.w_rb, ctrl.w_rb), "seeded by (seed, epoch)"
     other = paper_targets(policy, [ro], [blames], TrainConfig(reward="control", normalize=False), epoch=1)
     assert not torch.equal(other.w_rb, ctrl.w_rb)
+
+
+def test_eval_of_baselines_alone_draws_its_figures(tmp_path, capsys):
+    """Without run folders there is no training curve and no "after" detector: the figures that exist
+    are drawn, the rest skipped (a baselines-only eval once crashed in the losses figure)."""
+    args = ["eval", "--baselines", "ground-truth,pretrained", "--fog", "0", "--episodes", "1", "--steps", "3",
+            "--json", "--out", str(tmp_path)]
+    assert main(args) == 0, capsys.readouterr().err
+    assert set(json.loads(capsys.readouterr().out)["fog"]["0"]) == {"ground-truth", "pretrained"}
+    assert (tmp_path / "violations_per_fog.png").stat().st_size > 5_000
+    assert not (tmp_path / "losses.png").exists()
