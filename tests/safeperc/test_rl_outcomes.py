@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import rulebook
-from safeperc.world import loop
 from safeperc.rl.outcomes import collided, distance_travelled, episode_outcome, impact_speed, rule_totals
+from safeperc.world import loop
 
 
 def _realization(v, a, d, obj_v, in_path=True):
