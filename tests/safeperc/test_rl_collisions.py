@@ -14,7 +14,7 @@ from safeperc.rl.attribution import attribute
 from safeperc.rl.books import closed_loop_book
 from safeperc.rl.config import TrainConfig
 from safeperc.rl.evaluate import Model, drive
-from safeperc.rl.outcomes import episode_outcome, impact_speed
+from safeperc.rl.outcomes import distance_travelled, episode_outcome, impact_speed
 from safeperc.rl.train import loo_targets, paper_targets, sample_rollouts
 from safeperc.world.actors import CLASSES
 from safeperc.world.loop import Episode, contact_states
@@ -103,3 +103,22 @@ def test_an_evaluation_episode_that_collides_is_recorded(blind, book):
     (record,) = drive(Model("blind", "pretrained", -1, None), blind, book, scenarios, 0.0, 100)
     assert record["collided"] and record["impact_speed"] > 5 and record["states"] < 100
     assert sum(record["totals"]) > 0
+
+
+def test_the_evaluation_drives_perfect_boxes_as_issue_13s_drive_does(book):
+    """rl's evaluation and perception/drive.py are one perception path: the same scenarios with the
+    perfect boxes give the same realization, violations and collision."""
+    from safeperc.perception.drive import PERFECT_BOXES
+    from safeperc.perception.drive import drive as drive_13
+    from safeperc.rl.outcomes import rule_totals
+
+    scenarios = [make_scenario(f, "eval", 3, book.params) for f in ("lead_brake", "stopped_vehicle")]
+    records = drive(Model(PERFECT_BOXES, PERFECT_BOXES, -1, None), None, book, scenarios, 0.0, 60)
+    dt = float(book.params["dt"])
+    braked = False
+    for rec, ep in zip(records, drive_13(book, scenarios, PERFECT_BOXES, steps=60)):
+        assert rec["states"] == len(ep.realization["ego.v"]) and rec["collided"] == ep.collided
+        assert rec["totals"] == pytest.approx(list(rule_totals(ep.violations, book.overs)))
+        assert rec["distance"] == pytest.approx(distance_travelled(ep.realization, dt))
+        braked |= bool((ep.realization["ego.a"] < 0).any())
+    assert sum(r["prio_total"] for r in records) > 0 and braked, "the tracks made the ego brake"
