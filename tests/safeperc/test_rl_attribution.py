@@ -94,6 +94,32 @@ def test_a_phantom_that_makes_the_ego_brake_is_charged_the_unnecessary_braking()
     np.testing.assert_allclose([b.pred_rb[0, k] for b in blames], np.cumsum(braking[::-1])[::-1])
 
 
+
+def test_with_a_tracker_removing_a_phantom_removes_the_track_it_fed():
+    """StepPerception.box_track: the phantom's counterfactual drops the confirmed track its measurement
+    fed (here the second track, a real car far ahead stays); a phantom that fed no confirmed track (a
+    tentative one) left what the controller saw unchanged and is charged nothing."""
+    import dataclasses
+
+    book = rulebook.load("rules/paper.rb")
+    phantom = Box3D((6.0 + 2.25, 0.0, 0.75), (4.5, 1.8, 1.5), 0.0, CAR)
+    far = Box3D((80.0, 0.0, 0.75), (4.5, 1.8, 1.5), 12.0, CAR)
+    tracks, v = (far, phantom), 12.0
+    u = float(book.control(stack_states([world_state(v, 0.0, tracks, LANE, M)]))[0])
+    step = StepPerception(np.array([[40.0, 56.0, 40.0, 60.0]]), np.array([CAR]), np.array([True]), tracks,
+                          np.zeros((0, 4)), np.zeros(0, dtype=np.int64), (), np.zeros(0, dtype=np.int64), (), v, u,
+                          box_track=np.array([1]))
+    overs = [r.over for r in book.rules]
+    k = book.rule_names.index("unnecessary_brake")
+    (fed,) = attribute(book.score, book.control, overs, [step], LANE, M)
+    assert u < 0 and fed.pred_rb[0, k] == pytest.approx(-u)
+    (tentative,) = attribute(book.score, book.control, overs, [dataclasses.replace(step, box_track=np.array([-1]))],
+                             LANE, M)
+    assert not tentative.pred_rb.any()
+    (wrong,) = attribute(book.score, book.control, overs, [dataclasses.replace(step, box_track=np.array([0]))],
+                         LANE, M)
+    assert not wrong.pred_rb.any(), "removing the far car's track does not let the ego go faster"
+
 def test_rest_of_realization_sums_and_maxes_with_a_horizon():
     x = np.array([[1.0, 1.0], [2.0, 5.0], [3.0, 2.0]])
     np.testing.assert_allclose(rest_of_realization(x, ["sum", "max"]), [[6, 5], [5, 5], [3, 2]])

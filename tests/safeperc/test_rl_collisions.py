@@ -122,3 +122,22 @@ def test_the_evaluation_drives_perfect_boxes_as_issue_13s_drive_does(book):
         assert rec["distance"] == pytest.approx(distance_travelled(ep.realization, dt))
         braked |= bool((ep.realization["ego.a"] < 0).any())
     assert sum(r["prio_total"] for r in records) > 0 and braked, "the tracks made the ego brake"
+
+
+def test_each_box_names_the_track_it_fed(book):
+    """perceive's box_track: after the tracker confirms (a few frames), each perfect box of the lead
+    car points at the track standing where that car is; a box below the score threshold at none."""
+    from safeperc.rl.perception import new_stacks, perceive, perfect_detections
+
+    sc = make_scenario("lead_brake", "eval", 0, book.params)
+    with Episode(book, sc) as ep:
+        (stack,) = new_stacks([ep])
+        for t in range(8):
+            frame = ep.observe()
+            d = perfect_detections(frame)
+            d.scores[1:] = 0.1  # only the nearest box reaches fusion
+            (seen,) = perceive([stack], [frame], [d])
+            ep.step(seen.boxes, score=False)
+        assert len(d.classes) >= 1 and (seen.box_track[1:] == -1).all()
+        track = seen.boxes[seen.box_track[0]]
+        assert abs(track.gap - frame.boxes3d[0].gap) < 1.0 and track.cls == frame.classes[0]
