@@ -132,7 +132,7 @@ def test_each_box_names_the_track_it_fed(book):
     sc = make_scenario("lead_brake", "eval", 0, book.params)
     with Episode(book, sc) as ep:
         (stack,) = new_stacks([ep])
-        for t in range(8):
+        for _ in range(8):
             frame = ep.observe()
             d = perfect_detections(frame)
             d.scores[1:] = 0.1  # only the nearest box reaches fusion
