@@ -2,9 +2,9 @@
 
 Data flow: run folders (config.json + detector.pt, read through runs.py, never through the training
 script) and the requested baselines -> `Model`s -> one `ClosedLoopBook` (`--rules`, else the runs'
-rule file, else rules/paper.rb) -> the held-out scenarios (evaluate.eval_scenarios) -> per model and
-fog level a cell (evaluate.cached_or_driven: reused when its content key matches) ->
-stats.summarize_cells -> OUT/tables.json, OUT/tables.md, figures (losses.png: Fig. 3,
+rule file, else safeperc.world.rules.DEFAULT_RULES: rules/repaired.rb) -> the held-out scenarios
+(evaluate.eval_scenarios) -> per model and fog level a cell (evaluate.cached_or_driven: reused when
+its content key matches) -> stats.summarize_cells -> OUT/tables.json, OUT/tables.md, figures (losses.png: Fig. 3,
 detections.png: Fig. 2, violations_per_fog.png) -> evaluate.baseline_json on stdout with --json.
 `from_cells` recomputes the tables from committed cells alone (no model, no simulator).
 """
@@ -34,7 +34,7 @@ from safeperc.rl.evaluate import (
 from safeperc.rl.runs import CONFIG, DETECTOR, init_path, read_metrics, write_json_atomic, write_text_atomic
 from safeperc.world.loop import Episode
 
-DEFAULT_RULES = "rules/paper.rb"
+DEFAULT_RULES = DEFAULT_CONTROLLER_RULES  # rules/repaired.rb
 
 
 @dataclass(frozen=True)
@@ -145,7 +145,7 @@ def _ci(entry: dict, key: str = "ci", digits: int = 2) -> str:
     return f"[{_num(lo, digits)}, {_num(hi, digits)}]"
 
 
-TABLE_METRICS = ("total", "collision_rate", "impact_speed", "distance", "mean_speed", "capped_total")
+TABLE_METRICS = ("total", "collision_rate", "impact_speed", "distance", "mean_speed")
 RECALL_METRICS = ("prioritized_recall", "prioritized_precision", "non_prioritized_recall",
                   "non_prioritized_precision")
 
@@ -197,8 +197,9 @@ def _figures(request: EvalRequest, models: list[Model], configs: list[TrainConfi
              book) -> None:
     out = request.out
     runs = [(m, c) for m, c in zip(models[len(models) - len(configs):], configs)]
-    figures.training_losses([(f"{c.reward} s{c.seed}", c.reward, read_metrics(m.detector.parent)) for m, c in runs],
-                            out / "losses.png")
+    if runs:  # baselines alone have no training curves (Fig. 3 needs at least one run)
+        figures.training_losses([(f"{c.reward} s{c.seed}", c.reward, read_metrics(m.detector.parent))
+                                 for m, c in runs], out / "losses.png")
     figures.violations_per_fog(summary, out / "violations_per_fog.png")
     detectors = [m for m in models if m.detector is not None]
     if not detectors:
@@ -207,6 +208,8 @@ def _figures(request: EvalRequest, models: list[Model], configs: list[TrainConfi
     scene = next((s for s in scenarios if s.family in ("lead_brake", "stopped_vehicle")), scenarios[0])
     first = detectors[0]
     tuned = next((m for m in detectors if m.arm == "rb"), detectors[-1])
+    if tuned is first:  # the pretrained detector alone: there is no "after"
+        return
     with Episode(book, scene, fog=0.0) as ep:
         frame = ep.observe()
     before = load_policy(first.detector).detect(frame.rgb[None])[0]

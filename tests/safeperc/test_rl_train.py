@@ -112,7 +112,6 @@ def test_attribution_rescores_exactly_the_rollouts_violations(tiny_detector):
     import numpy as np
 
     from safeperc.detector.checkpoint import load_policy
-    from safeperc.detector.fusion import FusionConfig
     from safeperc.rl.attribution import object_shares
     from safeperc.rl.books import closed_loop_book
     from safeperc.rl.train import sample_rollouts, scenario_for
@@ -124,7 +123,7 @@ def test_attribution_rescores_exactly_the_rollouts_violations(tiny_detector):
     episodes = [Episode(book, sc) for sc in scenarios]
     try:
         rollouts = sample_rollouts(load_policy(tiny_detector), episodes, scenarios, 8, 1.0,
-                                   torch.Generator().manual_seed(0), FusionConfig())
+                                   torch.Generator().manual_seed(0))
         for ro in rollouts:
             violation, phi, psi = object_shares(book.score, ro.steps, episodes[0].lane, episodes[0].max_objects)
             np.testing.assert_allclose(violation, ro.violations)
@@ -334,3 +333,14 @@ def test_control_targets_are_rbs_weights_on_other_boxes(tiny_detector):
     assert torch.equal(again.w_rb, ctrl.w_rb), "seeded by (seed, epoch)"
     other = paper_targets(policy, [ro], [blames], TrainConfig(reward="control", normalize=False), epoch=1)
     assert not torch.equal(other.w_rb, ctrl.w_rb)
+
+
+def test_eval_of_baselines_alone_draws_its_figures(tmp_path, capsys):
+    """Without run folders there is no training curve and no "after" detector: the figures that exist
+    are drawn, the rest skipped (a baselines-only eval once crashed in the losses figure)."""
+    args = ["eval", "--baselines", "ground-truth,pretrained", "--fog", "0", "--episodes", "1", "--steps", "3",
+            "--json", "--out", str(tmp_path)]
+    assert main(args) == 0, capsys.readouterr().err
+    assert set(json.loads(capsys.readouterr().out)["fog"]["0"]) == {"ground-truth", "pretrained"}
+    assert (tmp_path / "violations_per_fog.png").stat().st_size > 5_000
+    assert not (tmp_path / "losses.png").exists()
