@@ -297,9 +297,44 @@ def _unfold(node: ir.Node, program: ir.Program) -> ir.Node:
     return node
 
 
-def decompose(node: ir.Node, lemma: ir.LemmaIR, program: ir.Program) -> ir.Node:
-    """A conclusion about all members of the lemma's set -> the same for the generic member `o1`."""
+def free_vars(node: ir.Node) -> frozenset[str]:
+    """The object variables a node reads that no aggregate inside it binds (iterative: shared subtrees
+    of inlined per-object functions are computed once)."""
+    memo: dict[int, frozenset[str]] = {}
+    stack = [(node, False)]
+    while stack:
+        n, done = stack.pop()
+        if id(n) in memo:
+            continue
+        kids = n.children()
+        if not done and kids:
+            stack.append((n, True))
+            stack.extend((c, False) for c in kids if id(c) not in memo)
+            continue
+        out = frozenset().union(*(memo[id(c)] for c in kids)) if kids else frozenset()
+        if isinstance(n, ir.ObjField):
+            out = out | {n.var}
+        elif isinstance(n, ir.Aggregate):
+            out = out - {n.var}
+        memo[id(n)] = out
+    return memo[id(node)]
+
+
+def member_free_hypotheses(lemma: ir.LemmaIR) -> bool:
+    """Do the lemma's own hypotheses hold of every member once they hold at all? True when no `assume`
+    speaks of the generic member: then a proof of a sum's term (or an `all`'s body) at a generic member
+    is a proof for each member, hence of the sum. An `assume o.d >= eps` holds of o alone: another
+    member need not meet it, and `collision == 0` is not o's term (audit 2026-12-15, finding 1)."""
     if lemma.for_var is None:
+        return True
+    return not any("o1" in free_vars(a) for _, a in lemma.assumptions)
+
+
+def decompose(node: ir.Node, lemma: ir.LemmaIR, program: ir.Program) -> ir.Node:
+    """A conclusion about all members of the lemma's set -> the same for the generic member `o1`:
+    only where the hypotheses hold of every member (member_free_hypotheses); else the conclusion stays
+    whole, proved from the aggregates' abstraction."""
+    if lemma.for_var is None or not member_free_hypotheses(lemma):
         return node
     members = {lemma.member, tuple(ir.to_next(c) for c in lemma.member)}
     if isinstance(node, ir.Binary) and node.op == "and":

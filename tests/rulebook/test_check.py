@@ -257,7 +257,8 @@ PAPER = Path(__file__).resolve().parents[2] / "rules" / "paper.rb"
 
 def _paper_lemmas(tmp_path, body: str) -> str:
     path = tmp_path / "paper_lemmas.rb"
-    path.write_text(f'include "{PAPER}"\n{body}\n')
+    (tmp_path / "paper.rb").write_text(PAPER.read_text())  # includes are relative, under the file's directory
+    path.write_text(f'include "paper.rb"\n{body}\n')
     return str(path)
 
 

@@ -90,9 +90,10 @@ def test_what_the_checker_proves_holds_on_random_states(files):
 
 
 def _check_one(folder: Path, lemma_text: str, rule_text: str) -> None:
-    rules = ROOT / "rules" / "paper.rb"
-    (folder / "lemma.rb").write_text(f'include "{rules}"\n{lemma_text}')
-    (folder / "broken.rb").write_text(f'include "{rules}"\n{rule_text}')
+    (folder / "paper.rb").write_text((ROOT / "rules" / "paper.rb").read_text())  # includes are relative
+    (folder / "lemma.rb").write_text(f'include "paper.rb"\n{lemma_text}')
+    ranked = "rulebook with_broken { collision > clearance > unnecessary_brake, progress, broken }"  # every rule
+    (folder / "broken.rb").write_text(f'include "paper.rb"\n{rule_text}\n{ranked}\n')
     row = check_file(str(folder / "lemma.rb"), "exact", timeout_s=2.0)[0]
     OUTCOMES.append(row["status"])
     if row["status"] != "proved":

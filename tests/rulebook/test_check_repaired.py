@@ -23,15 +23,16 @@ def test_repaired_lemmas_and_corollary_are_proved_under_the_exact_model():
 
 def test_lemma2_needs_the_margin_hypothesis(tmp_path):
     path = tmp_path / "lemma2_no_margin.rb"
-    path.write_text(f'''include "{ROOT / 'rules' / 'repaired.rb'}"
-lemma lemma2_no_margin {{
+    (tmp_path / "repaired.rb").write_text((ROOT / "rules" / "repaired.rb").read_text())  # includes are relative
+    path.write_text('''include "repaired.rb"
+lemma lemma2_no_margin {
   for o in O
   assume collision == 0 and clearance == 0
   assume ego.v <= v_lim
   assume tau >= dt
   assume all(p.a_brake >= a_brake for p in O)
   show unnecessary_brake == 0
-}}
+}
 ''')
     row = check_file(str(path), "exact", timeout_s=5.0)[0]
     assert row["status"] == "counterexample" and row["replay"]["confirmed"]

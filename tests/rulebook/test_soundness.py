@@ -75,6 +75,9 @@ FALSE = {
     "never_faster": f"{HA}  show next(ego.v) <= ego.v",
     "never_brakes": f"{HA}  show ego.a >= 0 [m/s^2]",
     "limited_progress": f"using ctrl_limited  for o in O  {H1}  {H4}  {H5}  {HA}  show progress == 0",
+    # ---- audit 2026-12-15, finding 1: an assumption about o holds of o alone, a sum rule is every member's
+    "decompose_assumed_member_far": "for o in O  assume o.d >= eps  show collision == 0",
+    "decompose_assumed_member_clear": "for o in O  assume o.a_brake >= a_brake and o.d >= c(o)  show clearance == 0",
 }
 
 # the same statement, true under one model and false under another (docs/paper.md)
@@ -106,7 +109,8 @@ FALSE_INVARIANTS = {
 
 def _lemmas(tmp_path: Path, text: str, name: str = "corpus.rb") -> str:
     path = tmp_path / name
-    path.write_text(f'include "{RULES}"\n{CTRL_LIMITED}\n{text}\n')
+    (tmp_path / "paper.rb").write_text(RULES.read_text())  # includes are relative, under the file's directory
+    path.write_text(f'include "paper.rb"\n{CTRL_LIMITED}\n{text}\n')
     return str(path)
 
 
