@@ -238,20 +238,33 @@ def cmd_fleet(args: argparse.Namespace) -> int:
     return 0
 
 
+def _strict_json(value: object) -> object:
+    """A check row with every float through json_number (numpy scalars included)."""
+    if isinstance(value, dict):
+        return {str(k): _strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict_json(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, dict | list | tuple):  # a numpy scalar
+        value = value.item()
+    if isinstance(value, bool | int | str) or value is None:
+        return value
+    return json_number(value)  # type: ignore[arg-type]
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     from rulebook.check.models import MODELS
     from rulebook.check.run import check_file, verdict_ok
 
     models = MODELS if args.model == "all" else (args.model,)
-    if args.timeout <= 0:
-        raise RulebookError("--timeout must be positive")
+    if not (0 < args.timeout < float("inf")):  # nan compares false: refused too
+        raise RulebookError(f"--timeout must be a positive finite number of seconds, not {args.timeout:g}")
     rows = []
     for m in models:
         rows += check_file(args.file, m, args.timeout, _parse_params(args.param), args.falsify, args.save)
     ok = all(verdict_ok(r) for r in rows)
     if args.json:
-        for r in rows:
-            print(json.dumps(r, default=float))
+        for r in rows:  # strict JSON: inf and nan as the strings "inf", "-inf", "nan" (as `score --json`)
+            print(json.dumps(_strict_json(r), allow_nan=False))
         return 0 if ok else 1
     from rich.console import Console
     from rich.table import Table

@@ -87,7 +87,7 @@ class Query:
 
 @dataclass
 class EngineResult:
-    status: str  # "proved" | "counterexample" | "unknown"
+    status: str  # "proved" | "counterexample" | "unknown" | "vacuous" (no state meets the premises)
     reason: str = ""
     model: dict | None = None
     case: str | None = None
@@ -670,7 +670,59 @@ def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     if unknown:
         return EngineResult("unknown", reason="; ".join(unknown), queries=queries, assumptions=described)
     objects = "any number of objects" if n_objects is None else f"{n_objects} objects"
+    premises = _premises_satisfiable(program, lemma, lemmas, step, timeout_s, params, usable)
+    queries += premises.queries
+    if premises.status != "proved":
+        premises.queries, premises.assumptions = queries, described
+        return premises
     return EngineResult("proved", queries=queries, assumptions=described, objects=objects)
+
+
+PREMISE_OBJECTS = (1, 2, 0)  # the concrete worlds in which a state meeting the premises is looked for
+
+
+def _premises_satisfiable(program, lemma, lemmas, step, timeout_s, params, usable) -> EngineResult:
+    """A proof from premises no state meets proves nothing: `vacuous` when the facts, the assumptions
+    (and an invariant's `init`) have no model even in the abstraction (which every real world satisfies),
+    `proved` (i.e. satisfiable) once a concrete world of 1, 2 or 0 objects meets them (exact aggregates:
+    a model there is a world), else `unknown` (audit 2026-12-15, finding 2)."""
+    part = "init" if lemma.kind == "invariant" else "step"
+    queries = 0
+    try:
+        _, q = build(program, lemma, lemmas, step, params, part, usable,
+                     deadline=time.perf_counter() + max(timeout_s, 1.0) * 3)
+    except EncodingLimit as e:
+        return EngineResult("unknown", reason=f"premises: {e}")
+    with Session(lambda _key: q.facts()) as session:
+        answer = session.ask(("premises", "generic"), timeout_s)
+    queries += 1
+    if answer.status == "unsat":
+        what = "the assumptions" + (" and `init`" if lemma.kind == "invariant" else "")
+        return EngineResult("vacuous", queries=queries, reason=(
+            f"no state meets {what} together with the model's facts (the step, the controller's command, "
+            "the parameters' constraints): the statement holds vacuously"))
+    if answer.status == "unknown":
+        return EngineResult("unknown", queries=queries,
+                            reason=f"premises: z3 cannot tell whether any state meets them ({answer.reason})")
+    reasons = []
+    for n in PREMISE_OBJECTS:
+        if n == 0 and lemma.for_var is not None:
+            continue
+        try:
+            _, q = build(program, lemma, lemmas, step, params, part, usable, n_objects=n,
+                         deadline=time.perf_counter() + max(timeout_s, 1.0) * 3)
+        except EncodingLimit as e:
+            reasons.append(f"{n} objects: {e}")
+            continue
+        with Session(lambda _key, q=q: q.facts()) as session:
+            answer = session.ask(("premises", n), min(timeout_s, BMC_TIMEOUT_S))
+        queries += 1
+        if answer.status == "sat":
+            return EngineResult("proved", queries=queries)
+        reasons.append(f"{n} objects: {answer.status}")
+    return EngineResult("unknown", queries=queries, reason=(
+        "premises: satisfiable in the abstraction, but no world of 0-2 objects meets them ("
+        + "; ".join(reasons) + ")"))
 
 
 def _search_trace(program, lemma, lemmas, step, timeout_s, usable, searches) -> EngineResult:

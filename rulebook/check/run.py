@@ -15,7 +15,8 @@ from rulebook.check.program import step_program
 from rulebook.check.replay import TOLERANCE, replay
 from rulebook.errors import RulebookError
 
-STATUSES = ("proved", "counterexample", "unknown")  # only `proved` is a proof; only a replayed model a refutation
+# only `proved` is a proof; only a replayed model a refutation; `vacuous`: no state meets the premises
+STATUSES = ("proved", "counterexample", "unknown", "vacuous")
 
 
 def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,

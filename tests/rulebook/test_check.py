@@ -178,8 +178,10 @@ lemma static_gap_cited { for o in O  cite static_gap  assume o.v == 0 and o.acc 
 """)
     rows = {r["lemma"]: r for r in check_file(path, "exact")}
     assert rows["static_gap"]["status"] == rows["static_gap_cited"]["status"] == "proved"
-    n = rows["static_gap"]["queries"]
-    assert rows["static_gap_cited"]["queries"] == n and len(asked) == 2 * n
+    assert rows["static_gap_cited"]["queries"] == rows["static_gap"]["queries"]
+    asked = [(key, text) for key, text in asked if key[0] != "premises"]  # the satisfiability of the premises
+    n = len(asked) // 2
+    assert len(asked) == 2 * n and n > 0
     assert [lean for (_, lean, _), _ in asked] == [False] * n + [True] * n
     definition = "(* stop!"  # stop * (-2 a) = v^2, the stopping distance's definition
     assert all(definition in text for _, text in asked[:n]) and not any(definition in text for _, text in asked[n:])

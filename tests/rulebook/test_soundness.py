@@ -9,11 +9,13 @@ feature of the checker (docs/check.md, "Soundness").
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
-from rulebook.check.run import check_file
+from rulebook.check.run import check_file, verdict_ok
+from rulebook.cli import main
 from rulebook.errors import RulebookError
 
 RULES = Path(__file__).resolve().parents[2] / "rules" / "paper.rb"
@@ -186,3 +188,47 @@ lemma target { cite empty_road  show next(ego.v) <= v_lim and empty(O) }"""
     rows = check_file(_lemmas(tmp_path, text), "exact", timeout_s=3.0)
     _assert_sound(rows)
     assert rows[1]["status"] == "counterexample"
+
+
+# ---- audit 2026-12-15, finding 2: premises no state meets prove nothing: `vacuous`, never `proved`
+VACUOUS = {
+    "assume_negative_speed": "lemma assume_negative_speed { assume ego.v < 0 [m/s]  show ego.v > 1000 [m/s] }",
+    "assume_negative_dt": "lemma assume_negative_dt { assume dt < 0 [s]  show v_lim < 0 [m/s] }",
+    "assume_command_above_a_max":
+        "lemma assume_command_above_a_max { assume ego.a > a_max  show next(ego.v) > 1000 [m/s] }",
+    "init_negative_speed": "invariant init_negative_speed { init ego.v < 0 [m/s]  show ego.v < 0 [m/s] }",
+    "assume_backwards_step": """invariant assume_backwards_step {
+  init true
+  assume impossible: next(ego.v) < 0 [m/s]
+  show true
+}""",
+}
+
+
+@pytest.mark.parametrize("name", sorted(VACUOUS))
+def test_premises_no_state_meets_are_vacuous_never_proved(tmp_path, name):
+    rows = check_file(_lemmas(tmp_path, VACUOUS[name]), "exact", timeout_s=3.0)
+    assert rows[0]["status"] == "vacuous", rows[0]
+    assert "no state meets" in rows[0]["reason"]
+    assert not verdict_ok(rows[0])  # `expect proved` (the default) is not met
+
+
+def test_a_vacuous_lemma_fails_the_cli_and_its_json_is_strict(tmp_path, capsys):
+    path = _lemmas(tmp_path, VACUOUS["assume_negative_speed"] + """
+lemma nan_in_replay { for o in O  assume o.a_brake == 0 [m/s^2] and o.v == 0 [m/s] and o.vehicle
+  show ego.v > 1000 [m/s] }""")
+    assert main(["check", path, "--model", "exact", "--json"]) == 1
+    out = capsys.readouterr().out.splitlines()
+
+    def refuse(token):
+        raise ValueError(f"not strict JSON: {token}")
+
+    rows = [json.loads(line, parse_constant=refuse) for line in out]
+    assert [r["status"] for r in rows] == ["vacuous", "counterexample"]
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-1", "0"])
+def test_a_timeout_that_is_not_a_positive_finite_number_is_refused(tmp_path, capsys, value):
+    path = _lemmas(tmp_path, "lemma l { show ego.v >= 0 [m/s] }")
+    assert main(["check", path, "--timeout", value]) == 2
+    assert "--timeout" in capsys.readouterr().err
