@@ -15,6 +15,8 @@ def reach(o) "where o's rear stops if it brakes at a_brake,i from now on (a non-
 
 lemma below_v_max "r2 = 0 keeps the ego at or below v_max (sqrt monotone)" {
   for o in O
+  # v_max is the empty min (+inf) when O is empty: the statement is about a road with an object
+  assume nonempty: not empty(O)
   assume clearance == 0
   assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   show ego.v <= v_max

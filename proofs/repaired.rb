@@ -19,6 +19,7 @@ lemma hard_brake "a command of at most -a_brake does not move the ego's comforta
 lemma cruise_stop "at or below v_max, the ego's comfortable stopping point after the step is within v_max's"
     expect counterexample "euler" {
   for o in O
+  assume nonempty: not empty(O)  # v_max is the empty min (+inf) when O is empty
   assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   assume ego.v <= v_max
   show ego.travel + next(ego.v)^2 / (2 * a_brake) <= v_max^2 / (2 * a_brake)
@@ -26,6 +27,7 @@ lemma cruise_stop "at or below v_max, the ego's comfortable stopping point after
 
 lemma above_v_max_brakes "above v_max, the repaired CTRL brakes at a_brake or harder" {
   for o in O
+  assume nonempty: not empty(O)  # v_max is the empty min (+inf) when O is empty
   assume text_a_brake_i: all(p.a_brake >= a_brake for p in O)
   assume ego.v > v_max
   show ego.a <= -a_brake

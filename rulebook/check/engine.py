@@ -37,7 +37,7 @@ import z3
 from rulebook import ir
 from rulebook.backends.z3_backend import Z3Encoder, text
 from rulebook.check.models import StepModel
-from rulebook.check.program import STEP_FIELDS
+from rulebook.check.program import STEP_FIELDS, empty_case, free_vars
 from rulebook.check.solver import Answer, Session
 from rulebook.errors import RulebookError
 
@@ -95,6 +95,7 @@ class EngineResult:
     assumptions: list[str] = field(default_factory=list)
     part: str = "step"  # the obligation a counterexample refutes (an invariant's "bmc": a trace)
     objects: str = "any number of objects"
+    lemma: ir.LemmaIR | None = None  # the statement a counterexample is of, when not the lemma's own (its empty case)
 
 
 class LemmaEncoder(Z3Encoder):
@@ -121,6 +122,7 @@ class LemmaEncoder(Z3Encoder):
         self.generic = generic
         self.has_member = has_member and n_objects > 0
         self._quantified: list[tuple[ir.Aggregate, dict, z3.ExprRef]] = []  # facts for every member
+        self.empty_sets: list[frozenset] = []  # sets known empty (a for-lemma's empty case)
         self._done: set[tuple[int, int]] = set()
         self._nonnegative_sums: set[int] = set()
         self._nonempty: dict[tuple, z3.BoolRef] = {}
@@ -190,11 +192,19 @@ class LemmaEncoder(Z3Encoder):
             value = z3.Bool(f"{node.op}!{self._fresh}")
         else:
             value = z3.Real(f"{node.op}!{self._fresh}")
+        # an aggregate over (a subset of) a set known to be empty takes its empty-set identity
+        empty = node.var == "o1" and any(s <= set(node.conds) for s in self.empty_sets)
+        if empty and node.op in ("sum", "count"):
+            self.side.append(value == 0)
+        elif empty and node.op in ("all", "any"):
+            self.side.append(value == (node.op == "all"))
         if node.op in ("min", "max"):
             w = self.add_object()
             nonempty = z3.Bool(f"nonempty!{self._fresh}")
             self._nonempty[value.get_id()] = nonempty
             self.side.append(nonempty == self.member(node, env, w))  # w is a member iff the set is not empty
+            if empty:
+                self.side.append(z3.Not(nonempty))
             self.side.append(z3.Implies(nonempty, value == self.encode(node.body, {**env, node.var: w})))
             if self.has_member:
                 self.side.append(z3.Implies(self.member(node, env, 0), nonempty))
@@ -295,29 +305,6 @@ def _unfold(node: ir.Node, program: ir.Program) -> ir.Node:
     while isinstance(node, ir.DefRef):
         node = program.def_body(node.name)
     return node
-
-
-def free_vars(node: ir.Node) -> frozenset[str]:
-    """The object variables a node reads that no aggregate inside it binds (iterative: shared subtrees
-    of inlined per-object functions are computed once)."""
-    memo: dict[int, frozenset[str]] = {}
-    stack = [(node, False)]
-    while stack:
-        n, done = stack.pop()
-        if id(n) in memo:
-            continue
-        kids = n.children()
-        if not done and kids:
-            stack.append((n, True))
-            stack.extend((c, False) for c in kids if id(c) not in memo)
-            continue
-        out = frozenset().union(*(memo[id(c)] for c in kids)) if kids else frozenset()
-        if isinstance(n, ir.ObjField):
-            out = out | {n.var}
-        elif isinstance(n, ir.Aggregate):
-            out = out - {n.var}
-        memo[id(n)] = out
-    return memo[id(node)]
 
 
 def member_free_hypotheses(lemma: ir.LemmaIR) -> bool:
@@ -468,6 +455,8 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     symbols = {p.name: fixed.get(p.name, z3.Real(f"param.{p.name}")) for p in program.params}
     count = (1 if has_member else 0) if generic else n_objects
     enc = LemmaEncoder(program, symbols, count, generic, deadline, has_member)
+    if not has_member and lemma.member:  # a `for` lemma's empty case (program.empty_case): its set is empty
+        enc.empty_sets += [frozenset(lemma.member), frozenset(ir.to_next(c) for c in lemma.member)]
     env = {"o1": 0} if has_member else {}
     facts, described = parameter_facts(program, enc, fixed)
     stepping = lemma.kind == "invariant" or _speaks_of_next(lemma, lemmas, program)
@@ -670,6 +659,18 @@ def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     if unknown:
         return EngineResult("unknown", reason="; ".join(unknown), queries=queries, assumptions=described)
     objects = "any number of objects" if n_objects is None else f"{n_objects} objects"
+    empty = empty_case(lemma, lemmas) if n_objects is None else None
+    if empty is not None:  # a `for` lemma's statement about the world holds when its set is empty too
+        sub = prove(program, empty, lemmas, step, timeout_s, params, usable)
+        queries += sub.queries
+        if sub.status not in ("proved", "vacuous"):  # vacuous: no state has an empty set and the premises
+            sub.lemma = sub.lemma or empty
+            sub.case = f"{empty.assumptions[-1][0]}: {sub.case}" if sub.case else sub.case
+            sub.reason = f"{empty.assumptions[-1][0]}: {sub.reason}" if sub.reason else sub.reason
+            sub.queries = queries
+            return sub
+        described = [*described, f"also when {lemma.for_set} is empty (" + (
+            "proved" if sub.status == "proved" else "no state meets the premises then") + ")"]
     premises = _premises_satisfiable(program, lemma, lemmas, step, timeout_s, params, usable)
     queries += premises.queries
     if premises.status != "proved":

@@ -10,7 +10,7 @@ falsification, z3 for proofs.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, replace
 
 from rulebook import ir
 from rulebook.typecheck import ACCELERATION
@@ -33,3 +33,94 @@ def step_program(program: ir.Program) -> ir.Program:
     objects.append(ir.FieldInfo(ir.NEXT + "valid", ir.BoolT(), program.ego[0].span))
     defs = tuple(program.defs) + tuple((ir.NEXT + n, ir.to_next(b)) for n, b in program.defs)
     return replace(program, ego=tuple(ego), objects=tuple(objects), defs=defs)
+
+
+def free_vars(node: ir.Node) -> frozenset[str]:
+    """The object variables a node reads that no aggregate inside it binds (iterative: shared subtrees
+    of inlined per-object functions are computed once)."""
+    memo: dict[int, frozenset[str]] = {}
+    stack = [(node, False)]
+    while stack:
+        n, done = stack.pop()
+        if id(n) in memo:
+            continue
+        kids = n.children()
+        if not done and kids:
+            stack.append((n, True))
+            stack.extend((c, False) for c in kids if id(c) not in memo)
+            continue
+        out: frozenset[str] = frozenset().union(*(memo[id(c)] for c in kids)) if kids else frozenset()
+        if isinstance(n, ir.ObjField):
+            out = out | {n.var}
+        elif isinstance(n, ir.Aggregate):
+            out = out - {n.var}
+        memo[id(n)] = out
+    return memo[id(node)]
+
+
+def _conjuncts(node: ir.Node) -> list[ir.Node]:
+    if isinstance(node, ir.Binary) and node.op == "and":
+        return _conjuncts(node.left) + _conjuncts(node.right)
+    return [node]
+
+
+def _outer(node: ir.Node, memo: dict[int, ir.Node]) -> ir.Node:
+    """A node written inside `for o1` with o1 not free, moved out: o2 -> o1, o3 -> o2... (a variable's
+    number is its aggregate's depth in the vectorized backends)."""
+    if id(node) in memo:
+        return memo[id(node)]
+    changes: dict[str, object] = {}
+    for f in fields(node):
+        value = getattr(node, f.name)
+        if isinstance(value, ir.Node):
+            changes[f.name] = _outer(value, memo)
+        elif isinstance(value, tuple) and value and isinstance(value[0], ir.Node):
+            changes[f.name] = tuple(_outer(v, memo) for v in value)
+        elif isinstance(value, tuple) and value and isinstance(value[0], tuple):
+            changes[f.name] = tuple(tuple(_outer(v, memo) for v in pair) for pair in value)
+    if isinstance(node, ir.ObjField | ir.Aggregate) and node.var.startswith("o") and node.var[1:].isdigit():
+        changes["var"] = f"o{int(node.var[1:]) - 1}"
+    out = replace(node, **changes) if changes else node
+    memo[id(node)] = out
+    return out
+
+
+def _world_part(node: ir.Node | None) -> ir.Node | None:
+    """The conjuncts of a `for` lemma's statement that do not speak of the member (None: none), moved
+    out of the `for`."""
+    if node is None:
+        return None
+    memo: dict[int, ir.Node] = {}
+    kept = [_outer(c, memo) for c in _conjuncts(node) if "o1" not in free_vars(c)]
+    if not kept:
+        return None
+    out = kept[0]
+    for c in kept[1:]:
+        out = ir.Binary(ir.BoolT(), "and", out, c)
+    return out
+
+
+def empty_case(lemma: ir.LemmaIR, lemmas: dict[str, ir.LemmaIR]) -> ir.LemmaIR | None:
+    """A `for o in S` lemma on a world where S is empty, as a lemma without `for`; None when that case
+    is vacuous. The conjuncts that do not speak of o are statements about the world: they must hold
+    when S has no member too (audit 2026-12-15, finding 3). A lemma is checked there when its conclusion
+    does not speak of o (its assumptions keep their conjuncts about the world); an invariant always
+    (its rules must be 0 on an empty S; init and INV keep their conjuncts about the world)."""
+    if lemma.for_var is None:
+        return None
+    t = ir.BoolT()
+    if lemma.kind == "lemma" and "o1" in free_vars(lemma.show):
+        return None
+    # the body must read the object (a constant one does not broadcast over objects in the numpy backend):
+    # o.d == o.d, true of every world (its fields are finite; `rulebook check` needs object.d)
+    gap = ir.ObjField(ir.FloatT(LENGTH), "o1", "d")
+    nonempty = ir.Aggregate(t, "any", "o1", lemma.for_set or "", lemma.member, ir.Binary(t, "eq", gap, gap))
+    assumptions = [(label, w) for label, a in lemma.assumptions if (w := _world_part(a)) is not None]
+    assumptions.append((f"{lemma.for_set} is empty", ir.Unary(t, "not", nonempty)))
+    true = ir.Const(t, True)
+    # `member` stays: without `for` it names the set that is empty (LemmaEncoder.empty_sets)
+    return replace(lemma, for_var=None, for_set=None, assumptions=tuple(assumptions),
+                   show=_world_part(lemma.show) or true,
+                   init=_world_part(lemma.init) or (true if lemma.init is not None else None),
+                   cites=tuple(c for c in lemma.cites if lemmas[c].for_var is None),
+                   cite_spans=())

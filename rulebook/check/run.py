@@ -80,7 +80,7 @@ def _replayed(program, sp, lemma, lemmas, step, values, fixed, timeout_s, proved
     while True:
         if candidate is not None and candidate.status == "counterexample":
             cex = {k: v[1] for k, v in candidate.model.items() if "!" not in k}
-            rep = replay(program, sp, lemma, cex, step, values, candidate.part)
+            rep = replay(program, sp, candidate.lemma or lemma, cex, step, values, candidate.part)
             tried.append(f"{'abstract model' if candidate is result else candidate.objects}: {rep.note}")
             if rep.confirmed and candidate.part == "bmc" and not any(
                     v > TOLERANCE or v != v for v in (*rep.rules_before.values(), *rep.rules_after.values())):
@@ -98,7 +98,8 @@ def _replayed(program, sp, lemma, lemmas, step, values, fixed, timeout_s, proved
         n = next(n_next, None)
         if n is None:
             break
-        candidate = prove(sp, lemma, lemmas, step, timeout_s, params=fixed, usable=proved, n_objects=n)
+        candidate = prove(sp, result.lemma or lemma, lemmas, step, timeout_s, params=fixed, usable=proved,
+                          n_objects=n)
         candidate.objects = f"{n} objects"
     row["reason"] = ("z3 found a model of the abstraction, and no model replays as a violation: "
                      + "; ".join(tried)) if tried else row["reason"]

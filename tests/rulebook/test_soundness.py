@@ -232,3 +232,38 @@ def test_a_timeout_that_is_not_a_positive_finite_number_is_refused(tmp_path, cap
     path = _lemmas(tmp_path, "lemma l { show ego.v >= 0 [m/s] }")
     assert main(["check", path, "--timeout", value]) == 2
     assert "--timeout" in capsys.readouterr().err
+
+
+# ---- audit 2026-12-15, finding 3: a `for` statement about the world holds when its set is empty too
+EMPTY_SET = {
+    # true of every O with a member, which is all a generic member sees
+    "for_world_statement": "lemma for_world_statement { for o in O  show not empty(O) }",
+    "for_world_count": "lemma for_world_count { for o in O  show count(O) >= 1 }",
+}
+
+
+@pytest.mark.parametrize("name", sorted(EMPTY_SET))
+def test_a_for_statement_about_the_world_is_checked_on_an_empty_set(tmp_path, name):
+    rows = check_file(_lemmas(tmp_path, EMPTY_SET[name]), "exact", timeout_s=3.0)
+    _assert_sound(rows)
+    assert rows[0]["status"] == "counterexample" and rows[0]["case"].startswith("O is empty"), rows[0]
+
+
+def test_a_for_lemma_true_on_an_empty_set_stays_proved(tmp_path):
+    text = "lemma bounded { for o in O  show ego.v >= 0 [m/s] }"
+    row = check_file(_lemmas(tmp_path, text), "exact", timeout_s=3.0)[0]
+    assert row["status"] == "proved" and any("also when O is empty" in a for a in row["assumptions"])
+
+
+def test_a_for_invariant_is_refuted_by_a_trace_on_an_empty_set(tmp_path):
+    """docs/audit/2026-12-15/a01: the audit's minimal world, whose controller brakes on an empty O and
+    whose rule `brake_on_empty` then is 1 > 0; with a member in O the invariant holds."""
+    world = Path(__file__).resolve().parents[2] / "docs" / "audit" / "2026-12-15" / "w.rb"
+    (tmp_path / "w.rb").write_text(world.read_text())
+    path = tmp_path / "a01.rb"
+    path.write_text('include "w.rb"\n'
+                    'invariant inv_for { for o in O  init ego.v == 0 [m/s]  show ego.v == 0 [m/s] }\n')
+    rows = check_file(str(path), "exact", timeout_s=3.0)
+    _assert_sound(rows)
+    assert rows[0]["status"] == "counterexample" and rows[0]["case"].startswith("O is empty"), rows[0]
+    assert rows[0]["trace"][0]["rules"]["brake_on_empty"] > 0
