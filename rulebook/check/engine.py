@@ -50,6 +50,10 @@ BMC_TIMEOUT_S = 1.0  # per case of the trace search: a trace z3 finds at all, it
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
 
 
+class _SetWithAggregate(Exception):
+    """A set filter reads an aggregate: inclusion is not decided object by object (check_cites)."""
+
+
 class EncodingLimit(Exception):
     """The encoding ran past its deadline or its object budget: the lemma is UNKNOWN."""
 
@@ -400,16 +404,43 @@ def check_cites(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.
             raise RulebookError(
                 f"`{lemma.name}` cannot cite `{name}`: `{name}` speaks of a member of {cited.for_set} "
                 f"(`for {cited.for_var} in {cited.for_set}`) and `{lemma.name}` has no `for`", span)
-        if cited.for_var is not None and not _subset(program, lemma.member, cited.member):
+        try:
+            inside = cited.for_var is None or _subset(program, lemma.member, cited.member)
+        except _SetWithAggregate as e:
+            raise RulebookError(
+                f"`{lemma.name}` cannot cite `{name}`: the filter of {lemma.for_set} or {cited.for_set} reads "
+                f"the aggregate `{e}`, so whether a member of one is a member of the other depends on the other "
+                "objects; the checker decides set inclusion only for filters about the object itself", span) from None
+        if not inside:
             raise RulebookError(
                 f"`{lemma.name}` cannot cite `{name}`: `{name}` is proved for members of {cited.for_set}, and a "
                 f"member of {lemma.for_set} is not always one (the checker cannot prove {lemma.for_set} ⊆ "
                 f"{cited.for_set})", span)
 
 
+def _aggregate_in(conds: tuple[ir.Node, ...], program: ir.Program) -> ir.Aggregate | None:
+    """The first aggregate a set's filter reads (through definitions), or None."""
+    stack, seen = list(conds), set()
+    while stack:
+        for n in ir.walk(stack.pop()):
+            if isinstance(n, ir.Aggregate):
+                return n
+            if isinstance(n, ir.DefRef) and n.name not in seen:
+                seen.add(n.name)
+                stack.append(program.def_body(n.name))
+    return None
+
+
 def _subset(program: ir.Program, inner: tuple[ir.Node, ...], outer: tuple[ir.Node, ...]) -> bool:
+    """Is every member of `inner` one of `outer`? Decided for one object, which is a proof only when
+    membership speaks of that object alone (the ego and the parameters aside): a filter that reads an
+    aggregate (`count(objects) <= 1`) depends on the other objects, and is refused by name (audit
+    2026-12-15, finding 4)."""
     if inner == outer:
         return True
+    agg = _aggregate_in(inner, program) or _aggregate_in(outer, program)
+    if agg is not None:
+        raise _SetWithAggregate(text(agg))
     symbols = {p.name: z3.Real(f"param.{p.name}") for p in program.params}
     enc = Z3Encoder(program, symbols, 1)
     env = {"o1": 0}

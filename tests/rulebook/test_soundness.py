@@ -164,6 +164,11 @@ lemma target { cite empty_road  show empty(O) }""", "step"),
     "other_set": ("""set ALL = objects where o.valid or not o.valid
 lemma inpath { for o in O  show o.in_path }
 lemma target { for o in ALL  cite inpath  show o.in_path }""", "member"),
+    # audit 2026-12-15, finding 4: inclusion was decided in a one-object world, where count(objects) <= 1
+    "aggregate_in_a_filter": ("""set ALL = objects where o.d == o.d
+set ALONE = objects where count(objects) <= 1
+lemma alone_true { for o in ALONE  show count(objects) <= 1 }
+lemma target { for o in ALL  cite alone_true  show count(objects) <= 1 }""", "aggregate"),
     "member_lemma_in_world_lemma": ("""lemma inpath { for o in O  show o.in_path }
 lemma target { cite inpath  show all(o.in_path for o in O) }""", "has no `for`"),
 }
