@@ -251,7 +251,14 @@ class Z3Encoder:
                 b = self.encode(node.right, env)
                 self.hazards.append((z3.And(da, db, b == 0), f"x/0 in `{text(node)}`"))
                 return z3.And(da, db, b != 0)
-            if node.op == "pow" and _exponent(node) is not None and _exponent(node) < 0:
+            exponent = _exponent(node) if node.op == "pow" else None
+            if exponent is not None and not float(exponent).is_integer():
+                # a fractional power of a negative number is nan in the language (IEEE pow), not sqrt's 0
+                base = self.encode(node.left, env)
+                self.hazards.append((z3.And(da, base < 0), f"negative^{exponent:g} in `{text(node)}`"))
+                ok = [da, base >= 0] + ([base != 0] if exponent < 0 else [])
+                return z3.And(*ok)
+            if exponent is not None and exponent < 0:
                 base = self.encode(node.left, env)
                 self.hazards.append((z3.And(da, base == 0), f"0^negative in `{text(node)}`"))
                 return z3.And(da, base != 0)
@@ -313,7 +320,8 @@ def _may_be_undefined(program: ir.Program, node: ir.Node, _seen: dict | None = N
     elif isinstance(node, ir.Binary) and node.op == "div":
         out = not (isinstance(node.right, ir.Const) and node.right.value != 0)
     elif isinstance(node, ir.Binary) and node.op == "pow":
-        out = (_exponent(node) or 0) < 0
+        exponent = _exponent(node) or 0.0
+        out = exponent < 0 or not float(exponent).is_integer()
     elif isinstance(node, ir.Aggregate) and node.op in ("min", "max"):
         out = True
     if not out:

@@ -462,8 +462,8 @@ def parameter_facts(program: ir.Program, enc: Z3Encoder, fixed: Mapping[str, flo
     described = []
     if free:
         described.append("parameters symbolic: " + ", ".join(free) + (
-            " (every value the rule file's `where` constraints allow: " + "; ".join(constrained) + ")"
-            if constrained else ""))
+            " (every finite real the rule file's `where` constraints allow: " + "; ".join(constrained) + ")"
+            if constrained else " (every finite real)"))
     for name in sorted(fixed):
         described.append(f"parameter {name} = {fixed[name]:g} (fixed)")
     return facts, described

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -33,6 +34,10 @@ def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
         raise RulebookError(f"{path} states no lemma (write `lemma NAME {{ ... show EXPR }}`)")
     check_schema(program)
     fixed = dict(params or {})
+    for name, value in fixed.items():  # the checker's parameters are finite reals (docs/check.md)
+        if not math.isfinite(value):
+            raise RulebookError(f"--param {name}={value:g}: `rulebook check` models parameters as finite reals "
+                                "(z3's reals have no inf or nan); give a finite value")
     values = resolve_params(program, fixed)  # checks the fixed values; defaults for what a model leaves out
     step = step_model(model_name)
     sp = step_program(program)

@@ -77,6 +77,9 @@ FALSE = {
     "never_faster": f"{HA}  show next(ego.v) <= ego.v",
     "never_brakes": f"{HA}  show ego.a >= 0 [m/s^2]",
     "limited_progress": f"using ctrl_limited  for o in O  {H1}  {H4}  {H5}  {HA}  show progress == 0",
+    # ---- audit 2026-12-15, finding 6: a fractional power of a negative number is nan (sqrt's is 0)
+    "half_power_of_negative": "show ego.v >= 100 [m/s] or ((ego.v - 100 [m/s]) * 1 [s/m]) ^ 0.5 == 0",
+    "half_power_below_one": "show ((ego.v - v_lim) * 1 [s/m]) ^ 0.5 <= 1000",
     # ---- audit 2026-12-15, finding 1: an assumption about o holds of o alone, a sum rule is every member's
     "decompose_assumed_member_far": "for o in O  assume o.d >= eps  show collision == 0",
     "decompose_assumed_member_clear": "for o in O  assume o.a_brake >= a_brake and o.d >= c(o)  show clearance == 0",
@@ -272,3 +275,13 @@ def test_a_for_invariant_is_refuted_by_a_trace_on_an_empty_set(tmp_path):
     _assert_sound(rows)
     assert rows[0]["status"] == "counterexample" and rows[0]["case"].startswith("O is empty"), rows[0]
     assert rows[0]["trace"][0]["rules"]["brake_on_empty"] > 0
+
+
+@pytest.mark.parametrize("value", ["inf", "-inf", "nan", "1e999"])
+def test_a_parameter_fixed_to_a_value_that_is_not_finite_is_refused(tmp_path, capsys, value):
+    """audit 2026-12-15, finding 5: parameters are finite reals; `v_lim - v_lim == 0` at v_lim = inf is nan."""
+    path = _lemmas(tmp_path, "lemma l { show v_lim - v_lim == 0 [m/s] }")
+    assert main(["check", path, "--model", "exact", "--param", f"v_lim={value}"]) == 2
+    assert "finite" in capsys.readouterr().err
+    row = check_file(path, "exact", timeout_s=3.0)[0]
+    assert row["status"] == "proved" and any("finite real" in a for a in row["assumptions"])
