@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.check.models import StepModel
-from rulebook.check.replay import statement_holds, step_world
+from rulebook.check.replay import control_si, statement_holds, step_world
 
 A_OBJ_MAX = 2.0  # m/s^2, the largest acceleration an adversarial object uses
 
@@ -79,7 +79,7 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
         x[f"obj.{key}"] = np.array([[o[key] for o in objects]], dtype=bool)
     x["obj.valid"] = np.ones((1, len(objects)), dtype=bool)
     x = {k: v for k, v in x.items() if k in _schema_keys(book.program)}
-    x["ego.a"] = book.control(x, lemma.controller)
+    x["ego.a"] = control_si(book, x, lemma.controller)
     checked = 0
     for t, u in enumerate(accs):
         a_brake = x["obj.a_brake"] if "obj.a_brake" in x else np.full((1, len(objects)), 3.0)

@@ -19,6 +19,7 @@ from rulebook.backends.vectorized import intern
 from rulebook.check.engine import decompose
 from rulebook.check.models import StepModel
 from rulebook.errors import RulebookError
+from rulebook.world import field_scales
 
 TOLERANCE = 1e-9
 
@@ -71,10 +72,23 @@ def travel(x: dict, acc: np.ndarray, step: StepModel, dt: float) -> tuple[np.nda
     return step.np_step(x["ego.v"], x["ego.a"], dt)[1], step.np_step(x["obj.v"], acc, dt)[1]
 
 
+def declared(program: ir.Program, world: dict) -> dict:
+    """An SI world (the checker's: z3's models and the one-step model are SI) in the fields' declared
+    units, the units Rulebook's validation converts from: fed SI as it is, a km/h field would be scaled
+    twice (audit 2026-12-15, finding 14)."""
+    scales = field_scales(program)
+    return {k: (v / scales[k] if k in scales else v) for k, v in world.items()}
+
+
+def control_si(book: Rulebook, world: dict, controller: str) -> np.ndarray:
+    """The controller's command (SI) in an SI world."""
+    return book.control(declared(book.program, world), controller)
+
+
 def step_world(book: Rulebook, x: dict, acc: np.ndarray, step: StepModel, controller: str) -> dict:
     """x_t (with ego.a the command) -> x_t+dt with its own command (ground-truth perception)."""
     nxt = _step_world(x, acc, step, book.params["dt"])
-    nxt["ego.a"] = book.control(nxt, controller)
+    nxt["ego.a"] = control_si(book, nxt, controller)
     return nxt
 
 
@@ -182,6 +196,7 @@ def _book(program: ir.Program, params: Mapping[str, float]) -> Rulebook:
 
 def _scores(book: Rulebook, world: dict) -> list[float]:
     """Every rule's score of the one state, nan included (Rulebook.score refuses a nan: a replay reports it)."""
+    world = declared(book.program, world)
     try:
         return book.score(world)[0].tolist()
     except RulebookError:
@@ -202,7 +217,7 @@ def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values
     try:
         with np.errstate(all="ignore"):
             x, _, acc = world_pair(program, values, step, params)
-            x["ego.a"] = book.control(x, lemma.controller)
+            x["ego.a"] = control_si(book, x, lemma.controller)
             if not np.isfinite(x["ego.a"][0]):  # the command is not a number: there is no next state
                 return Replay(True, {}, {}, float(x["ego.a"][0]), float("nan"),
                               f"the controller's command at x_t is {x['ego.a'][0]} (not a finite number)")

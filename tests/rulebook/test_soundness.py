@@ -285,3 +285,35 @@ def test_a_parameter_fixed_to_a_value_that_is_not_finite_is_refused(tmp_path, ca
     assert "finite" in capsys.readouterr().err
     row = check_file(path, "exact", timeout_s=3.0)[0]
     assert row["status"] == "proved" and any("finite real" in a for a in row["assumptions"])
+
+
+KMH_WORLD = """param dt = 0.1 s where dt > 0
+param v_lim = 50 km/h where v_lim > 0
+world {
+  ego { v: float km/h  a: float m/s^2 }
+  object { d: float m  v: float km/h }
+}
+set O = objects
+rule fast = max(0, ego.v - v_lim)
+controller c = if ego.v > 10 [m/s] then -1 [m/s^2] else 1 [m/s^2]
+rulebook b { fast }
+"""
+
+
+def test_a_replay_in_a_scaled_unit_world_is_not_scaled_twice(tmp_path):
+    """audit 2026-12-15, finding 14: z3's model is SI; the replay feeds the compiled rulebook the
+    declared units (km/h), so 20 m/s is 72 km/h, where the controller brakes."""
+    path = tmp_path / "kmh.rb"
+    path.write_text(KMH_WORLD + """
+lemma accelerates_at_72 { assume ego.v == 20 [m/s]  show ego.a > 0 [m/s^2] }
+lemma fast_zero { assume ego.v <= 49.9 [km/h]  show fast == 0 }
+""")
+    rows = {r["lemma"]: r for r in check_file(str(path), "exact", timeout_s=3.0, params={"v_lim": 50 / 3.6})}
+    row = rows["accelerates_at_72"]
+    assert row["status"] == "counterexample" and row["replay"]["confirmed"] and row["replay"]["ego.a"] == -1.0
+    assert rows["fast_zero"]["status"] == "proved"
+    free = check_file(str(path), "exact", timeout_s=3.0)  # v_lim symbolic: 1 m/s is allowed
+    cex = {r["lemma"]: r for r in free}["fast_zero"]
+    assert cex["status"] == "counterexample" and cex["replay"]["confirmed"]
+    v, lim = cex["counterexample"]["ego.v"], cex["counterexample"]["param.v_lim"]
+    assert abs(cex["replay"]["fast"] - max(0.0, v - lim)) < 1e-9  # SI throughout, scaled once
