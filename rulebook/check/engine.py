@@ -40,6 +40,7 @@ from rulebook.check.models import StepModel
 from rulebook.check.program import STEP_FIELDS, empty_case, free_vars
 from rulebook.check.solver import Answer, Session
 from rulebook.errors import RulebookError
+from rulebook.units import LENGTH, TIME
 
 EGO_MOVING = ("v", "a")  # the ego's fields a step changes (next(ego.a) is the controller's next command)
 MAX_OBJECTS = 24  # symbolic objects (member and witnesses) one encoding may create: nested aggregates stop here
@@ -48,6 +49,9 @@ MOVED_FIELDS = (ir.NEXT + "d", ir.NEXT + "v", "travel")  # an object's fields th
 BMC_OBJECTS = (1, 2)  # the worlds in which an invariant's trace is searched
 BMC_TIMEOUT_S = 1.0  # per case of the trace search: a trace z3 finds at all, it finds fast
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
+_SPEED = LENGTH / TIME
+NEEDED_DIMS = {("ego", "v"): (_SPEED, "a speed (m/s)"), ("ego", "a"): (_SPEED / TIME, "an acceleration (m/s^2)"),
+               ("object", "d"): (LENGTH, "a length (m)"), ("object", "v"): (_SPEED, "a speed (m/s)")}
 
 
 class _SetWithAggregate(Exception):
@@ -299,8 +303,9 @@ def _terms_nonnegative(program: ir.Program, node: ir.Aggregate) -> bool:
     from rulebook.nonneg import _AbstractEncoder, _check, _param_symbols
 
     symbols, facts = _param_symbols(program)
-    enc = _AbstractEncoder(program, symbols, 1)
-    value = enc.encode(node.body, {node.var: 0})
+    outer = sorted(free_vars(node.body) - {node.var})  # an enclosing lemma's member read inside the sum
+    enc = _AbstractEncoder(program, symbols, 1 + len(outer))
+    value = enc.encode(node.body, {node.var: 0, **{v: i + 1 for i, v in enumerate(outer)}})
     verdict, _ = _check([*facts, *enc.side], value < 0)
     return verdict == "unsat"
 
@@ -381,6 +386,12 @@ def check_schema(program: ir.Program) -> None:
                 f"`rulebook check` needs the world field `{part}.{name}`: its one-step model moves ego.v by ego.a "
                 f"and each object's d and v; this world has {', '.join(have) or 'no fields'}",
                 where)
+        info = next(f for f in fields if f.name == name)
+        dim, what = NEEDED_DIMS[(part, name)]
+        if not isinstance(info.ty, ir.FloatT) or info.ty.dim != dim:
+            raise RulebookError(
+                f"`rulebook check` steps the world field `{part}.{name}` as {what}; this world declares it "
+                f"`{info.ty}`", info.span)
 
 
 def check_cites(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR]) -> None:
@@ -507,6 +518,11 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     ctrl = ir.DefRef(ir.FloatT(None), f"ctrl:{lemma.controller}")
     facts.append(enc.ego["a"] == enc.encode(ctrl))
     reads = _fields_read(lemma, lemmas, program)
+    frozen = sorted({f"ego.{n}" for n in carried(program.ego, EGO_MOVING) if f"ego.{ir.NEXT}{n}" in reads}
+                    | {f"obj.{n}" for n in carried(program.objects, STEP_FIELDS) if f"obj.{ir.NEXT}{n}" in reads})
+    if frozen:  # audit 2026-12-15, finding 9: the record says what the step holds constant
+        described.append("held constant by the one-step model (it moves only ego.v, ego.a and each object's d "
+                         "and v): next(f) = f for " + ", ".join(frozen))
     next_command = stepping and (lemma.kind == "invariant" or "ego.next:a" in reads)
     if next_command:
         facts.append(enc.ego["next:a"] == enc.encode(ir.to_next(ctrl)))

@@ -11,7 +11,7 @@ minimal trajectory. z3 counterexamples are replayed first, as explicit examples.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from hypothesis import HealthCheck, Phase, given, settings
@@ -78,9 +78,21 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
     for key in ("vehicle", "in_path"):
         x[f"obj.{key}"] = np.array([[o[key] for o in objects]], dtype=bool)
     x["obj.valid"] = np.ones((1, len(objects)), dtype=bool)
-    x = {k: v for k, v in x.items() if k in _schema_keys(book.program)}
+    schema = _schema_keys(book.program)
+    x = {k: v for k, v in x.items() if k in schema}
+    for f in book.program.ego:  # the fields falsification does not draw: 0 (false, the first member)
+        x.setdefault(f"ego.{f.name}", np.zeros(1, dtype=bool if isinstance(f.ty, ir.BoolT) else float))
+    for f in book.program.objects:
+        x.setdefault(f"obj.{f.name}", np.zeros((1, len(objects)), dtype=bool if isinstance(f.ty, ir.BoolT) else
+                                               (int if isinstance(f.ty, ir.EnumT) else float)))
     x["ego.a"] = control_si(book, x, lemma.controller)
     checked = 0
+    if lemma.kind == "invariant":  # a realization from `init`: INV and every rule 0 in each of its states
+        start = replace(lemma, kind="lemma", show=lemma.init)
+        held, fine = statement_holds(step_prog, start, book.params, x, x, np.zeros((1, len(objects))), step)
+        if not (held[0] and fine[0]):
+            return 0, None  # not a state the invariant speaks of
+        lemma = obligation_each_state(lemma, book.program)
     for t, u in enumerate(accs):
         a_brake = x["obj.a_brake"] if "obj.a_brake" in x else np.full((1, len(objects)), 3.0)
         # u in [-1, 1] -> acceleration in [-a_brake_i, A_OBJ_MAX]; pedestrians stay where they are
@@ -94,6 +106,15 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
             return checked, {"step": t, "x_t": _plain(x), "x_t+dt": _plain(nxt), "acc": acc[0].tolist()}
         x = nxt
     return checked, None
+
+
+def obligation_each_state(lemma: ir.LemmaIR, program: ir.Program) -> ir.LemmaIR:
+    """An invariant as what each state of a realization from `init` must meet: INV and every rule 0."""
+    t, zero = ir.BoolT(), ir.Const(ir.FloatT(None), 0.0)
+    show = lemma.show
+    for r in program.rules:
+        show = ir.Binary(t, "and", show, ir.Binary(t, "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero))
+    return replace(lemma, kind="lemma", show=show)
 
 
 def _schema_keys(program: ir.Program) -> set[str]:

@@ -317,3 +317,55 @@ lemma fast_zero { assume ego.v <= 49.9 [km/h]  show fast == 0 }
     assert cex["status"] == "counterexample" and cex["replay"]["confirmed"]
     v, lim = cex["counterexample"]["ego.v"], cex["counterexample"]["param.v_lim"]
     assert abs(cex["replay"]["fast"] - max(0.0, v - lim)) < 1e-9  # SI throughout, scaled once
+
+
+# ---- audit 2026-12-15, findings 9, 12, 13: clear errors and honest records instead of internal errors
+SCHEMA_BAD = {
+    "ego_v_bool": ("ego { v: bool  a: float m/s^2 }  object { d: float m  v: float m/s }", "`ego.v`"),
+    "ego_v_length": ("ego { v: float m  a: float m/s^2 }  object { d: float m  v: float m/s }", "`ego.v`"),
+    "obj_d_time": ("ego { v: float m/s  a: float m/s^2 }  object { d: float s  v: float m/s }", "`object.d`"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SCHEMA_BAD))
+def test_a_world_whose_stepped_fields_have_the_wrong_dimension_is_refused_by_name(tmp_path, name):
+    world, field = SCHEMA_BAD[name]
+    path = tmp_path / "schema.rb"
+    path.write_text(f"param dt = 0.1 s where dt > 0\nworld {{ {world} }}\nset O = objects\nrule r = 0\n"
+                    "controller c = 0 [m/s^2]\nrulebook b { r }\nlemma l { show dt > 0 [s] }\n")
+    with pytest.raises(RulebookError, match=field) as err:
+        check_file(str(path), "exact")
+    assert err.value.span is not None and err.value.span.line == 2
+
+
+def test_a_member_read_inside_a_sum_is_encoded(tmp_path):
+    """a21_outer_in_sum: the sum's terms read the lemma's member (KeyError 'o1' before)."""
+    rows = check_file(_lemmas(tmp_path, """
+lemma outer_in_sum { for o in O  show sum(max(0 [m], p.d - o.d) for p in O) >= 0 [m] }
+lemma outer_in_sum_false { for o in O  show sum(p.d - o.d for p in O) >= 0 [m] }"""), "exact", timeout_s=3.0)
+    assert [r["status"] for r in rows] == ["proved", "counterexample"]
+    assert rows[1]["replay"]["confirmed"]
+
+
+FROZEN_WORLD = """param dt = 0.1 s where dt > 0
+world {
+  ego { v: float m/s  a: float m/s^2  x: float m }
+  object { d: float m  v: float m/s  lat: float m }
+}
+set O = objects where abs(o.lat) < 1.5 [m]
+rule r = 0
+controller c = 0 [m/s^2]
+rulebook b { r }
+"""
+
+
+def test_fields_the_step_holds_constant_are_said_and_falsification_runs(tmp_path):
+    path = tmp_path / "frozen.rb"
+    path.write_text(FROZEN_WORLD + "lemma ego_x { assume ego.v == 10 [m/s]  show next(ego.x) == ego.x }\n"
+                    "invariant standing { init ego.v == 0 [m/s]  show ego.v == 0 [m/s] }\n")
+    rows = check_file(str(path), "exact", timeout_s=3.0, falsify_n=5)
+    assert rows[0]["status"] == "proved"
+    assert any("held constant" in a and "ego.x" in a for a in rows[0]["assumptions"])
+    # an invariant's falsification starts from `init` (a16: it reported a failure from any state)
+    assert rows[1]["status"] == "proved" and rows[1]["falsify"]["failure"] is None
+    assert rows[1]["falsify"]["steps_checked"] > 0
