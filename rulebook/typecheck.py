@@ -407,7 +407,13 @@ class _Checker:
             if len(args) != 1:
                 raise RuleTypeError("`next` takes one expression: its value at the next state", e.span)
             try:
-                return ir.to_next(self.lower(args[0], scope))
+                inner = self.lower(args[0], scope)
+                step_field = next((n for n in ir.walk(inner) if isinstance(n, ir.EgoField | ir.ObjField)
+                                   and n.name in ir.STEP_QUANTITIES), None)
+                if step_field is not None:  # the step's own quantities have no value "at the next state"
+                    raise ValueError(f"next(...) of `{step_field.name}`: acc and travel belong to the step "
+                                     "from x_t to x_t+dt, not to a state; write it without next")
+                return ir.to_next(inner)
             except ValueError as err:
                 raise RuleTypeError(str(err), e.span) from None
         if fn in self.state_defs or fn in self.params:

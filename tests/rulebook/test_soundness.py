@@ -369,3 +369,13 @@ def test_fields_the_step_holds_constant_are_said_and_falsification_runs(tmp_path
     # an invariant's falsification starts from `init` (a16: it reported a failure from any state)
     assert rows[1]["status"] == "proved" and rows[1]["falsify"]["failure"] is None
     assert rows[1]["falsify"]["steps_checked"] > 0
+
+
+@pytest.mark.parametrize("statement", ["show next(ego.travel) == ego.travel",
+                                       "for o in O  assume o.acc == 1 [m/s^2]  show next(o.acc) == o.acc"])
+def test_next_of_a_step_quantity_is_refused_like_next_of_next(tmp_path, statement):
+    """audit 2026-12-15, finding 10: next(o.acc) was o.acc itself, and `next(o.acc) == o.acc` proved."""
+    path = _lemmas(tmp_path, f"lemma l {{ {statement} }}")
+    with pytest.raises(RulebookError, match="belong to the step") as err:
+        check_file(path, "exact", timeout_s=3.0)
+    assert err.value.span is not None
