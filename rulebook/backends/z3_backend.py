@@ -18,7 +18,7 @@ that can leave the reals, with the condition under which it does (for a report).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from fractions import Fraction
 
 import z3
@@ -388,7 +388,7 @@ BINARY = {
     "lt": lambda a, b: a < b, "le": lambda a, b: a <= b, "gt": lambda a, b: a > b, "ge": lambda a, b: a >= b,
     "eq": lambda a, b: a == b, "ne": lambda a, b: a != b, "and": z3.And, "or": z3.Or,
 }
-CALLS = {
+CALLS: dict[str, Callable[..., z3.ExprRef]] = {
     "sqrt": lambda enc, x: enc.sqrt(x),
     "abs": lambda enc, x: z3.If(x >= 0, x, -x),
     "min": _min,

@@ -29,8 +29,9 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Collection, Mapping
+from collections.abc import Callable, Collection, Hashable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import z3
 
@@ -85,7 +86,7 @@ class Query:
     def facts(self, lean: bool = False) -> list:
         return self.solver_facts if lean else [*self.solver_facts, *self.definitions]
 
-    def assertions(self, key: tuple) -> list:
+    def assertions(self, key: Any) -> list:
         """Query (case i, lean?, which goal): its facts, the case, and the negated goal: the statement
         (goal 0) and its definedness (goal 1) are asked apart, two small problems instead of one."""
         i, lean, g = key
@@ -134,7 +135,8 @@ class LemmaEncoder(Z3Encoder):
         self._done: set[tuple[int, int]] = set()
         self._nonnegative_sums: set[int] = set()
         self._nonempty: dict[tuple, z3.BoolRef] = {}
-        self._groups: dict[tuple, list] = {}  # definedness of the aggregates over one set: [D, witness, aggs]
+        # definedness of the aggregates over one set: [D, witness, aggs]
+        self._groups: dict[tuple, list[list[Any]]] = {}
         for name in carried(program.ego, EGO_MOVING):
             self.ego[ir.NEXT + name] = self.ego[name]
 
@@ -287,8 +289,9 @@ class LemmaEncoder(Z3Encoder):
                     if group[1] is not None:
                         continue
                     changed = True
-                    group[1] = self.add_object()
-                    ok = [self.member_ok(a, dict(bound), group[1]) for a in group[2]]
+                    witness = self.add_object()
+                    group[1] = witness
+                    ok = [self.member_ok(a, dict(bound), witness) for a in group[2]]
                     self.side.append(z3.Implies(z3.Not(group[0]), z3.Not(z3.And(*ok))))
 
 
@@ -352,7 +355,8 @@ def _branch_cases(body: ir.Node, encode) -> list[tuple[str, z3.BoolRef]]:
     piece = _first_piecewise(body)
     if piece is None:
         return [("all", z3.BoolVal(True))]
-    cases, earlier = [], []
+    cases: list[tuple[str, z3.BoolRef]] = []
+    earlier: list[z3.BoolRef] = []
     for i, (cond, _) in enumerate(piece.cases):
         c = encode(cond)
         cases.append((f"branch {i + 1}", z3.And(*[z3.Not(e) for e in earlier], c)))
@@ -466,7 +470,7 @@ def _subset(program: ir.Program, inner: tuple[ir.Node, ...], outer: tuple[ir.Nod
 
 # ---------------------------------------------------------------- one obligation as a query
 
-def parameter_facts(program: ir.Program, enc: Z3Encoder, fixed: Mapping[str, float]) -> tuple[list, list[str]]:
+def parameter_facts(program: ir.Program, enc: Z3Encoder, fixed: Mapping[str, object]) -> tuple[list, list[str]]:
     facts = [enc.encode(p.constraint) for p in program.params if p.constraint is not None]
     constrained = [f"{p.name}: {text(p.constraint)}" for p in program.params if p.constraint is not None]
     free = [p.name for p in program.params if p.name not in fixed]
@@ -495,7 +499,7 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     generic = n_objects is None
     has_member = lemma.for_var is not None
     symbols = {p.name: fixed.get(p.name, z3.Real(f"param.{p.name}")) for p in program.params}
-    count = (1 if has_member else 0) if generic else n_objects
+    count = (1 if has_member else 0) if n_objects is None else n_objects
     enc = LemmaEncoder(program, symbols, count, generic, deadline, has_member)
     if not has_member and lemma.member:  # a `for` lemma's empty case (program.empty_case): its set is empty
         enc.empty_sets += [frozenset(lemma.member), frozenset(ir.to_next(c) for c in lemma.member)]
@@ -538,6 +542,7 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
             described.append(f"`{name}` is not proved under this model: not cited")
             continue
         cited = lemmas[name]
+        assert cited.show is not None  # every lemma and invariant has a conclusion (the grammar's)
         premise = [_guarded(enc, a, env) for _, a in cited.assumptions]
         if cited.kind == "invariant":  # what an invariant proves: its inductive step, never "it holds now"
             if not stepping:
@@ -553,8 +558,10 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     # ---- the statement
     zero = ir.Const(ir.FloatT(None), 0.0)
     rules_zero = [ir.Binary(ir.BoolT(), "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero) for r in program.rules]
+    assert lemma.show is not None
     if lemma.kind == "invariant":
         inv = lemma.show
+        assert lemma.init is not None  # an invariant has `init` (the grammar's)
         if part == "init":
             facts.append(_guarded(enc, lemma.init, env))
             goals = [decompose(inv, lemma, program)]
@@ -604,8 +611,8 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         v_next, s = step.z3_step(obj["v"], obj["acc"], dt, enc.fresh, enc.definitions)
         facts += [obj["next:v"] == v_next, obj["travel"] == s,
                   obj["next:d"] == obj["d"] + obj["travel"] - enc.ego["travel"]]
-    cited = sum(usable is None or name in usable for name in lemma.cites) if generic else 0
-    return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, cited,
+    n_cited = sum(usable is None or name in usable for name in lemma.cites) if generic else 0
+    return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, n_cited,
                       statement, definedness, list(enc.hazards))
 
 
@@ -619,8 +626,9 @@ def _guarded(enc: LemmaEncoder, node: ir.Node, env) -> z3.BoolRef:
 
 def _statements(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR]) -> list[ir.Node]:
     """The lemma's assumptions and conclusion, and those of the lemmas it cites."""
-    return [a for _, a in lemma.assumptions] + [lemma.show] + [
+    out = [a for _, a in lemma.assumptions] + [lemma.show] + [
         x for name in lemma.cites for x in (lemmas[name].show, *(a for _, a in lemmas[name].assumptions))]
+    return [x for x in out if x is not None]
 
 
 def _fields_read(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> set[str]:
@@ -726,6 +734,11 @@ def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     return EngineResult("proved", queries=queries, assumptions=described, objects=objects)
 
 
+def _always(facts: list) -> Callable[[Hashable], list]:
+    """A Session's query maker that gives the same assertions for every key."""
+    return lambda _key: facts
+
+
 PREMISE_OBJECTS = (1, 2, 0)  # the concrete worlds in which a state meeting the premises is looked for
 
 
@@ -762,7 +775,7 @@ def _premises_satisfiable(program, lemma, lemmas, step, timeout_s, params, usabl
         except EncodingLimit as e:
             reasons.append(f"{n} objects: {e}")
             continue
-        with Session(lambda _key, q=q: q.facts()) as session:
+        with Session(_always(q.facts())) as session:
             answer = session.ask(("premises", n), min(timeout_s, BMC_TIMEOUT_S))
         queries += 1
         if answer.status == "sat":
@@ -801,6 +814,7 @@ def _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, part, 
             answer, n = _decide(session, q, i, timeout_s, lean_first=q.cites > 0)
             queries += n
             if answer.status == "sat":
+                assert answer.model is not None  # a sat answer carries its model
                 where = label if lemma.kind == "lemma" else f"{part}: {label}"
                 why = _undefined(q, answer.model) if _holds(q.statement, answer.model) else ""
                 if why:

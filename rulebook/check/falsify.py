@@ -111,7 +111,8 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
 def obligation_each_state(lemma: ir.LemmaIR, program: ir.Program) -> ir.LemmaIR:
     """An invariant as what each state of a realization from `init` must meet: INV and every rule 0."""
     t, zero = ir.BoolT(), ir.Const(ir.FloatT(None), 0.0)
-    show = lemma.show
+    assert lemma.show is not None
+    show: ir.Node = lemma.show
     for r in program.rules:
         show = ir.Binary(t, "and", show, ir.Binary(t, "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero))
     return replace(lemma, kind="lemma", show=show)

@@ -10,6 +10,7 @@ falsification, z3 for proofs.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import fields, replace
 
 from rulebook import ir
@@ -80,7 +81,7 @@ def _outer(node: ir.Node, memo: dict[int, ir.Node]) -> ir.Node:
             changes[f.name] = tuple(tuple(_outer(v, memo) for v in pair) for pair in value)
     if isinstance(node, ir.ObjField | ir.Aggregate) and node.var.startswith("o") and node.var[1:].isdigit():
         changes["var"] = f"o{int(node.var[1:]) - 1}"
-    out = replace(node, **changes) if changes else node
+    out = replace(node, **changes) if changes else node  # type: ignore[arg-type]  # fields of node's own class
     memo[id(node)] = out
     return out
 
@@ -100,7 +101,7 @@ def _world_part(node: ir.Node | None) -> ir.Node | None:
     return out
 
 
-def empty_case(lemma: ir.LemmaIR, lemmas: dict[str, ir.LemmaIR]) -> ir.LemmaIR | None:
+def empty_case(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR]) -> ir.LemmaIR | None:
     """A `for o in S` lemma on a world where S is empty, as a lemma without `for`; None when that case
     is vacuous. The conjuncts that do not speak of o are statements about the world: they must hold
     when S has no member too (audit 2026-12-15, finding 3). A lemma is checked there when its conclusion
@@ -109,7 +110,7 @@ def empty_case(lemma: ir.LemmaIR, lemmas: dict[str, ir.LemmaIR]) -> ir.LemmaIR |
     if lemma.for_var is None:
         return None
     t = ir.BoolT()
-    if lemma.kind == "lemma" and "o1" in free_vars(lemma.show):
+    if lemma.kind == "lemma" and lemma.show is not None and "o1" in free_vars(lemma.show):
         return None
     # the body must read the object (a constant one does not broadcast over objects in the numpy backend):
     # o.d == o.d, true of every world (its fields are finite; `rulebook check` needs object.d)

@@ -119,11 +119,13 @@ def _compiled_statement(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mappin
     premise: ir.Node = ir.Const(t, True)
     for _, a in lemma.assumptions:
         premise = ir.Binary(t, "and", premise, a)
+    assert lemma.show is not None
     show = relax(decompose(lemma.show, lemma, step_prog))
     implication = ir.Binary(t, "or", ir.Unary(t, "not", premise), show)
+    roots: list[ir.Node]
     if lemma.for_var is not None:
-        roots = [ir.Aggregate(t, "any", "o1", lemma.for_set, lemma.member, premise),
-                 ir.Aggregate(t, "all", "o1", lemma.for_set, lemma.member, implication)]
+        roots = [ir.Aggregate(t, "any", "o1", lemma.for_set or "", lemma.member, premise),
+                 ir.Aggregate(t, "all", "o1", lemma.for_set or "", lemma.member, implication)]
     else:
         roots = [premise, implication]
     table: dict = {}  # shared subtrees of the two roots are computed once
@@ -166,6 +168,7 @@ def obligation(lemma: ir.LemmaIR, part: str, program: ir.Program) -> ir.LemmaIR:
     """An invariant's obligation (init / step / rules / bmc) as a plain lemma, for numeric evaluation."""
     if lemma.kind != "invariant":
         return lemma
+    assert lemma.show is not None and lemma.init is not None  # an invariant has both (the grammar's)
     if part == "init":
         return replace(lemma, kind="lemma", assumptions=(*lemma.assumptions, ("init", lemma.init)))
     carried = (*lemma.assumptions, ("invariant", lemma.show))

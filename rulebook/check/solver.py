@@ -9,6 +9,7 @@ from __future__ import annotations
 import multiprocessing as mp
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
+from typing import Any
 
 import z3
 
@@ -85,8 +86,8 @@ class Session:
 
     def __init__(self, make: Callable[[Hashable], list]):
         self.make = make
-        self.proc = None
-        self.conn = None
+        self.proc: Any = None  # the forked solver process (multiprocessing's fork context), or None
+        self.conn: Any = None  # its end of the pipe, or None
 
     def __enter__(self) -> Session:
         return self
