@@ -29,17 +29,19 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Collection, Mapping
+from collections.abc import Callable, Collection, Hashable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import z3
 
 from rulebook import ir
 from rulebook.backends.z3_backend import Z3Encoder, text
 from rulebook.check.models import StepModel
-from rulebook.check.program import STEP_FIELDS
+from rulebook.check.program import STEP_FIELDS, empty_case, free_vars
 from rulebook.check.solver import Answer, Session
 from rulebook.errors import RulebookError
+from rulebook.units import LENGTH, TIME
 
 EGO_MOVING = ("v", "a")  # the ego's fields a step changes (next(ego.a) is the controller's next command)
 MAX_OBJECTS = 24  # symbolic objects (member and witnesses) one encoding may create: nested aggregates stop here
@@ -48,6 +50,13 @@ MOVED_FIELDS = (ir.NEXT + "d", ir.NEXT + "v", "travel")  # an object's fields th
 BMC_OBJECTS = (1, 2)  # the worlds in which an invariant's trace is searched
 BMC_TIMEOUT_S = 1.0  # per case of the trace search: a trace z3 finds at all, it finds fast
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
+_SPEED = LENGTH / TIME
+NEEDED_DIMS = {("ego", "v"): (_SPEED, "a speed (m/s)"), ("ego", "a"): (_SPEED / TIME, "an acceleration (m/s^2)"),
+               ("object", "d"): (LENGTH, "a length (m)"), ("object", "v"): (_SPEED, "a speed (m/s)")}
+
+
+class _SetWithAggregate(Exception):
+    """A set filter reads an aggregate: inclusion is not decided object by object (check_cites)."""
 
 
 class EncodingLimit(Exception):
@@ -77,7 +86,7 @@ class Query:
     def facts(self, lean: bool = False) -> list:
         return self.solver_facts if lean else [*self.solver_facts, *self.definitions]
 
-    def assertions(self, key: tuple) -> list:
+    def assertions(self, key: Any) -> list:
         """Query (case i, lean?, which goal): its facts, the case, and the negated goal: the statement
         (goal 0) and its definedness (goal 1) are asked apart, two small problems instead of one."""
         i, lean, g = key
@@ -87,7 +96,7 @@ class Query:
 
 @dataclass
 class EngineResult:
-    status: str  # "proved" | "counterexample" | "unknown"
+    status: str  # "proved" | "counterexample" | "unknown" | "vacuous" (no state meets the premises)
     reason: str = ""
     model: dict | None = None
     case: str | None = None
@@ -95,6 +104,7 @@ class EngineResult:
     assumptions: list[str] = field(default_factory=list)
     part: str = "step"  # the obligation a counterexample refutes (an invariant's "bmc": a trace)
     objects: str = "any number of objects"
+    lemma: ir.LemmaIR | None = None  # the statement a counterexample is of, when not the lemma's own (its empty case)
 
 
 class LemmaEncoder(Z3Encoder):
@@ -121,10 +131,12 @@ class LemmaEncoder(Z3Encoder):
         self.generic = generic
         self.has_member = has_member and n_objects > 0
         self._quantified: list[tuple[ir.Aggregate, dict, z3.ExprRef]] = []  # facts for every member
+        self.empty_sets: list[frozenset] = []  # sets known empty (a for-lemma's empty case)
         self._done: set[tuple[int, int]] = set()
         self._nonnegative_sums: set[int] = set()
         self._nonempty: dict[tuple, z3.BoolRef] = {}
-        self._groups: dict[tuple, list] = {}  # definedness of the aggregates over one set: [D, witness, aggs]
+        # definedness of the aggregates over one set: [D, witness, aggs]
+        self._groups: dict[tuple, list[list[Any]]] = {}
         for name in carried(program.ego, EGO_MOVING):
             self.ego[ir.NEXT + name] = self.ego[name]
 
@@ -190,11 +202,19 @@ class LemmaEncoder(Z3Encoder):
             value = z3.Bool(f"{node.op}!{self._fresh}")
         else:
             value = z3.Real(f"{node.op}!{self._fresh}")
+        # an aggregate over (a subset of) a set known to be empty takes its empty-set identity
+        empty = node.var == "o1" and any(s <= set(node.conds) for s in self.empty_sets)
+        if empty and node.op in ("sum", "count"):
+            self.side.append(value == 0)
+        elif empty and node.op in ("all", "any"):
+            self.side.append(value == (node.op == "all"))
         if node.op in ("min", "max"):
             w = self.add_object()
             nonempty = z3.Bool(f"nonempty!{self._fresh}")
             self._nonempty[value.get_id()] = nonempty
             self.side.append(nonempty == self.member(node, env, w))  # w is a member iff the set is not empty
+            if empty:
+                self.side.append(z3.Not(nonempty))
             self.side.append(z3.Implies(nonempty, value == self.encode(node.body, {**env, node.var: w})))
             if self.has_member:
                 self.side.append(z3.Implies(self.member(node, env, 0), nonempty))
@@ -269,8 +289,9 @@ class LemmaEncoder(Z3Encoder):
                     if group[1] is not None:
                         continue
                     changed = True
-                    group[1] = self.add_object()
-                    ok = [self.member_ok(a, dict(bound), group[1]) for a in group[2]]
+                    witness = self.add_object()
+                    group[1] = witness
+                    ok = [self.member_ok(a, dict(bound), witness) for a in group[2]]
                     self.side.append(z3.Implies(z3.Not(group[0]), z3.Not(z3.And(*ok))))
 
 
@@ -285,8 +306,9 @@ def _terms_nonnegative(program: ir.Program, node: ir.Aggregate) -> bool:
     from rulebook.nonneg import _AbstractEncoder, _check, _param_symbols
 
     symbols, facts = _param_symbols(program)
-    enc = _AbstractEncoder(program, symbols, 1)
-    value = enc.encode(node.body, {node.var: 0})
+    outer = sorted(free_vars(node.body) - {node.var})  # an enclosing lemma's member read inside the sum
+    enc = _AbstractEncoder(program, symbols, 1 + len(outer))
+    value = enc.encode(node.body, {node.var: 0, **{v: i + 1 for i, v in enumerate(outer)}})
     verdict, _ = _check([*facts, *enc.side], value < 0)
     return verdict == "unsat"
 
@@ -297,9 +319,21 @@ def _unfold(node: ir.Node, program: ir.Program) -> ir.Node:
     return node
 
 
-def decompose(node: ir.Node, lemma: ir.LemmaIR, program: ir.Program) -> ir.Node:
-    """A conclusion about all members of the lemma's set -> the same for the generic member `o1`."""
+def member_free_hypotheses(lemma: ir.LemmaIR) -> bool:
+    """Do the lemma's own hypotheses hold of every member once they hold at all? True when no `assume`
+    speaks of the generic member: then a proof of a sum's term (or an `all`'s body) at a generic member
+    is a proof for each member, hence of the sum. An `assume o.d >= eps` holds of o alone: another
+    member need not meet it, and `collision == 0` is not o's term (audit 2026-12-15, finding 1)."""
     if lemma.for_var is None:
+        return True
+    return not any("o1" in free_vars(a) for _, a in lemma.assumptions)
+
+
+def decompose(node: ir.Node, lemma: ir.LemmaIR, program: ir.Program) -> ir.Node:
+    """A conclusion about all members of the lemma's set -> the same for the generic member `o1`:
+    only where the hypotheses hold of every member (member_free_hypotheses); else the conclusion stays
+    whole, proved from the aggregates' abstraction."""
+    if lemma.for_var is None or not member_free_hypotheses(lemma):
         return node
     members = {lemma.member, tuple(ir.to_next(c) for c in lemma.member)}
     if isinstance(node, ir.Binary) and node.op == "and":
@@ -321,7 +355,8 @@ def _branch_cases(body: ir.Node, encode) -> list[tuple[str, z3.BoolRef]]:
     piece = _first_piecewise(body)
     if piece is None:
         return [("all", z3.BoolVal(True))]
-    cases, earlier = [], []
+    cases: list[tuple[str, z3.BoolRef]] = []
+    earlier: list[z3.BoolRef] = []
     for i, (cond, _) in enumerate(piece.cases):
         c = encode(cond)
         cases.append((f"branch {i + 1}", z3.And(*[z3.Not(e) for e in earlier], c)))
@@ -355,6 +390,12 @@ def check_schema(program: ir.Program) -> None:
                 f"`rulebook check` needs the world field `{part}.{name}`: its one-step model moves ego.v by ego.a "
                 f"and each object's d and v; this world has {', '.join(have) or 'no fields'}",
                 where)
+        info = next(f for f in fields if f.name == name)
+        dim, what = NEEDED_DIMS[(part, name)]
+        if not isinstance(info.ty, ir.FloatT) or info.ty.dim != dim:
+            raise RulebookError(
+                f"`rulebook check` steps the world field `{part}.{name}` as {what}; this world declares it "
+                f"`{info.ty}`", info.span)
 
 
 def check_cites(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR]) -> None:
@@ -378,16 +419,43 @@ def check_cites(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.
             raise RulebookError(
                 f"`{lemma.name}` cannot cite `{name}`: `{name}` speaks of a member of {cited.for_set} "
                 f"(`for {cited.for_var} in {cited.for_set}`) and `{lemma.name}` has no `for`", span)
-        if cited.for_var is not None and not _subset(program, lemma.member, cited.member):
+        try:
+            inside = cited.for_var is None or _subset(program, lemma.member, cited.member)
+        except _SetWithAggregate as e:
+            raise RulebookError(
+                f"`{lemma.name}` cannot cite `{name}`: the filter of {lemma.for_set} or {cited.for_set} reads "
+                f"the aggregate `{e}`, so whether a member of one is a member of the other depends on the other "
+                "objects; the checker decides set inclusion only for filters about the object itself", span) from None
+        if not inside:
             raise RulebookError(
                 f"`{lemma.name}` cannot cite `{name}`: `{name}` is proved for members of {cited.for_set}, and a "
                 f"member of {lemma.for_set} is not always one (the checker cannot prove {lemma.for_set} ⊆ "
                 f"{cited.for_set})", span)
 
 
+def _aggregate_in(conds: tuple[ir.Node, ...], program: ir.Program) -> ir.Aggregate | None:
+    """The first aggregate a set's filter reads (through definitions), or None."""
+    stack, seen = list(conds), set()
+    while stack:
+        for n in ir.walk(stack.pop()):
+            if isinstance(n, ir.Aggregate):
+                return n
+            if isinstance(n, ir.DefRef) and n.name not in seen:
+                seen.add(n.name)
+                stack.append(program.def_body(n.name))
+    return None
+
+
 def _subset(program: ir.Program, inner: tuple[ir.Node, ...], outer: tuple[ir.Node, ...]) -> bool:
+    """Is every member of `inner` one of `outer`? Decided for one object, which is a proof only when
+    membership speaks of that object alone (the ego and the parameters aside): a filter that reads an
+    aggregate (`count(objects) <= 1`) depends on the other objects, and is refused by name (audit
+    2026-12-15, finding 4)."""
     if inner == outer:
         return True
+    agg = _aggregate_in(inner, program) or _aggregate_in(outer, program)
+    if agg is not None:
+        raise _SetWithAggregate(text(agg))
     symbols = {p.name: z3.Real(f"param.{p.name}") for p in program.params}
     enc = Z3Encoder(program, symbols, 1)
     env = {"o1": 0}
@@ -402,15 +470,15 @@ def _subset(program: ir.Program, inner: tuple[ir.Node, ...], outer: tuple[ir.Nod
 
 # ---------------------------------------------------------------- one obligation as a query
 
-def parameter_facts(program: ir.Program, enc: Z3Encoder, fixed: Mapping[str, float]) -> tuple[list, list[str]]:
+def parameter_facts(program: ir.Program, enc: Z3Encoder, fixed: Mapping[str, object]) -> tuple[list, list[str]]:
     facts = [enc.encode(p.constraint) for p in program.params if p.constraint is not None]
     constrained = [f"{p.name}: {text(p.constraint)}" for p in program.params if p.constraint is not None]
     free = [p.name for p in program.params if p.name not in fixed]
     described = []
     if free:
         described.append("parameters symbolic: " + ", ".join(free) + (
-            " (every value the rule file's `where` constraints allow: " + "; ".join(constrained) + ")"
-            if constrained else ""))
+            " (every finite real the rule file's `where` constraints allow: " + "; ".join(constrained) + ")"
+            if constrained else " (every finite real)"))
     for name in sorted(fixed):
         described.append(f"parameter {name} = {fixed[name]:g} (fixed)")
     return facts, described
@@ -431,8 +499,10 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     generic = n_objects is None
     has_member = lemma.for_var is not None
     symbols = {p.name: fixed.get(p.name, z3.Real(f"param.{p.name}")) for p in program.params}
-    count = (1 if has_member else 0) if generic else n_objects
+    count = (1 if has_member else 0) if n_objects is None else n_objects
     enc = LemmaEncoder(program, symbols, count, generic, deadline, has_member)
+    if not has_member and lemma.member:  # a `for` lemma's empty case (program.empty_case): its set is empty
+        enc.empty_sets += [frozenset(lemma.member), frozenset(ir.to_next(c) for c in lemma.member)]
     env = {"o1": 0} if has_member else {}
     facts, described = parameter_facts(program, enc, fixed)
     stepping = lemma.kind == "invariant" or _speaks_of_next(lemma, lemmas, program)
@@ -452,6 +522,11 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     ctrl = ir.DefRef(ir.FloatT(None), f"ctrl:{lemma.controller}")
     facts.append(enc.ego["a"] == enc.encode(ctrl))
     reads = _fields_read(lemma, lemmas, program)
+    frozen = sorted({f"ego.{n}" for n in carried(program.ego, EGO_MOVING) if f"ego.{ir.NEXT}{n}" in reads}
+                    | {f"obj.{n}" for n in carried(program.objects, STEP_FIELDS) if f"obj.{ir.NEXT}{n}" in reads})
+    if frozen:  # audit 2026-12-15, finding 9: the record says what the step holds constant
+        described.append("held constant by the one-step model (it moves only ego.v, ego.a and each object's d "
+                         "and v): next(f) = f for " + ", ".join(frozen))
     next_command = stepping and (lemma.kind == "invariant" or "ego.next:a" in reads)
     if next_command:
         facts.append(enc.ego["next:a"] == enc.encode(ir.to_next(ctrl)))
@@ -467,6 +542,7 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
             described.append(f"`{name}` is not proved under this model: not cited")
             continue
         cited = lemmas[name]
+        assert cited.show is not None  # every lemma and invariant has a conclusion (the grammar's)
         premise = [_guarded(enc, a, env) for _, a in cited.assumptions]
         if cited.kind == "invariant":  # what an invariant proves: its inductive step, never "it holds now"
             if not stepping:
@@ -482,8 +558,10 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     # ---- the statement
     zero = ir.Const(ir.FloatT(None), 0.0)
     rules_zero = [ir.Binary(ir.BoolT(), "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero) for r in program.rules]
+    assert lemma.show is not None
     if lemma.kind == "invariant":
         inv = lemma.show
+        assert lemma.init is not None  # an invariant has `init` (the grammar's)
         if part == "init":
             facts.append(_guarded(enc, lemma.init, env))
             goals = [decompose(inv, lemma, program)]
@@ -533,8 +611,8 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         v_next, s = step.z3_step(obj["v"], obj["acc"], dt, enc.fresh, enc.definitions)
         facts += [obj["next:v"] == v_next, obj["travel"] == s,
                   obj["next:d"] == obj["d"] + obj["travel"] - enc.ego["travel"]]
-    cited = sum(usable is None or name in usable for name in lemma.cites) if generic else 0
-    return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, cited,
+    n_cited = sum(usable is None or name in usable for name in lemma.cites) if generic else 0
+    return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, n_cited,
                       statement, definedness, list(enc.hazards))
 
 
@@ -548,8 +626,9 @@ def _guarded(enc: LemmaEncoder, node: ir.Node, env) -> z3.BoolRef:
 
 def _statements(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR]) -> list[ir.Node]:
     """The lemma's assumptions and conclusion, and those of the lemmas it cites."""
-    return [a for _, a in lemma.assumptions] + [lemma.show] + [
+    out = [a for _, a in lemma.assumptions] + [lemma.show] + [
         x for name in lemma.cites for x in (lemmas[name].show, *(a for _, a in lemmas[name].assumptions))]
+    return [x for x in out if x is not None]
 
 
 def _fields_read(lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR], program: ir.Program) -> set[str]:
@@ -635,7 +714,76 @@ def prove(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     if unknown:
         return EngineResult("unknown", reason="; ".join(unknown), queries=queries, assumptions=described)
     objects = "any number of objects" if n_objects is None else f"{n_objects} objects"
+    empty = empty_case(lemma, lemmas) if n_objects is None else None
+    if empty is not None:  # a `for` lemma's statement about the world holds when its set is empty too
+        sub = prove(program, empty, lemmas, step, timeout_s, params, usable)
+        queries += sub.queries
+        if sub.status not in ("proved", "vacuous"):  # vacuous: no state has an empty set and the premises
+            sub.lemma = sub.lemma or empty
+            sub.case = f"{empty.assumptions[-1][0]}: {sub.case}" if sub.case else sub.case
+            sub.reason = f"{empty.assumptions[-1][0]}: {sub.reason}" if sub.reason else sub.reason
+            sub.queries = queries
+            return sub
+        described = [*described, f"also when {lemma.for_set} is empty (" + (
+            "proved" if sub.status == "proved" else "no state meets the premises then") + ")"]
+    premises = _premises_satisfiable(program, lemma, lemmas, step, timeout_s, params, usable)
+    queries += premises.queries
+    if premises.status != "proved":
+        premises.queries, premises.assumptions = queries, described
+        return premises
     return EngineResult("proved", queries=queries, assumptions=described, objects=objects)
+
+
+def _always(facts: list) -> Callable[[Hashable], list]:
+    """A Session's query maker that gives the same assertions for every key."""
+    return lambda _key: facts
+
+
+PREMISE_OBJECTS = (1, 2, 0)  # the concrete worlds in which a state meeting the premises is looked for
+
+
+def _premises_satisfiable(program, lemma, lemmas, step, timeout_s, params, usable) -> EngineResult:
+    """A proof from premises no state meets proves nothing: `vacuous` when the facts, the assumptions
+    (and an invariant's `init`) have no model even in the abstraction (which every real world satisfies),
+    `proved` (i.e. satisfiable) once a concrete world of 1, 2 or 0 objects meets them (exact aggregates:
+    a model there is a world), else `unknown` (audit 2026-12-15, finding 2)."""
+    part = "init" if lemma.kind == "invariant" else "step"
+    queries = 0
+    try:
+        _, q = build(program, lemma, lemmas, step, params, part, usable,
+                     deadline=time.perf_counter() + max(timeout_s, 1.0) * 3)
+    except EncodingLimit as e:
+        return EngineResult("unknown", reason=f"premises: {e}")
+    with Session(lambda _key: q.facts()) as session:
+        answer = session.ask(("premises", "generic"), timeout_s)
+    queries += 1
+    if answer.status == "unsat":
+        what = "the assumptions" + (" and `init`" if lemma.kind == "invariant" else "")
+        return EngineResult("vacuous", queries=queries, reason=(
+            f"no state meets {what} together with the model's facts (the step, the controller's command, "
+            "the parameters' constraints): the statement holds vacuously"))
+    if answer.status == "unknown":
+        return EngineResult("unknown", queries=queries,
+                            reason=f"premises: z3 cannot tell whether any state meets them ({answer.reason})")
+    reasons = []
+    for n in PREMISE_OBJECTS:
+        if n == 0 and lemma.for_var is not None:
+            continue
+        try:
+            _, q = build(program, lemma, lemmas, step, params, part, usable, n_objects=n,
+                         deadline=time.perf_counter() + max(timeout_s, 1.0) * 3)
+        except EncodingLimit as e:
+            reasons.append(f"{n} objects: {e}")
+            continue
+        with Session(_always(q.facts())) as session:
+            answer = session.ask(("premises", n), min(timeout_s, BMC_TIMEOUT_S))
+        queries += 1
+        if answer.status == "sat":
+            return EngineResult("proved", queries=queries)
+        reasons.append(f"{n} objects: {answer.status}")
+    return EngineResult("unknown", queries=queries, reason=(
+        "premises: satisfiable in the abstraction, but no world of 0-2 objects meets them ("
+        + "; ".join(reasons) + ")"))
 
 
 def _search_trace(program, lemma, lemmas, step, timeout_s, usable, searches) -> EngineResult:
@@ -666,6 +814,7 @@ def _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, part, 
             answer, n = _decide(session, q, i, timeout_s, lean_first=q.cites > 0)
             queries += n
             if answer.status == "sat":
+                assert answer.model is not None  # a sat answer carries its model
                 where = label if lemma.kind == "lemma" else f"{part}: {label}"
                 why = _undefined(q, answer.model) if _holds(q.statement, answer.model) else ""
                 if why:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -15,7 +16,8 @@ from rulebook.check.program import step_program
 from rulebook.check.replay import TOLERANCE, replay
 from rulebook.errors import RulebookError
 
-STATUSES = ("proved", "counterexample", "unknown")  # only `proved` is a proof; only a replayed model a refutation
+# only `proved` is a proof; only a replayed model a refutation; `vacuous`: no state meets the premises
+STATUSES = ("proved", "counterexample", "unknown", "vacuous")
 
 
 def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
@@ -32,6 +34,10 @@ def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
         raise RulebookError(f"{path} states no lemma (write `lemma NAME {{ ... show EXPR }}`)")
     check_schema(program)
     fixed = dict(params or {})
+    for name, value in fixed.items():  # the checker's parameters are finite reals (docs/check.md)
+        if not math.isfinite(value):
+            raise RulebookError(f"--param {name}={value:g}: `rulebook check` models parameters as finite reals "
+                                "(z3's reals have no inf or nan); give a finite value")
     values = resolve_params(program, fixed)  # checks the fixed values; defaults for what a model leaves out
     step = step_model(model_name)
     sp = step_program(program)
@@ -79,7 +85,7 @@ def _replayed(program, sp, lemma, lemmas, step, values, fixed, timeout_s, proved
     while True:
         if candidate is not None and candidate.status == "counterexample":
             cex = {k: v[1] for k, v in candidate.model.items() if "!" not in k}
-            rep = replay(program, sp, lemma, cex, step, values, candidate.part)
+            rep = replay(program, sp, candidate.lemma or lemma, cex, step, values, candidate.part)
             tried.append(f"{'abstract model' if candidate is result else candidate.objects}: {rep.note}")
             if rep.confirmed and candidate.part == "bmc" and not any(
                     v > TOLERANCE or v != v for v in (*rep.rules_before.values(), *rep.rules_after.values())):
@@ -97,7 +103,8 @@ def _replayed(program, sp, lemma, lemmas, step, values, fixed, timeout_s, proved
         n = next(n_next, None)
         if n is None:
             break
-        candidate = prove(sp, lemma, lemmas, step, timeout_s, params=fixed, usable=proved, n_objects=n)
+        candidate = prove(sp, result.lemma or lemma, lemmas, step, timeout_s, params=fixed, usable=proved,
+                          n_objects=n)
         candidate.objects = f"{n} objects"
     row["reason"] = ("z3 found a model of the abstraction, and no model replays as a violation: "
                      + "; ".join(tried)) if tried else row["reason"]

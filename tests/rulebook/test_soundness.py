@@ -9,11 +9,13 @@ feature of the checker (docs/check.md, "Soundness").
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
-from rulebook.check.run import check_file
+from rulebook.check.run import check_file, verdict_ok
+from rulebook.cli import main
 from rulebook.errors import RulebookError
 
 RULES = Path(__file__).resolve().parents[2] / "rules" / "paper.rb"
@@ -75,6 +77,12 @@ FALSE = {
     "never_faster": f"{HA}  show next(ego.v) <= ego.v",
     "never_brakes": f"{HA}  show ego.a >= 0 [m/s^2]",
     "limited_progress": f"using ctrl_limited  for o in O  {H1}  {H4}  {H5}  {HA}  show progress == 0",
+    # ---- audit 2026-12-15, finding 6: a fractional power of a negative number is nan (sqrt's is 0)
+    "half_power_of_negative": "show ego.v >= 100 [m/s] or ((ego.v - 100 [m/s]) * 1 [s/m]) ^ 0.5 == 0",
+    "half_power_below_one": "show ((ego.v - v_lim) * 1 [s/m]) ^ 0.5 <= 1000",
+    # ---- audit 2026-12-15, finding 1: an assumption about o holds of o alone, a sum rule is every member's
+    "decompose_assumed_member_far": "for o in O  assume o.d >= eps  show collision == 0",
+    "decompose_assumed_member_clear": "for o in O  assume o.a_brake >= a_brake and o.d >= c(o)  show clearance == 0",
 }
 
 # the same statement, true under one model and false under another (docs/paper.md)
@@ -106,7 +114,8 @@ FALSE_INVARIANTS = {
 
 def _lemmas(tmp_path: Path, text: str, name: str = "corpus.rb") -> str:
     path = tmp_path / name
-    path.write_text(f'include "{RULES}"\n{CTRL_LIMITED}\n{text}\n')
+    (tmp_path / "paper.rb").write_text(RULES.read_text())  # includes are relative, under the file's directory
+    path.write_text(f'include "paper.rb"\n{CTRL_LIMITED}\n{text}\n')
     return str(path)
 
 
@@ -158,6 +167,11 @@ lemma target { cite empty_road  show empty(O) }""", "step"),
     "other_set": ("""set ALL = objects where o.valid or not o.valid
 lemma inpath { for o in O  show o.in_path }
 lemma target { for o in ALL  cite inpath  show o.in_path }""", "member"),
+    # audit 2026-12-15, finding 4: inclusion was decided in a one-object world, where count(objects) <= 1
+    "aggregate_in_a_filter": ("""set ALL = objects where o.d == o.d
+set ALONE = objects where count(objects) <= 1
+lemma alone_true { for o in ALONE  show count(objects) <= 1 }
+lemma target { for o in ALL  cite alone_true  show count(objects) <= 1 }""", "aggregate"),
     "member_lemma_in_world_lemma": ("""lemma inpath { for o in O  show o.in_path }
 lemma target { cite inpath  show all(o.in_path for o in O) }""", "has no `for`"),
 }
@@ -182,3 +196,186 @@ lemma target { cite empty_road  show next(ego.v) <= v_lim and empty(O) }"""
     rows = check_file(_lemmas(tmp_path, text), "exact", timeout_s=3.0)
     _assert_sound(rows)
     assert rows[1]["status"] == "counterexample"
+
+
+# ---- audit 2026-12-15, finding 2: premises no state meets prove nothing: `vacuous`, never `proved`
+VACUOUS = {
+    "assume_negative_speed": "lemma assume_negative_speed { assume ego.v < 0 [m/s]  show ego.v > 1000 [m/s] }",
+    "assume_negative_dt": "lemma assume_negative_dt { assume dt < 0 [s]  show v_lim < 0 [m/s] }",
+    "assume_command_above_a_max":
+        "lemma assume_command_above_a_max { assume ego.a > a_max  show next(ego.v) > 1000 [m/s] }",
+    "init_negative_speed": "invariant init_negative_speed { init ego.v < 0 [m/s]  show ego.v < 0 [m/s] }",
+    "assume_backwards_step": """invariant assume_backwards_step {
+  init true
+  assume impossible: next(ego.v) < 0 [m/s]
+  show true
+}""",
+}
+
+
+@pytest.mark.parametrize("name", sorted(VACUOUS))
+def test_premises_no_state_meets_are_vacuous_never_proved(tmp_path, name):
+    rows = check_file(_lemmas(tmp_path, VACUOUS[name]), "exact", timeout_s=3.0)
+    assert rows[0]["status"] == "vacuous", rows[0]
+    assert "no state meets" in rows[0]["reason"]
+    assert not verdict_ok(rows[0])  # `expect proved` (the default) is not met
+
+
+def test_a_vacuous_lemma_fails_the_cli_and_its_json_is_strict(tmp_path, capsys):
+    path = _lemmas(tmp_path, VACUOUS["assume_negative_speed"] + """
+lemma nan_in_replay { for o in O  assume o.a_brake == 0 [m/s^2] and o.v == 0 [m/s] and o.vehicle
+  show ego.v > 1000 [m/s] }""")
+    assert main(["check", path, "--model", "exact", "--json"]) == 1
+    out = capsys.readouterr().out.splitlines()
+
+    def refuse(token):
+        raise ValueError(f"not strict JSON: {token}")
+
+    rows = [json.loads(line, parse_constant=refuse) for line in out]
+    assert [r["status"] for r in rows] == ["vacuous", "counterexample"]
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-1", "0"])
+def test_a_timeout_that_is_not_a_positive_finite_number_is_refused(tmp_path, capsys, value):
+    path = _lemmas(tmp_path, "lemma l { show ego.v >= 0 [m/s] }")
+    assert main(["check", path, "--timeout", value]) == 2
+    assert "--timeout" in capsys.readouterr().err
+
+
+# ---- audit 2026-12-15, finding 3: a `for` statement about the world holds when its set is empty too
+EMPTY_SET = {
+    # true of every O with a member, which is all a generic member sees
+    "for_world_statement": "lemma for_world_statement { for o in O  show not empty(O) }",
+    "for_world_count": "lemma for_world_count { for o in O  show count(O) >= 1 }",
+}
+
+
+@pytest.mark.parametrize("name", sorted(EMPTY_SET))
+def test_a_for_statement_about_the_world_is_checked_on_an_empty_set(tmp_path, name):
+    rows = check_file(_lemmas(tmp_path, EMPTY_SET[name]), "exact", timeout_s=3.0)
+    _assert_sound(rows)
+    assert rows[0]["status"] == "counterexample" and rows[0]["case"].startswith("O is empty"), rows[0]
+
+
+def test_a_for_lemma_true_on_an_empty_set_stays_proved(tmp_path):
+    text = "lemma bounded { for o in O  show ego.v >= 0 [m/s] }"
+    row = check_file(_lemmas(tmp_path, text), "exact", timeout_s=3.0)[0]
+    assert row["status"] == "proved" and any("also when O is empty" in a for a in row["assumptions"])
+
+
+def test_a_for_invariant_is_refuted_by_a_trace_on_an_empty_set(tmp_path):
+    """docs/audit/2026-12-15/a01: the audit's minimal world, whose controller brakes on an empty O and
+    whose rule `brake_on_empty` then is 1 > 0; with a member in O the invariant holds."""
+    world = Path(__file__).resolve().parents[2] / "docs" / "audit" / "2026-12-15" / "w.rb"
+    (tmp_path / "w.rb").write_text(world.read_text())
+    path = tmp_path / "a01.rb"
+    path.write_text('include "w.rb"\n'
+                    'invariant inv_for { for o in O  init ego.v == 0 [m/s]  show ego.v == 0 [m/s] }\n')
+    rows = check_file(str(path), "exact", timeout_s=3.0)
+    _assert_sound(rows)
+    assert rows[0]["status"] == "counterexample" and rows[0]["case"].startswith("O is empty"), rows[0]
+    assert rows[0]["trace"][0]["rules"]["brake_on_empty"] > 0
+
+
+@pytest.mark.parametrize("value", ["inf", "-inf", "nan", "1e999"])
+def test_a_parameter_fixed_to_a_value_that_is_not_finite_is_refused(tmp_path, capsys, value):
+    """audit 2026-12-15, finding 5: parameters are finite reals; `v_lim - v_lim == 0` at v_lim = inf is nan."""
+    path = _lemmas(tmp_path, "lemma l { show v_lim - v_lim == 0 [m/s] }")
+    assert main(["check", path, "--model", "exact", "--param", f"v_lim={value}"]) == 2
+    assert "finite" in capsys.readouterr().err
+    row = check_file(path, "exact", timeout_s=3.0)[0]
+    assert row["status"] == "proved" and any("finite real" in a for a in row["assumptions"])
+
+
+KMH_WORLD = """param dt = 0.1 s where dt > 0
+param v_lim = 50 km/h where v_lim > 0
+world {
+  ego { v: float km/h  a: float m/s^2 }
+  object { d: float m  v: float km/h }
+}
+set O = objects
+rule fast = max(0, ego.v - v_lim)
+controller c = if ego.v > 10 [m/s] then -1 [m/s^2] else 1 [m/s^2]
+rulebook b { fast }
+"""
+
+
+def test_a_replay_in_a_scaled_unit_world_is_not_scaled_twice(tmp_path):
+    """audit 2026-12-15, finding 14: z3's model is SI; the replay feeds the compiled rulebook the
+    declared units (km/h), so 20 m/s is 72 km/h, where the controller brakes."""
+    path = tmp_path / "kmh.rb"
+    path.write_text(KMH_WORLD + """
+lemma accelerates_at_72 { assume ego.v == 20 [m/s]  show ego.a > 0 [m/s^2] }
+lemma fast_zero { assume ego.v <= 49.9 [km/h]  show fast == 0 }
+""")
+    rows = {r["lemma"]: r for r in check_file(str(path), "exact", timeout_s=3.0, params={"v_lim": 50 / 3.6})}
+    row = rows["accelerates_at_72"]
+    assert row["status"] == "counterexample" and row["replay"]["confirmed"] and row["replay"]["ego.a"] == -1.0
+    assert rows["fast_zero"]["status"] == "proved"
+    free = check_file(str(path), "exact", timeout_s=3.0)  # v_lim symbolic: 1 m/s is allowed
+    cex = {r["lemma"]: r for r in free}["fast_zero"]
+    assert cex["status"] == "counterexample" and cex["replay"]["confirmed"]
+    v, lim = cex["counterexample"]["ego.v"], cex["counterexample"]["param.v_lim"]
+    assert abs(cex["replay"]["fast"] - max(0.0, v - lim)) < 1e-9  # SI throughout, scaled once
+
+
+# ---- audit 2026-12-15, findings 9, 12, 13: clear errors and honest records instead of internal errors
+SCHEMA_BAD = {
+    "ego_v_bool": ("ego { v: bool  a: float m/s^2 }  object { d: float m  v: float m/s }", "`ego.v`"),
+    "ego_v_length": ("ego { v: float m  a: float m/s^2 }  object { d: float m  v: float m/s }", "`ego.v`"),
+    "obj_d_time": ("ego { v: float m/s  a: float m/s^2 }  object { d: float s  v: float m/s }", "`object.d`"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SCHEMA_BAD))
+def test_a_world_whose_stepped_fields_have_the_wrong_dimension_is_refused_by_name(tmp_path, name):
+    world, field = SCHEMA_BAD[name]
+    path = tmp_path / "schema.rb"
+    path.write_text(f"param dt = 0.1 s where dt > 0\nworld {{ {world} }}\nset O = objects\nrule r = 0\n"
+                    "controller c = 0 [m/s^2]\nrulebook b { r }\nlemma l { show dt > 0 [s] }\n")
+    with pytest.raises(RulebookError, match=field) as err:
+        check_file(str(path), "exact")
+    assert err.value.span is not None and err.value.span.line == 2
+
+
+def test_a_member_read_inside_a_sum_is_encoded(tmp_path):
+    """a21_outer_in_sum: the sum's terms read the lemma's member (KeyError 'o1' before)."""
+    rows = check_file(_lemmas(tmp_path, """
+lemma outer_in_sum { for o in O  show sum(max(0 [m], p.d - o.d) for p in O) >= 0 [m] }
+lemma outer_in_sum_false { for o in O  show sum(p.d - o.d for p in O) >= 0 [m] }"""), "exact", timeout_s=3.0)
+    assert [r["status"] for r in rows] == ["proved", "counterexample"]
+    assert rows[1]["replay"]["confirmed"]
+
+
+FROZEN_WORLD = """param dt = 0.1 s where dt > 0
+world {
+  ego { v: float m/s  a: float m/s^2  x: float m }
+  object { d: float m  v: float m/s  lat: float m }
+}
+set O = objects where abs(o.lat) < 1.5 [m]
+rule r = 0
+controller c = 0 [m/s^2]
+rulebook b { r }
+"""
+
+
+def test_fields_the_step_holds_constant_are_said_and_falsification_runs(tmp_path):
+    path = tmp_path / "frozen.rb"
+    path.write_text(FROZEN_WORLD + "lemma ego_x { assume ego.v == 10 [m/s]  show next(ego.x) == ego.x }\n"
+                    "invariant standing { init ego.v == 0 [m/s]  show ego.v == 0 [m/s] }\n")
+    rows = check_file(str(path), "exact", timeout_s=3.0, falsify_n=5)
+    assert rows[0]["status"] == "proved"
+    assert any("held constant" in a and "ego.x" in a for a in rows[0]["assumptions"])
+    # an invariant's falsification starts from `init` (a16: it reported a failure from any state)
+    assert rows[1]["status"] == "proved" and rows[1]["falsify"]["failure"] is None
+    assert rows[1]["falsify"]["steps_checked"] > 0
+
+
+@pytest.mark.parametrize("statement", ["show next(ego.travel) == ego.travel",
+                                       "for o in O  assume o.acc == 1 [m/s^2]  show next(o.acc) == o.acc"])
+def test_next_of_a_step_quantity_is_refused_like_next_of_next(tmp_path, statement):
+    """audit 2026-12-15, finding 10: next(o.acc) was o.acc itself, and `next(o.acc) == o.acc` proved."""
+    path = _lemmas(tmp_path, f"lemma l {{ {statement} }}")
+    with pytest.raises(RulebookError, match="belong to the step") as err:
+        check_file(path, "exact", timeout_s=3.0)
+    assert err.value.span is not None
