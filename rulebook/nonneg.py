@@ -4,8 +4,10 @@ Runs on the IR (typecheck.py) when a file is linted or loaded; `require_nonnegat
 verdicts into errors. The claim is: for every world with any number of objects and every parameter
 valuation the constraints allow, the rule's score is >= 0, in real arithmetic, where a quotient by
 zero may be any value, `inf` is some positive number, an empty `min` is some positive number and an
-empty `max` some negative one (docs/language.md, "The non-negativity contract"). Floating-point
-rounding, overflow and NaN are not modelled: the scorers check every state's value (api.py).
+empty `max` some negative one (docs/language.md, "The non-negativity contract"), and where these
+stand-ins differ from IEEE (a NaN from inf - inf, 0 * inf, 0/0 or a fractional power of a negative,
+a quotient by an infinity) is a further goal: `_RealEncoder.hazard` must be unreachable too.
+Floating-point rounding and overflow are not modelled: the scorers check every state's value (api.py).
 
 1. *Proof for any number of objects*: each aggregate is encoded through one generic *witness*
    member (a fresh symbolic object): `min`/`max` equal their witness's body when the set is not
@@ -99,6 +101,136 @@ class _RealEncoder(Z3Encoder):
             return self.fresh("pow")
         return super()._pow(replace(node, right=ir.Const(node.right.ty, k)), env)
 
+    # ------------------------------------------------------------ where the real model is not IEEE
+    def hazard(self, node: ir.Node, env=None) -> z3.BoolRef:
+        """The condition under which the real encoding of `node` may differ from its IEEE value in a
+        way that "inf is some real beyond every finite value" does not cover: a NaN (inf - inf,
+        0 * inf, 0/0, inf/inf, a fractional power of a negative base) or a quotient by an infinity
+        (1/inf is 0, no real 1/v is). A rule proved >= 0 in the reals whose hazard is unsatisfiable
+        is >= 0 in IEEE arithmetic (up to rounding and overflow, which are not modelled)."""
+        return self._ih(node, env or {})[2]
+
+    def _ih(self, node: ir.Node, env) -> tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]:
+        """(may be +inf, may be -inf, hazard) of `node` under `env`, memoized per node and binding."""
+        memo = self.__dict__.setdefault("_hazard_memo", {})
+        key = (id(node), tuple(sorted(env.items())))
+        hit = memo.get(key)
+        if hit is not None and hit[0] is node:
+            return hit[1]
+        out = self._ih_node(node, env)
+        memo[key] = (node, out)
+        return out
+
+    def _ih_node(self, node: ir.Node, env) -> tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]:
+        F = z3.BoolVal(False)
+        if isinstance(node, ir.Const | ir.Param):
+            v = node.value if isinstance(node, ir.Const) else self.params[node.name]
+            if not isinstance(v, float):  # a z3 parameter symbol, a bool or an enum code: finite
+                return F, F, F
+            return z3.BoolVal(v == math.inf), z3.BoolVal(v == -math.inf), z3.BoolVal(math.isnan(v))
+        if isinstance(node, ir.EgoField | ir.ObjField):
+            return F, F, F  # world fields are finite numbers
+        if isinstance(node, ir.DefRef):
+            return self._ih(self.program.def_body(node.name), {})
+        if isinstance(node, ir.Unary):
+            pos, neg, hz = self._ih(node.operand, env)
+            return (neg, pos, hz) if node.op == "neg" else (F, F, hz)
+        if isinstance(node, ir.Binary):
+            return self._binary_hazard(node, env)
+        if isinstance(node, ir.Call):
+            parts = [self._ih(a, env) for a in node.args]
+            hz = z3.Or(F, *[q[2] for q in parts])
+            if node.fn == "min":
+                return z3.And(*[q[0] for q in parts]), z3.Or(*[q[1] for q in parts]), hz
+            if node.fn == "max":
+                return z3.Or(*[q[0] for q in parts]), z3.And(*[q[1] for q in parts]), hz
+            if node.fn == "clip":  # min(max(x, lo), hi)
+                (px, nx, _), (pl, nl, _), (ph, nh, _) = parts
+                return z3.And(z3.Or(px, pl), ph), z3.Or(z3.And(nx, nl), nh), hz
+            if node.fn == "abs":
+                return z3.Or(parts[0][0], parts[0][1]), F, hz
+            if node.fn == "sqrt":  # sqrt of a negative (-inf included) is 0
+                return parts[0][0], F, hz
+            raise BackendError(f"nonneg: unknown function {node.fn}")
+        if isinstance(node, ir.Piecewise):
+            pos, neg, hz = self._ih(node.otherwise, env)
+            for cond, value in reversed(node.cases):
+                c = self.encode(cond, env)
+                hc = self._ih(cond, env)[2]
+                vp, vn, vh = self._ih(value, env)
+                pos, neg, hz = z3.If(c, vp, pos), z3.If(c, vn, neg), z3.Or(hc, z3.If(c, vh, hz))
+            return pos, neg, hz
+        if isinstance(node, ir.Aggregate):
+            return self._aggregate_hazard(node, env)
+        raise BackendError(f"nonneg: unknown node {type(node).__name__}")
+
+    def _binary_hazard(self, node: ir.Binary, env) -> tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]:
+        F = z3.BoolVal(False)
+        pa, na, ha = self._ih(node.left, env)
+        ia = z3.Or(pa, na)
+        if node.op == "pow":
+            k = _constant(node.right)
+            base = self.encode(node.left, env)
+            if k is None or math.isnan(k) or not k.is_integer():  # NaN for a negative base
+                pe, ne, he = self._ih(node.right, env)
+                return z3.BoolVal(True), z3.BoolVal(True), z3.Or(ha, he, pe, ne, ia, base < 0)
+            if abs(k) > MAX_EXPANDED_POWER:
+                return z3.BoolVal(True), z3.BoolVal(True), ha
+            if k == 0:
+                return F, F, F
+            if k > 0:
+                return ia, ia, ha
+            return z3.Or(ia, base == 0), z3.Or(ia, base == 0), z3.Or(ha, ia)  # 1/inf is 0, no real 1/v is
+        pb, nb, hb = self._ih(node.right, env)
+        ib = z3.Or(pb, nb)
+        if node.op == "add":
+            return z3.Or(pa, pb), z3.Or(na, nb), z3.Or(ha, hb, z3.And(pa, nb), z3.And(na, pb))
+        if node.op == "sub":
+            return z3.Or(pa, nb), z3.Or(na, pb), z3.Or(ha, hb, z3.And(pa, pb), z3.And(na, nb))
+        if node.op == "mul":  # the sign of a product with an infinity: from the other factor
+            a, b = self.encode(node.left, env), self.encode(node.right, env)
+            fa, fb = z3.Not(ia), z3.Not(ib)
+            pos = z3.Or(z3.And(pa, pb), z3.And(na, nb), z3.And(pa, fb, b > 0), z3.And(na, fb, b < 0),
+                        z3.And(pb, fa, a > 0), z3.And(nb, fa, a < 0))
+            neg = z3.Or(z3.And(pa, nb), z3.And(na, pb), z3.And(pa, fb, b < 0), z3.And(na, fb, b > 0),
+                        z3.And(pb, fa, a < 0), z3.And(nb, fa, a > 0))
+            return pos, neg, z3.Or(ha, hb, z3.And(ia, fb, b == 0), z3.And(ib, fa, a == 0))
+        if node.op == "div":  # x/0 is +-inf (either sign: -0.0), 0/0 NaN, x/inf 0 (not a real quotient)
+            a, b = self.encode(node.left, env), self.encode(node.right, env)
+            by_zero = z3.And(b == 0, z3.Or(ia, a != 0))
+            pos = z3.Or(by_zero, z3.And(pa, b > 0), z3.And(na, b < 0))
+            neg = z3.Or(by_zero, z3.And(na, b > 0), z3.And(pa, b < 0))
+            return pos, neg, z3.Or(ha, hb, ib, z3.And(z3.Not(ia), a == 0, b == 0))
+        if node.op in ("and", "or"):
+            # a wrong operand matters unless the other one decides the result
+            a, b = self.encode(node.left, env), self.encode(node.right, env)
+            deciding_a, deciding_b = (z3.Not(a), z3.Not(b)) if node.op == "and" else (a, b)
+            return F, F, z3.Or(z3.And(ha, z3.Or(hb, z3.Not(deciding_b))), z3.And(hb, z3.Or(ha, z3.Not(deciding_a))))
+        return F, F, z3.Or(ha, hb)  # comparisons: "inf is beyond every real" decides them as IEEE does
+
+    def _aggregate_hazard(self, node: ir.Aggregate, env) -> tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]:
+        """Over the n concrete objects (the counterexample search)."""
+        F = z3.BoolVal(False)
+        members, parts, hazards = [], [], []
+        for j in range(self.n):
+            inner = {**env, node.var: j}
+            member = z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
+            bp, bn, bh = self._ih(node.body, inner)
+            hc = z3.Or(F, *[self._ih(c, inner)[2] for c in node.conds])
+            hazards.append(z3.And(self.objects[j]["valid"], z3.Or(hc, z3.And(member, bh))))
+            members.append(member)
+            parts.append((bp, bn))
+        hz = z3.Or(F, *hazards)
+        some_pos = z3.Or(F, *[z3.And(m, q[0]) for m, q in zip(members, parts)])
+        some_neg = z3.Or(F, *[z3.And(m, q[1]) for m, q in zip(members, parts)])
+        if node.op == "min":  # +inf: empty or every member +inf
+            return z3.And(*[z3.Implies(m, q[0]) for m, q in zip(members, parts)]), some_neg, hz
+        if node.op == "max":
+            return some_pos, z3.And(*[z3.Implies(m, q[1]) for m, q in zip(members, parts)]), hz
+        if node.op == "sum":
+            return some_pos, some_neg, hz
+        return F, F, hz
+
 
 class _AbstractEncoder(_RealEncoder):
     """Aggregates through one generic witness member each: sound for any number of objects."""
@@ -107,6 +239,8 @@ class _AbstractEncoder(_RealEncoder):
                  assumptions: tuple = ()):
         super().__init__(program, params, n_objects, prefix)
         self.assumptions = list(assumptions)  # parameter constraints, for the sub-queries
+        # per aggregate and binding: (node, its nonempty symbol, its sum proved >= 0, its witness)
+        self._agg_info: dict[tuple, tuple[ir.Aggregate, z3.BoolRef, bool, int]] = {}
 
     def _encode(self, node: ir.Node, env):
         if isinstance(node, ir.Aggregate):
@@ -120,6 +254,8 @@ class _AbstractEncoder(_RealEncoder):
         body = self.encode(node.body, inner)
         self._fresh += 1
         nonempty = z3.Bool(f"{self.prefix}nonempty!{self._fresh}")  # a witness exists (see each op)
+        info = self._agg_info
+        info[(node, tuple(sorted(env.items())))] = (node, nonempty, False, j)
         side = self.side
         if node.op in ("all", "any"):
             self._fresh += 1
@@ -145,7 +281,30 @@ class _AbstractEncoder(_RealEncoder):
                             SUB_TIMEOUT_MS)
         if verdict == "unsat":
             side.append(v >= 0)
+            info[(node, tuple(sorted(env.items())))] = (node, nonempty, True, j)
         return v
+
+    def _aggregate_hazard(self, node: ir.Aggregate, env) -> tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]:
+        """Through a fresh generic member k (any object of any world): a hazard at some member is a
+        hazard at k for some choice of k's fields. A min is +inf when empty or when its witness is."""
+        F = z3.BoolVal(False)
+        self.encode(node, env)
+        _, nonempty, sum_proved, j = self._agg_info[(node, tuple(sorted(env.items())))]
+        k = self.add_object()
+        inner = {**env, node.var: k}
+        member = z3.And(self.objects[k]["valid"], *(self.encode(c, inner) for c in node.conds))
+        bp, bn, bh = self._ih(node.body, inner)
+        hc = z3.Or(F, *[self._ih(c, inner)[2] for c in node.conds])
+        hazard = z3.And(self.objects[k]["valid"], z3.Or(hc, z3.And(member, bh)))
+        some_pos, some_neg = z3.And(member, bp), z3.And(member, bn)
+        wp, wn, _ = self._ih(node.body, {**env, node.var: j})
+        if node.op == "min":
+            return z3.Or(z3.Not(nonempty), wp), some_neg, hazard
+        if node.op == "max":
+            return some_pos, z3.Or(z3.Not(nonempty), wn), hazard
+        if node.op == "sum":  # +inf + -inf is NaN: not when every term is >= 0
+            return some_pos, some_neg, hazard if sum_proved else z3.Or(hazard, some_pos, some_neg)
+        return F, F, hazard
 
 
 def _param_symbols(program: ir.Program, enc_cls=_RealEncoder) -> tuple[dict, list]:
@@ -173,7 +332,8 @@ def _prove_any_objects(program: ir.Program, rule: ir.RuleIR) -> str:
     symbols, facts = _param_symbols(program)
     enc = _AbstractEncoder(program, symbols, 0, assumptions=tuple(facts))
     value = enc.encode(rule.body)
-    return _check([*facts, *enc.side, *enc.world_constraints()], value < 0)[0]
+    hazard = enc.hazard(rule.body)
+    return _check([*facts, *enc.side, *enc.world_constraints()], z3.Or(value < 0, hazard))[0]
 
 
 def _search(program: ir.Program, rule: ir.RuleIR) -> tuple[str, dict | None, float]:
@@ -184,10 +344,11 @@ def _search(program: ir.Program, rule: ir.RuleIR) -> tuple[str, dict | None, flo
         symbols, facts = _param_symbols(program)
         enc = _RealEncoder(program, symbols, n)
         value = enc.encode(rule.body)
+        hazard = enc.hazard(rule.body)  # a NaN or 1/inf the reals do not see: replayed like the rest
         base = [*facts, *enc.side, *enc.world_constraints()]
         # exact models first (no quotient by zero), then models that divide by zero
         for extra in ([b != 0 for b in enc.divisors], []) if enc.divisors else ([],):
-            verdict, model = _check([*base, *extra], value < 0, SEARCH_TIMEOUT_MS)
+            verdict, model = _check([*base, *extra], z3.Or(value < 0, hazard), SEARCH_TIMEOUT_MS)
             if verdict == "unknown":
                 last = "unknown"
             if verdict != "sat":

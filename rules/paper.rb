@@ -28,14 +28,14 @@ world {
 set O "objects in the same lane and in front of the ego" = objects where o.in_path
 
 def c(o) "required clearance c_i (RSS, zero response time)" =
-  if o.vehicle then max(0, ego.v^2 / (2 * a_brake) - o.v^2 / (2 * o.a_brake))
+  if o.vehicle then max(0, ego.v^2 / (2 * a_brake) - (if o.v == 0 then 0 else o.v^2 / (2 * o.a_brake)))
   else ego.v^2 / (2 * a_brake)
 
 def far(o) "d_i > c_i + v_e tau + a_brake tau^2 / 2: o is too far away to justify braking" =
   o.d > c(o) + ego.v * tau + a_brake * tau^2 / 2
 
 def v_max_i(o) "the highest ego speed that keeps r2 at zero with respect to o" =
-  if o.vehicle then sqrt(2 * a_brake * (o.d + o.v^2 / (2 * o.a_brake)))
+  if o.vehicle then sqrt(2 * a_brake * (o.d + (if o.v == 0 then 0 else o.v^2 / (2 * o.a_brake))))
   else sqrt(2 * a_brake * o.d)
 
 def v_max "maximum permissible speed (+inf when O is empty)" = min(v_max_i(o) for o in O)

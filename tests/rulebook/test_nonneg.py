@@ -115,3 +115,45 @@ def test_more_false_rules_are_refused(rule, witness):
     with pytest.raises(rulebook.NonNegativityError) as info:
         rulebook.loads(HEAD + rule, name="neg.rb")
     assert witness in str(info.value)
+
+
+# Audit 2026-12-15 finding 7: IEEE values the reals do not have, hidden in a window the probe misses.
+# The empty min is +inf (inf - inf is NaN, NaN != 0), a fractional power of a negative base is NaN,
+# 0/0 is NaN, 1/inf is 0: each was "proved >= 0" because the reals read them as numbers.
+AUDIT = "docs/audit/2026-12-15/"
+WINDOW = "ego.v > 3.14159 [m/s] and ego.v < 3.1416 [m/s]"
+IEEE_REFUTED = [
+    f"rule r = if {WINDOW} and min(o.d for o in O) - min(o.d for o in O) != 0 [m] then -1 else 0",
+    f"rule r = if {WINDOW} and not ((ego.v - 3.1416 [m/s]) ^ 0.5 >= 0) then -1 else 0",
+    f"rule r = if {WINDOW} and 0 * min(o.d for o in O) == 0 [m] then 0 else -1",
+    "rule r = if ego.v >= 3.14159 [m/s] and ego.v <= 3.14159 [m/s] and "
+    "not (0 [m] / (ego.v * 1 [s] - 3.14159 [m]) >= 0) then -1 else 0",
+    f"rule r = if {WINDOW} and 1 [m] / min(o.d for o in O) == 0 then -1 else 0",
+    # 0/0 of a world field in a per-object def (the shipped paper.rb had this at o.v = o.a = 0)
+    "rule r = sum(max(0, 1 - o.d * o.d / (o.d * o.d)) for o in O)",
+]
+
+
+@pytest.mark.parametrize("path", ["n/window_nan.rb", "n/window_half.rb", "n/empty_min_diff.rb",
+                                  "n/zero_times_inf.rb", "n/max_empty_inf.rb", "n/half_pow.rb"])
+def test_the_audit_window_rules_are_refused(path):
+    with pytest.raises(rulebook.NonNegativityError, match="can be negative"):
+        rulebook.load(AUDIT + path)
+
+
+@pytest.mark.parametrize("rule", IEEE_REFUTED)
+def test_nan_and_quotients_by_infinity_are_not_proved(rule):
+    results = prove_nonnegative(rulebook.loads(HEAD + rule, verify=False).program)
+    assert results[0].status != "proved", results
+
+
+IEEE_PROVED = [
+    "rule r = max(0, 10 [m] - min(o.d for o in O))",  # empty: 10 - inf = -inf, max(0, -inf) = 0
+    "rule r = if min(o.d for o in O) > 5 [m] then 0 else 1",  # inf > 5
+    "rule r = sum(if o.d == 0 [m] then 0 else 1 [m] / o.d ^ 2 for o in O)",  # guarded 0 divisor
+]
+
+
+@pytest.mark.parametrize("rule", IEEE_PROVED)
+def test_ieee_infinities_that_cannot_produce_nan_are_still_proved(rule):
+    rulebook.loads(HEAD + rule)
