@@ -110,9 +110,23 @@ class Interpreter:
         self.defs = dict(program.defs)
 
     def eval(self, node: ir.Node, state: State, env: Mapping[str, Mapping[str, Value]] | None = None,
-             cache: dict[str, Value] | None = None) -> Value:
+             cache: dict[Any, Value] | None = None) -> Value:
+        """The value of `node` on `state`; `cache` (one per state) holds defs by name and every compound
+        node by (node, the objects its variables are bound to): an inlined per-object def is one shared
+        subtree of the IR, evaluated once per object instead of once per path to it (od40.rb: 2^40)."""
         env = env or {}
         cache = {} if cache is None else cache
+        if isinstance(node, ir.Binary | ir.Call | ir.Piecewise | ir.Aggregate | ir.Unary):
+            key = (id(node), *((k, id(v)) for k, v in env.items()))
+            if key in cache:
+                return cache[key]
+            value = self._eval(node, state, env, cache)
+            cache[key] = value
+            return value
+        return self._eval(node, state, env, cache)
+
+    def _eval(self, node: ir.Node, state: State, env: Mapping[str, Mapping[str, Value]],
+              cache: dict[Any, Value]) -> Value:
         ev = self.eval
         if isinstance(node, ir.Const):
             return node.value
@@ -154,7 +168,7 @@ class Interpreter:
         raise NotImplementedError(f"reference interpreter: unknown node {type(node).__name__}")
 
     def rule_scores(self, state: State) -> list[float]:
-        cache: dict[str, Value] = {}
+        cache: dict[Any, Value] = {}
         return [float(self.eval(r.body, state, {}, cache)) for r in self.program.rules]
 
     def control(self, state: State, name: str | None = None) -> float:

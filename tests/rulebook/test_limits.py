@@ -35,6 +35,29 @@ def test_forty_chained_per_object_functions_are_lowered_once(tmp_path, capsys):
     assert rulebook.loads(text).score(world)[0, 0] == 3.0 * 2.0**39
 
 
+def test_the_reference_interpreter_evaluates_a_shared_subtree_once_per_object():
+    """Audit 2026-12-15 #11 (h/od40.rb): the reference walked the shared IR as a tree, 2^40 calls per
+    object. Counted, not timed: node evaluations stay linear in the chain."""
+    from rulebook.backends import reference
+
+    defs = ["def f1(o) = abs(o.d)"] + [f"def f{i}(o) = f{i - 1}(o) + f{i - 1}(o)" for i in range(2, 41)]
+    text = HEAD + "\n".join(defs) + "\nrule r = sum(f40(o) for o in objects) / 1 [m]\n"
+    program = rulebook.loads(text, verify=False).program
+    interp = reference.Interpreter(program, {})
+    calls = 0
+    inner = interp._eval
+
+    def counting(*args):
+        nonlocal calls
+        calls += 1
+        return inner(*args)
+
+    interp._eval = counting  # type: ignore[method-assign]
+    state = reference.State({"v": 0.0}, [{"d": 1.0, "valid": True}, {"d": -2.0, "valid": True}])
+    assert interp.rule_scores(state) == [3.0 * 2.0**39]
+    assert calls < 400  # 2 objects x ~80 distinct nodes
+
+
 @pytest.mark.parametrize("rule", [
     " + ".join(["1"] * 10_000),  # a 10,000-term sum
     "max(0, " * 1000 + "ego.v / 1 [m/s]" + ")" * 1000,  # 1,000 nested max
