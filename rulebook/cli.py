@@ -61,6 +61,26 @@ def cmd_lint(args: argparse.Namespace) -> int:
     return 2 if failed else 0
 
 
+MAX_DISPLAY_NODES = 20_000  # `show` prints a formula of at most this many nodes (docs/language.md, limits)
+
+
+def _inlined_size(node) -> int:
+    """The number of nodes of `node` printed as a tree (its shared subtrees counted at each use),
+    computed once per distinct node."""
+    sizes: dict[int, int] = {}
+    stack = [(node, False)]
+    while stack:  # iterative post-order: a node after its children
+        n, done = stack.pop()
+        if id(n) in sizes:
+            continue
+        if done:
+            sizes[id(n)] = 1 + sum(sizes[id(c)] for c in n.children())
+        else:
+            stack.append((n, True))
+            stack.extend((c, False) for c in n.children() if id(c) not in sizes)
+    return sizes[id(node)]
+
+
 def cmd_show(args: argparse.Namespace) -> int:
     from rulebook.limits import run_deep
 
@@ -77,17 +97,31 @@ def _show(args: argparse.Namespace) -> int:
 
     book = load(args.file, verify=False, include_paths=args.include_path)
     program = book.program
+    def too_long(node) -> str | None:
+        size = _inlined_size(node)
+        if size <= MAX_DISPLAY_NODES:
+            return None
+        return (f"not printed: {size:.3g} nodes once its per-object defs are inlined (more than "
+                f"{MAX_DISPLAY_NODES}); the formula is the one written in {args.file}")
+
     if args.latex:  # each formula line parses with matplotlib's mathtext (tests/rulebook/test_show.py)
+        def tex(lhs: str, node) -> str:
+            why = too_long(node)
+            return f"% {lhs}: {why}" if why else f"{lhs} = {latex(program, node)}"
+
         for name, body in program.defs:
-            print(f"% def {name}\n{latex_name(name)} = {latex(program, body)}\n")
+            print(f"% def {name}\n{tex(latex_name(name), body)}\n")
         for r in program.rules:
             unproved = ", unproved: accepted without a proof of >= 0" if r.unproved else ""
             print(f"% rule {r.name}" + (f": {r.doc}" if r.doc else "") + f" (over {r.over}{unproved})")
-            print(rf"\mathit{{rb}}_{{{latex_name(r.name)}}}(x) = {latex(program, r.body)}" + "\n")
+            print(tex(rf"\mathit{{rb}}_{{{latex_name(r.name)}}}(x)", r.body) + "\n")
         for c in program.controllers:
-            print(f"% controller {c.name}\n{latex_name(c.name)}(x) = {latex(program, c.body)}\n")
+            print(f"% controller {c.name}\n{tex(latex_name(c.name) + '(x)', c.body)}\n")
         return 0
     def formula(node) -> str:  # the display form, operands in the order written
+        why = too_long(node)  # per-object defs are inlined: a chain of them doubles per link
+        if why:
+            return f"<{why}>"
         return sp.sstr(display(program, node), order="none")
 
     console = Console()

@@ -41,6 +41,14 @@ SUB_TIMEOUT_MS = 2000  # a `sum`'s "body >= 0" sub-query
 SEARCH_TIMEOUT_MS = 2000  # each counterexample query (at most 2 per object count): lint stays bounded
 SEARCH_MAX_OBJECTS = 3
 MAX_EXPANDED_POWER = 64  # x^k with a larger constant |k| is not expanded into k products
+# The work one encoder may do (encoded nodes; a `sum` sub-query counts SUB_QUERY_WORK): nested aggregates
+# over per-object defs multiply the encoding at each level (h/nested_objdefs.rb of docs/audit/2026-12-15).
+MAX_PROOF_WORK = 200_000
+SUB_QUERY_WORK = 2_000
+
+
+class _OverBudget(Exception):
+    """The proof of one rule needs more than MAX_PROOF_WORK: not proved, said so."""
 
 
 @dataclass(frozen=True)
@@ -74,9 +82,16 @@ class _RealEncoder(Z3Encoder):
 
     def __init__(self, program: ir.Program, params, n_objects: int, prefix: str = ""):
         self.divisors: list[z3.ArithRef] = []
+        self.work = 0
         super().__init__(program, params, n_objects, prefix)
 
+    def spend(self, amount: int = 1) -> None:
+        self.work += amount
+        if self.work > MAX_PROOF_WORK:
+            raise _OverBudget
+
     def _encode(self, node: ir.Node, env):
+        self.spend()
         if isinstance(node, ir.Const) and isinstance(node.value, float) and math.isinf(node.value):
             return self.infinity(node.value > 0)
         if isinstance(node, ir.Param):
@@ -117,6 +132,7 @@ class _RealEncoder(Z3Encoder):
         hit = memo.get(key)
         if hit is not None and hit[0] is node:
             return hit[1]
+        self.spend()
         out = self._ih_node(node, env)
         memo[key] = (node, out)
         return out
@@ -277,6 +293,7 @@ class _AbstractEncoder(_RealEncoder):
             return v
         # sum: >= 0 when every member's term is; 0 when the set is empty
         side.append(z3.Implies(z3.Not(nonempty), v == 0))
+        self.spend(SUB_QUERY_WORK)
         verdict, _ = _check([*self.assumptions, *side, *self.world_constraints(), member], body < 0,
                             SUB_TIMEOUT_MS)
         if verdict == "unsat":
@@ -434,6 +451,9 @@ def prove_rule(program: ir.Program, rule: ir.RuleIR) -> NonnegResult:
         found, cex, score = _search(program, rule)
     except BackendError as e:  # an encoding this proof cannot make: not proved, said by name
         return NonnegResult(rule.name, "unknown", f"the z3 encoding failed: {e.message}")
+    except _OverBudget:
+        return NonnegResult(rule.name, "unknown", f"not proved within the budget of {MAX_PROOF_WORK} encoded "
+                            "nodes (nested aggregates over per-object defs grow at each level)")
     if found == "sat":
         assert cex is not None  # _search pairs "sat" with the replayed world
         return NonnegResult(rule.name, "counterexample", _describe(cex, score))

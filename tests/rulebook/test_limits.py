@@ -125,3 +125,13 @@ def test_an_include_of_a_secret_exits_2_without_printing_it(tmp_path, capsys, mo
     assert rc == 2 and "TOP-SECRET" not in out and "f.rb:1:1:" in out
     rc, out = _lint(tmp_path, 'include "../../../../../../../../etc/passwd"\n', capsys)
     assert rc == 2 and "root:" not in out
+
+
+def test_nested_aggregates_over_per_object_defs_are_refused_within_a_budget(tmp_path, capsys):
+    """Audit 2026-12-15 #11 (h/nested_objdefs.rb): 11 levels of nested sums over per-object defs took
+    minutes to lint (3.5x per level); the proof's work is bounded and the verdict says so at the rule."""
+    text = HEAD + "set O = objects\ndef f0(o) = o.d / 1 [m]\n" + "".join(
+        f"def f{i}(o) = sum(f{i - 1}(p) - f{i - 1}(o) for p in O)\n" for i in range(1, 12))
+    rc, out = _lint(tmp_path, text + "rule r = max(0, sum(f11(o) for o in O))\n", capsys)
+    assert rc == 2
+    assert "f.rb:15:1:" in out and "not proved within the budget" in out and "unproved" in out

@@ -114,3 +114,18 @@ def test_issue_latex_parses_and_priority_chains_stay_apart(tmp_path, capsys):
     assert main(["show", str(path)]) == 0
     out = capsys.readouterr().out
     assert "filtered > nested, shadow; chain > order, under_score" in out
+
+
+def test_show_of_forty_chained_per_object_defs_is_short_and_says_it_is_not_printed(tmp_path, capsys):
+    """Audit 2026-12-15 #11 (h/od40.rb): the inlined formula has 2^40 terms; `show` printed it
+    (exponential time and output). It now says the formula is too long instead of printing it."""
+    from rulebook.cli import main
+
+    defs = ["def f0(o) = o.d"] + [f"def f{i}(o) = f{i - 1}(o) + f{i - 1}(o)" for i in range(1, 41)]
+    path = tmp_path / "od40.rb"
+    path.write_text("world { ego { v: float m/s } object { d: float m } }\n" + "\n".join(defs)
+                    + "\nrule r = max(0, sum(f40(o) for o in objects)) / 1 [m]\n")
+    for flags in ([], ["--latex"]):
+        assert main(["show", *flags, str(path)]) == 0
+        out = capsys.readouterr().out
+        assert len(out) < 5_000 and "not printed" in out and "od40.rb" in out
