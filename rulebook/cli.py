@@ -81,6 +81,25 @@ def _inlined_size(node) -> int:
     return sizes[id(node)]
 
 
+def _named_sets(program, display) -> dict[str, str]:
+    """Each named set with its filter, as the first aggregate over it has it (the IR keeps a set only as
+    the leading `set_conds` conditions of the aggregates over it)."""
+    import sympy as sp
+
+    from rulebook import ir
+
+    roots = [b for _, b in program.defs] + [r.body for r in program.rules] + [c.body for c in program.controllers]
+    out: dict[str, str] = {}
+    for root in roots:
+        for n in ir.walk(root):
+            if isinstance(n, ir.Aggregate) and n.set_name not in out and n.set_name != "objects" and \
+                    _inlined_size(n) <= MAX_DISPLAY_NODES:
+                var = n.written_var or "o"
+                conds = [sp.sstr(display(program, c, {n.var: var}), order="none") for c in n.conds[:n.set_conds]]
+                out[n.set_name] = f"{var} in objects where " + (" and ".join(conds) if conds else "true")
+    return out
+
+
 def cmd_show(args: argparse.Namespace) -> int:
     from rulebook.limits import run_deep
 
@@ -124,13 +143,19 @@ def _show(args: argparse.Namespace) -> int:
             return f"<{why}>"
         return sp.sstr(display(program, node), order="none")
 
+    from rulebook.units import scale_of_text
+
     console = Console()
     table = Table(title=f"parameters of {args.file}")
-    for col in ("name", "value (SI)", "unit", "meaning"):
+    for col in ("name", "value", "unit", "value (SI)", "meaning"):
         table.add_column(col)
-    for p in program.params:
-        table.add_row(p.name, f"{book.params[p.name]:g}", p.unit_text, p.doc or "")
+    for p in program.params:  # the value in the unit the file declared, and in SI (what the formulas use)
+        si = book.params[p.name]
+        table.add_row(p.name, f"{si / scale_of_text(p.unit_text):g}", p.unit_text, f"{si:g}", p.doc or "")
     console.print(table)
+    console.print("numbers in the formulas below are SI (m, s, kg, rad): `30 \\[km/h]` prints as 8.33333")
+    for name, conds in _named_sets(program, display).items():  # sets are flattened into the aggregates
+        console.print(f"[bold]set[/bold] {name} = {conds}", soft_wrap=True)
     for name, body in program.defs:
         console.print(f"[bold]def[/bold] {name} = {formula(body)}", soft_wrap=True)
     for r in program.rules:

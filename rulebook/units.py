@@ -95,3 +95,16 @@ def resolve_unit(unit: UnitExpr) -> tuple[float, Dim]:
         scale *= s**exp
         dim = dim * d**exp
     return scale, dim
+
+
+def scale_of_text(text: str) -> float:
+    """The SI scale of a unit as typecheck's `_unit_text` writes it (`km/h`, `m/s^2`, `1`): `show`
+    prints a value in the unit it was declared in."""
+    top, _, bottom = text.partition("/")
+    scale = 1.0
+    for part, sign in ((top, 1), (bottom, -1)):
+        for factor in filter(None, part.split("*")):
+            name, _, exp = factor.partition("^")
+            if name != "1":
+                scale *= UNITS[name][0] ** (sign * int(exp or 1))
+    return scale

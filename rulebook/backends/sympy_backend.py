@@ -473,9 +473,10 @@ _DisplayMax = _display_function("max", r"\max\left({}\right)")
 _DisplayClip = _display_function("clip", r"\mathrm{{clip}}\left({}\right)")
 
 
-def display(program: ir.Program, node: ir.Node) -> sp.Basic:
-    """A readable symbolic form: aggregates over named sets (with their filters), definitions by name."""
-    return DisplayTranslator(program).translate(node)
+def display(program: ir.Program, node: ir.Node, env: Mapping[str, str] | None = None) -> sp.Basic:
+    """A readable symbolic form: aggregates over named sets (with their filters), definitions by name;
+    `env` names the object variables free in `node` (a set's filter)."""
+    return DisplayTranslator(program).translate(node, env)
 
 
 def latex(program: ir.Program, node: ir.Node) -> str:

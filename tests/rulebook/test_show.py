@@ -129,3 +129,17 @@ def test_show_of_forty_chained_per_object_defs_is_short_and_says_it_is_not_print
         assert main(["show", *flags, str(path)]) == 0
         out = capsys.readouterr().out
         assert len(out) < 5_000 and "not printed" in out and "od40.rb" in out
+
+
+def test_show_prints_parameters_in_their_declared_unit_and_every_named_set(capsys):
+    """Audit 2026-12-15 #17 (s/kmh_show.rb): `gap | 100 | km` for 0.1 km, and sets never printed."""
+    from rulebook.cli import main
+
+    assert main(["show", "docs/audit/2026-12-15/s/kmh_show.rb"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split("│")[1].strip(): [c.strip() for c in line.split("│")[2:5]]
+            for line in out.splitlines() if line.startswith("│")}
+    assert rows["gap"] == ["0.1", "km", "100"]
+    assert rows["v_lim"] == ["50", "km/h", "13.8889"]
+    assert "set FAR = o in objects where o.d > 5 and o.d > 2*gap" in out
+    assert "numbers in the formulas below are SI" in out and "[km/h]" in out
