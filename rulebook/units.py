@@ -1,6 +1,8 @@
 """Physical dimensions for static unit checking, and the unit names the language knows.
 
-A `Dim` is a vector of rational exponents over the base dimensions (length, time, mass). Values are
+A `Dim` is a vector of rational exponents over the base dimensions (length, time, mass, angle: an
+angle is not a plain number, so `abs(ego.heading) > 30` with a heading in `deg` is a unit error rather
+than a comparison of radians with 30; audit 2026-12-15 #18). Values are
 stored in SI: a unit like `km/h` is a scale (1000/3600) applied once, when a literal, a parameter or a
 world field is read (world.py multiplies a scaled field's array). docs/language.md has the table.
 """
@@ -14,20 +16,20 @@ from fractions import Fraction
 from rulebook.errors import UnitError, did_you_mean
 from rulebook.syntax import UnitExpr
 
-BASE = ("m", "s", "kg")
+BASE = ("m", "s", "kg", "rad")
 
 
 def _dim(exps: Iterable[Fraction]) -> Dim:
-    """A Dim from the three exponents an elementwise operation produced."""
-    m, s, kg = exps
-    return Dim((m, s, kg))
+    """A Dim from the four exponents an elementwise operation produced."""
+    m, s, kg, rad = exps
+    return Dim((m, s, kg, rad))
 
 
 @dataclass(frozen=True)
 class Dim:
-    """Exponents of (m, s, kg); Dim() is dimensionless."""
+    """Exponents of (m, s, kg, rad); Dim() is dimensionless."""
 
-    exps: tuple[Fraction, Fraction, Fraction] = (Fraction(0), Fraction(0), Fraction(0))
+    exps: tuple[Fraction, Fraction, Fraction, Fraction] = (Fraction(0), Fraction(0), Fraction(0), Fraction(0))
 
     def __mul__(self, other: Dim) -> Dim:
         return _dim(a + b for a, b in zip(self.exps, other.exps))
@@ -56,9 +58,10 @@ class Dim:
 
 
 DIMENSIONLESS = Dim()
-LENGTH = Dim((Fraction(1), Fraction(0), Fraction(0)))
-TIME = Dim((Fraction(0), Fraction(1), Fraction(0)))
-MASS = Dim((Fraction(0), Fraction(0), Fraction(1)))
+LENGTH = Dim((Fraction(1), Fraction(0), Fraction(0), Fraction(0)))
+TIME = Dim((Fraction(0), Fraction(1), Fraction(0), Fraction(0)))
+MASS = Dim((Fraction(0), Fraction(0), Fraction(1), Fraction(0)))
+ANGLE = Dim((Fraction(0), Fraction(0), Fraction(0), Fraction(1)))
 
 # name -> (SI scale, dimension)
 UNITS: dict[str, tuple[float, Dim]] = {
@@ -74,8 +77,8 @@ UNITS: dict[str, tuple[float, Dim]] = {
     "gram": (0.001, MASS),  # not `g`: a reader of AV rules reads `g` as gravity (see REFUSED)
     "t": (1000.0, MASS),
     "g0": (9.80665, LENGTH / TIME**2),  # standard gravity, so `0.3 [g0]` is a deceleration
-    "rad": (1.0, DIMENSIONLESS),
-    "deg": (3.141592653589793 / 180.0, DIMENSIONLESS),
+    "rad": (1.0, ANGLE),  # its own dimension: a plain number is not an angle (write `30 [deg]`)
+    "deg": (3.141592653589793 / 180.0, ANGLE),
 }
 
 

@@ -88,3 +88,25 @@ def test_g_is_refused_for_gram_or_gravity():
         rulebook.loads("param a = 0.3 g\n")
     book = rulebook.loads("param a = 0.5 g0\nparam m = 1500 gram\n")
     assert book.params == {"a": pytest.approx(0.5 * 9.80665), "m": pytest.approx(1.5)}
+
+
+def test_an_angle_is_not_a_plain_number():
+    """Audit 2026-12-15 #18 (u/kmh.rb): `deg` was dimensionless, so `abs(ego.heading) > 30` with the
+    heading in deg compared radians with 30 (45 deg is 0.785 rad: never > 30). Angles have their own
+    dimension: the plain literal is a unit error; `30 [deg]` compares as written."""
+    import numpy as np
+
+    import rulebook
+
+    head = "world { ego { heading: float deg } object { d: float m } }\n"
+    with pytest.raises(rulebook.UnitError, match=r"cannot compare \[rad\] and \[1\]"):
+        rulebook.loads(head + "rule turn = if abs(ego.heading) > 30 then 1 else 0")
+    with pytest.raises(rulebook.UnitError):
+        rulebook.loads(head + "rule turn = max(0, ego.heading - 1)")
+    book = rulebook.loads(head + "rule turn = if abs(ego.heading) > 30 [deg] then 1 else 0\n"
+                          "rule over = max(0, ego.heading - 0.5 [rad]) / 1 [rad]")
+    world = {"ego.heading": np.array([45.0, 20.0, -31.0]), "obj.d": np.zeros((3, 0)),
+             "obj.valid": np.zeros((3, 0), bool)}
+    scores = book.score(world)
+    assert scores[:, 0].tolist() == [1.0, 0.0, 1.0]
+    assert scores[:, 1] == pytest.approx([np.pi / 4 - 0.5, 0.0, 0.0])
