@@ -50,11 +50,13 @@ def cmd_lint(args: argparse.Namespace) -> int:
             failed = True
             continue
         unproved = [r.rule for r in results if r.status != "proved"]  # only `unproved` rules get here
-        # The proof is in real arithmetic: say so; rounding, overflow and NaN are caught when scoring.
+        # The proof is in real arithmetic with IEEE's inf and NaN: say so; rounding and overflow are
+        # caught when scoring (docs/language.md, the non-negativity contract).
         proof = "every rule proved >= 0 in real arithmetic" if not unproved else (
             f"{len(results) - len(unproved)} rules proved >= 0 in real arithmetic, NOT proved (declared unproved): "
             + ", ".join(unproved))
-        print(f"{path}: ok ({len(program.rules)} rules, {len(program.controllers)} controllers, {proof})")
+        print(f"{path}: ok ({len(program.rules)} rules, {len(program.controllers)} controllers, {proof}; "
+              "rounding and overflow not modelled: every score is checked >= 0 when scored)")
         for r in results:
             if r.status != "proved":
                 print(f"  rule `{r.rule}` unproved: {r.detail}")

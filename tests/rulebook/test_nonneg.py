@@ -157,3 +157,20 @@ IEEE_PROVED = [
 @pytest.mark.parametrize("rule", IEEE_PROVED)
 def test_ieee_infinities_that_cannot_produce_nan_are_still_proved(rule):
     rulebook.loads(HEAD + rule)
+
+
+def test_rounding_is_not_proved_away_lint_says_so_and_the_scorer_names_the_state(capsys):
+    """Audit 2026-12-15 #8 (n/rounding.rb): (v + 1) - v - 1 is 0 in the reals and -1 at v = 1e16. Lint's
+    `ok` says what its proof covers; the scorer's per-state check names the rule and the state."""
+    import numpy as np
+
+    from rulebook.cli import main
+
+    assert main(["lint", AUDIT + "n/rounding.rb"]) == 0
+    out = capsys.readouterr().out
+    assert "proved >= 0 in real arithmetic; rounding and overflow not modelled" in out
+    book = rulebook.load(AUDIT + "n/rounding.rb")
+    world = {"ego.v": np.array([1.0, 1e16]), "ego.w": np.zeros(2), "obj.d": np.zeros((2, 0)),
+             "obj.valid": np.zeros((2, 0), bool)}
+    with pytest.raises(rulebook.EvaluationError, match=r"rule `r`.*state 1|state 1.*rule `r`"):
+        book.score(world)
