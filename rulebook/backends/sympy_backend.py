@@ -151,7 +151,11 @@ class Where(sp.Function):
 
     sympy's own Piecewise folds conditions that contain Piecewise through `simplify_logic`, which
     fails on the nested Max/oo of our rules; an opaque function keeps the form exactly as written.
+    Numeric only (a bool `if` is an ITE): real, so that a comparison with it is not refused
+    (`Where(Eq(o.v, 0), ...)` would otherwise read as non-real inside an inequality).
     """
+
+    is_extended_real = True
 
     @classmethod
     def eval(cls, cond, a, b):
