@@ -50,15 +50,56 @@ def cmd_lint(args: argparse.Namespace) -> int:
             failed = True
             continue
         unproved = [r.rule for r in results if r.status != "proved"]  # only `unproved` rules get here
-        # The proof is in real arithmetic: say so; rounding, overflow and NaN are caught when scoring.
+        # The proof is in real arithmetic with IEEE's inf and NaN: say so; rounding and overflow are
+        # caught when scoring (docs/language.md, the non-negativity contract).
         proof = "every rule proved >= 0 in real arithmetic" if not unproved else (
             f"{len(results) - len(unproved)} rules proved >= 0 in real arithmetic, NOT proved (declared unproved): "
             + ", ".join(unproved))
-        print(f"{path}: ok ({len(program.rules)} rules, {len(program.controllers)} controllers, {proof})")
+        print(f"{path}: ok ({len(program.rules)} rules, {len(program.controllers)} controllers, {proof}; "
+              "rounding and overflow not modelled: every score is checked >= 0 when scored)")
         for r in results:
             if r.status != "proved":
                 print(f"  rule `{r.rule}` unproved: {r.detail}")
     return 2 if failed else 0
+
+
+MAX_DISPLAY_NODES = 20_000  # `show` prints a formula of at most this many nodes (docs/language.md, limits)
+
+
+def _inlined_size(node) -> int:
+    """The number of nodes of `node` printed as a tree (its shared subtrees counted at each use),
+    computed once per distinct node."""
+    sizes: dict[int, int] = {}
+    stack = [(node, False)]
+    while stack:  # iterative post-order: a node after its children
+        n, done = stack.pop()
+        if id(n) in sizes:
+            continue
+        if done:
+            sizes[id(n)] = 1 + sum(sizes[id(c)] for c in n.children())
+        else:
+            stack.append((n, True))
+            stack.extend((c, False) for c in n.children() if id(c) not in sizes)
+    return sizes[id(node)]
+
+
+def _named_sets(program, display) -> dict[str, str]:
+    """Each named set with its filter, as the first aggregate over it has it (the IR keeps a set only as
+    the leading `set_conds` conditions of the aggregates over it)."""
+    import sympy as sp
+
+    from rulebook import ir
+
+    roots = [b for _, b in program.defs] + [r.body for r in program.rules] + [c.body for c in program.controllers]
+    out: dict[str, str] = {}
+    for root in roots:
+        for n in ir.walk(root):
+            if isinstance(n, ir.Aggregate) and n.set_name not in out and n.set_name != "objects" and \
+                    _inlined_size(n) <= MAX_DISPLAY_NODES:
+                var = n.written_var or "o"
+                conds = [sp.sstr(display(program, c, {n.var: var}), order="none") for c in n.conds[:n.set_conds]]
+                out[n.set_name] = f"{var} in objects where " + (" and ".join(conds) if conds else "true")
+    return out
 
 
 def cmd_show(args: argparse.Namespace) -> int:
@@ -77,26 +118,46 @@ def _show(args: argparse.Namespace) -> int:
 
     book = load(args.file, verify=False, include_paths=args.include_path)
     program = book.program
+    def too_long(node) -> str | None:
+        size = _inlined_size(node)
+        if size <= MAX_DISPLAY_NODES:
+            return None
+        return (f"not printed: {size:.3g} nodes once its per-object defs are inlined (more than "
+                f"{MAX_DISPLAY_NODES}); the formula is the one written in {args.file}")
+
     if args.latex:  # each formula line parses with matplotlib's mathtext (tests/rulebook/test_show.py)
+        def tex(lhs: str, node) -> str:
+            why = too_long(node)
+            return f"% {lhs}: {why}" if why else f"{lhs} = {latex(program, node)}"
+
         for name, body in program.defs:
-            print(f"% def {name}\n{latex_name(name)} = {latex(program, body)}\n")
+            print(f"% def {name}\n{tex(latex_name(name), body)}\n")
         for r in program.rules:
             unproved = ", unproved: accepted without a proof of >= 0" if r.unproved else ""
             print(f"% rule {r.name}" + (f": {r.doc}" if r.doc else "") + f" (over {r.over}{unproved})")
-            print(rf"\mathit{{rb}}_{{{latex_name(r.name)}}}(x) = {latex(program, r.body)}" + "\n")
+            print(tex(rf"\mathit{{rb}}_{{{latex_name(r.name)}}}(x)", r.body) + "\n")
         for c in program.controllers:
-            print(f"% controller {c.name}\n{latex_name(c.name)}(x) = {latex(program, c.body)}\n")
+            print(f"% controller {c.name}\n{tex(latex_name(c.name) + '(x)', c.body)}\n")
         return 0
     def formula(node) -> str:  # the display form, operands in the order written
+        why = too_long(node)  # per-object defs are inlined: a chain of them doubles per link
+        if why:
+            return f"<{why}>"
         return sp.sstr(display(program, node), order="none")
+
+    from rulebook.units import scale_of_text
 
     console = Console()
     table = Table(title=f"parameters of {args.file}")
-    for col in ("name", "value (SI)", "unit", "meaning"):
+    for col in ("name", "value", "unit", "value (SI)", "meaning"):
         table.add_column(col)
-    for p in program.params:
-        table.add_row(p.name, f"{book.params[p.name]:g}", p.unit_text, p.doc or "")
+    for p in program.params:  # the value in the unit the file declared, and in SI (what the formulas use)
+        si = book.params[p.name]
+        table.add_row(p.name, f"{si / scale_of_text(p.unit_text):g}", p.unit_text, f"{si:g}", p.doc or "")
     console.print(table)
+    console.print("numbers in the formulas below are SI (m, s, kg, rad): `30 \\[km/h]` prints as 8.33333")
+    for name, conds in _named_sets(program, display).items():  # sets are flattened into the aggregates
+        console.print(f"[bold]set[/bold] {name} = {conds}", soft_wrap=True)
     for name, body in program.defs:
         console.print(f"[bold]def[/bold] {name} = {formula(body)}", soft_wrap=True)
     for r in program.rules:

@@ -151,7 +151,11 @@ class Where(sp.Function):
 
     sympy's own Piecewise folds conditions that contain Piecewise through `simplify_logic`, which
     fails on the nested Max/oo of our rules; an opaque function keeps the form exactly as written.
+    Numeric only (a bool `if` is an ITE): real, so that a comparison with it is not refused
+    (`Where(Eq(o.v, 0), ...)` would otherwise read as non-real inside an inequality).
     """
+
+    is_extended_real = True
 
     @classmethod
     def eval(cls, cond, a, b):
@@ -473,9 +477,10 @@ _DisplayMax = _display_function("max", r"\max\left({}\right)")
 _DisplayClip = _display_function("clip", r"\mathrm{{clip}}\left({}\right)")
 
 
-def display(program: ir.Program, node: ir.Node) -> sp.Basic:
-    """A readable symbolic form: aggregates over named sets (with their filters), definitions by name."""
-    return DisplayTranslator(program).translate(node)
+def display(program: ir.Program, node: ir.Node, env: Mapping[str, str] | None = None) -> sp.Basic:
+    """A readable symbolic form: aggregates over named sets (with their filters), definitions by name;
+    `env` names the object variables free in `node` (a set's filter)."""
+    return DisplayTranslator(program).translate(node, env)
 
 
 def latex(program: ir.Program, node: ir.Node) -> str:
