@@ -1,6 +1,8 @@
 # The paper's rulebook, exactly: Fan et al., "Incorporating System-level Safety Requirements in
 # Perception Models via Reinforcement Learning", section IV-C (rules r1..r4, c_i, v_max, a_target)
 # and section IV-D (the controller CTRL). docs/paper.md sets each line beside the paper's wording.
+# One reading where the paper's formula is undefined: v_i^2 / (2 a_brake,i) is 0 for an object at rest
+# (0/0 when a_brake,i = 0, outside the paper's a_brake,i >= a_brake > 0); docs/paper.md, Readings.
 
 param a_brake "comfortable braking rate of the ego (a_brake)"   = 3.0 m/s^2 where a_brake > 0
 param a_min   "maximum braking the simulation allows (a_min)"   = 6.0 m/s^2 where a_min >= a_brake
