@@ -16,6 +16,9 @@ from rulebook.backends.vectorized import ArrayOps, VectorizedEvaluator
 
 _IDENTITY = {"sum": 0.0, "min": np.inf, "max": -np.inf, "all": True, "any": False, "count": 0.0}
 _INF_BITS = {"min": np.uint64(0x7FF0000000000000), "max": np.uint64(0xFFF0000000000000)}  # +inf, -inf
+# A member's penalty is -0.0, not +0.0: x + -0.0 is x bit for bit (also for x = -0.0, which + 0.0 would
+# turn into +0.0 and so flip 1 / min(...) from -inf to +inf).
+_SIGN_BIT = np.uint64(0x8000000000000000)
 
 
 def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -42,7 +45,7 @@ def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     if op == "sum":
         result = np.einsum("...j->...", np.multiply(values, mask))
     else:
-        penalty = (np.logical_not(mask).astype(np.uint64) * _INF_BITS[op]).view(np.float64)
+        penalty = ((np.logical_not(mask).astype(np.uint64) * (_INF_BITS[op] ^ _SIGN_BIT)) ^ _SIGN_BIT).view(np.float64)
         result = _fold_columns(np.minimum if op == "min" else np.maximum, values + penalty)
     if np.isnan(result).any():
         return _reduce_with_where(op, values, mask)

@@ -26,7 +26,7 @@ FLOAT_UNITS = ("m", "m/s", "s", "1", "km/h", "km", "m/s^2", "min")
 COUNTS = {"dev": 0.1, "ci": 1.0, "full": 10.0}
 _common = dict(deadline=None, suppress_health_check=list(HealthCheck), print_blob=True)
 # `ci` draws a fixed sample (derandomized), so a CI run is reproducible; dev and full explore anew each
-# run. Known open difference they can find: min/max of 0.0 and -0.0 break the tie differently in the
+# run. Known open difference they can find: the functions min/max of 0.0 and -0.0 break the tie differently in the
 # reference (first), numpy (second) and torch, which shows through 1/min(0, -0) (docs/language.md).
 for _name, _scale in COUNTS.items():
     settings.register_profile(f"programs-{_name}", max_examples=max(1, int(1000 * _scale)),

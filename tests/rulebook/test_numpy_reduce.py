@@ -64,3 +64,20 @@ def test_masked_out_infinity_takes_the_exact_path():
     assert _reduce("max", values, mask).tolist() == [1.0, 2.0]
     assert _reduce("min", values, mask).tolist() == [1.0, 2.0]
     assert _reduce("min", values, np.zeros_like(mask)).tolist() == [np.inf, np.inf]
+
+
+def test_masked_min_and_max_keep_the_sign_of_a_zero():
+    """A member's value goes through the branch-free reduction bit for bit: -0.0 stays -0.0 (adding a
+    +0.0 penalty made it +0.0, so 1 / min(...) was +inf in numpy and -inf in the reference)."""
+    import rulebook
+
+    book = rulebook.loads("world { ego { x: float 1 } object { f: float 1 } }\nrule r = 0\n"
+                          "controller u = (1 / min(o.f for o in objects)) * 1 [m/s^2]\n"
+                          "controller w = (1 / max(o.f for o in objects)) * 1 [m/s^2]\nrulebook { r }\n",
+                          verify=False)
+    world = {"ego.x": np.zeros(3), "obj.f": np.array([[-0.0, 5.0], [0.0, 3.0], [2.0, -1.0]]),
+             "obj.valid": np.array([[True, False], [True, False], [False, True]])}
+    for controller in ("u", "w"):
+        expected = book.control(world, controller, backend="reference")
+        np.testing.assert_array_equal(expected, [-np.inf, np.inf, -1.0])
+        np.testing.assert_array_equal(book.control(world, controller, backend="numpy"), expected)
