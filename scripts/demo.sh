@@ -15,9 +15,10 @@ np.savez("runs/demo_world.npz", **random_world(1000, 8, seed=0))
 PY
 $RB score rules/paper.rb runs/demo_world.npz
 echo "== prove the paper's lemmas under every one-step model (docs/paper.md reads the verdicts)"
-$RB check proofs/paper.rb --save runs/counterexamples || echo "(a lemma lacks its expected verdict: see the table)"
+# --timeout 30: gap_kept's slowest query takes ~5 s on a quiet machine and passed 10 s beside another job
+$RB check proofs/paper.rb --timeout 30 --save runs/counterexamples || echo "(a lemma lacks its expected verdict: see the table)"
 echo "== the repaired rulebook (rules/repaired.rb): Lemmas 1-3 and the corollary under the exact model"
-$RB check proofs/repaired.rb --model exact || echo "(a lemma lacks its expected verdict: see the table)"
+$RB check proofs/repaired.rb --model exact --timeout 30 || echo "(a lemma lacks its expected verdict: see the table)"
 echo "== a synthetic fleet of Parquet logs, scored per log by the fused backend"
 rm -rf runs/demo_fleet runs/demo_fleet_scores.parquet
 $RB fleet --logs 20 --steps 200 --seed 0 --out runs/demo_fleet
