@@ -124,7 +124,7 @@ def test_a_session_outlives_a_query_past_its_limit():
 def test_paper_lemmas_have_their_expected_verdicts_under_every_model():
     """proofs/paper.rb: Lemma 1 is proved under the exact model from its cited steps, refuted (with a replayed
     counterexample) under the others; every row has its expected verdict."""
-    rows = [r for m in MODELS for r in check_file("proofs/paper.rb", m, timeout_s=20.0)]
+    rows = [r for m in MODELS for r in check_file("proofs/paper.rb", m, timeout_s=5.0)]
     assert [r["lemma"] for r in rows if not verdict_ok(r)] == []
     lemma1 = {r["model"]: r for r in rows if r["lemma"] == "lemma1"}
     assert lemma1["exact"]["status"] == "proved"
