@@ -15,7 +15,7 @@ np.savez("runs/demo_world.npz", **random_world(1000, 8, seed=0))
 PY
 $RB score rules/paper.rb runs/demo_world.npz
 echo "== prove the paper's lemmas under every one-step model (docs/paper.md reads the verdicts)"
-# --timeout 30: gap_kept's slowest query takes ~5 s on a quiet machine and passed 10 s beside another job
+# --timeout 30: a margin for a loaded machine (every query runs a portfolio of strategies and seeds; quiet: ~1 s for the slowest)
 $RB check proofs/paper.rb --timeout 30 --save runs/counterexamples || echo "(a lemma lacks its expected verdict: see the table)"
 echo "== the repaired rulebook (rules/repaired.rb): Lemmas 1-3 and the corollary under the exact model"
 $RB check proofs/repaired.rb --model exact --timeout 30 || echo "(a lemma lacks its expected verdict: see the table)"

@@ -2,11 +2,12 @@
 it), so the solver process is killed when the wall-clock limit passes. UNKNOWN is never a pass.
 
 The engine opens one Session (a forked process) per lemma and asks it query by query; the process
-tries the strategies of STRATEGIES in turn, each with its share of the query's time."""
+runs a portfolio of strategies and seeds on each query in slices of growing length (`_answer`)."""
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import time
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any
@@ -34,36 +35,60 @@ def _read(value: z3.ExprRef) -> tuple[str, float | bool]:
     return str(value), float("nan")
 
 
-# The strategies tried in turn on one query, each with a share of its time. z3's default solver settles
-# most queries in milliseconds; nonlinear ones that it circles around (ego and lead both moving, a
-# square root) nlsat decides once the definitions are substituted away (solve-eqs), the `if`s lifted
-# into clauses (elim-term-ite, tseitin-cnf) and nonlinear subterms named (purify-arith): nlsat is
-# complete for real arithmetic. Measured on gap_overtaking's hardest case: default 10 s timeout,
-# this nlsat 0.05 s.
-STRATEGIES: tuple[tuple[str, float], ...] = (("smt", 0.5), ("nlsat", 0.5))
+# The strategies tried on one query. z3's default solver settles most queries in milliseconds; nonlinear
+# ones that it circles around (ego and lead both moving, a square root) nlsat decides once the
+# definitions are substituted away (solve-eqs), the `if`s lifted into clauses (elim-term-ite,
+# tseitin-cnf) and nonlinear subterms named (purify-arith): nlsat is complete for real arithmetic.
+# Measured on gap_overtaking's hardest case: default 10 s timeout, this nlsat 0.05 s.
+STRATEGIES: tuple[str, ...] = ("smt", "nlsat")
+
+# Each strategy's time on a hard query depends on its random seed and on the order in which the process
+# created its terms (z3's term ids steer its variable orders), so one seed's luck is not the query's
+# difficulty: gap_kept's hardest case (proofs/paper.rb, exact model) took nlsat 0.01-3.8 s under seeds
+# 1, 2, 3, 5 and > 20 s under seeds 0 and 4, smt 0.05-0.1 s under two seeds and 18 s under two others;
+# which seed was quick changed with what else the process had built before (a fresh `rulebook check`
+# left it unknown, the same check after others proved it). So the query runs a portfolio: every
+# (strategy, seed) pair gets a short slice, then every pair a slice twice as long, and so on until the
+# query's time is spent; the first `sat` or `unsat` answers. A slice is a restart, not a resume: the
+# work repeated is at most the sum of the shorter slices, i.e. less than the last one.
+SEEDS: tuple[int, ...] = (0, 1, 2, 3)
+FIRST_SLICE_MS = 100
 
 
-def _solver(name: str) -> z3.Solver:
+def _solver(name: str, seed: int) -> z3.Solver:
+    # smt's nonlinear core and nlsat read the global seeds; this runs in the forked solver process only
+    z3.set_param("smt.random_seed", seed)
+    z3.set_param("sat.random_seed", seed)
+    z3.set_param("nlsat.seed", seed)
     if name == "smt":
         return z3.Solver()
     return z3.Then("simplify", "propagate-values", "elim-term-ite", "solve-eqs", "purify-arith", "tseitin-cnf",
-                   "nlsat").solver()
+                   z3.With("nlsat", seed=seed)).solver()
 
 
 def _answer(assertions: list, timeout_ms: int) -> Answer:
-    reasons = []
-    for name, share in STRATEGIES:
-        s = _solver(name)
-        s.set("timeout", max(1, int(timeout_ms * share)))
-        s.add(*assertions)
-        r = s.check()
-        if r == z3.sat:
-            m = s.model()
-            return Answer("sat", {d.name(): _read(m[d]) for d in m.decls() if d.arity() == 0})
-        if r == z3.unsat:
-            return Answer("unsat")
-        reasons.append(f"{name}: {s.reason_unknown()}")
-    return Answer("unknown", reason="z3: " + "; ".join(reasons))
+    deadline = time.perf_counter() + timeout_ms / 1000
+    slice_ms, last = FIRST_SLICE_MS, ""
+    while True:
+        for name in STRATEGIES:
+            for seed in SEEDS:
+                left_ms = int((deadline - time.perf_counter()) * 1000)
+                if left_ms < 1:
+                    return Answer("unknown", reason=(
+                        f"z3: no answer in {timeout_ms / 1000:g} s from {' and '.join(STRATEGIES)} under seeds "
+                        f"{SEEDS[0]}-{SEEDS[-1]} (slices up to {slice_ms / 1000:g} s)"
+                        + (f"; last: {last}" if last else "")))
+                s = _solver(name, seed)
+                s.set("timeout", min(slice_ms, left_ms))
+                s.add(*assertions)
+                r = s.check()
+                if r == z3.sat:
+                    m = s.model()
+                    return Answer("sat", {d.name(): _read(m[d]) for d in m.decls() if d.arity() == 0})
+                if r == z3.unsat:
+                    return Answer("unsat")
+                last = f"{name} seed {seed}: {s.reason_unknown()}"
+        slice_ms *= 2
 
 
 def _serve(conn, make: Callable[[Hashable], list]) -> None:

@@ -121,6 +121,38 @@ def test_a_session_outlives_a_query_past_its_limit():
         assert session.ask("fast", 5.0).status == "unsat"
 
 
+def test_a_hard_query_runs_the_whole_portfolio_within_its_time():
+    """A query no strategy and seed settles is `unknown` after its time, naming what was tried; a query one
+    of them settles is answered (the portfolio does not stop at the first strategy's timeout)."""
+    import time
+
+    from rulebook.check.solver import SEEDS, STRATEGIES, _answer
+
+    x, y, z = z3.Ints("x y z")  # Fermat's cubic case: no solver here decides it
+    t0 = time.perf_counter()
+    hard = _answer([x > 0, y > 0, z > 0, x * x * x + y * y * y == z * z * z], 600)
+    assert hard.status == "unknown" and time.perf_counter() - t0 < 3.0
+    assert all(name in hard.reason for name in STRATEGIES) and f"seeds {SEEDS[0]}-{SEEDS[-1]}" in hard.reason
+    r = z3.Real("r")
+    assert _answer([r * r == 2, r > 0], 600).status == "sat"
+
+
+def test_a_fresh_process_gives_the_paper_lemmas_their_verdicts():
+    """The verdicts must not depend on what the process solved before: gap_kept and lemma1 (exact model) were
+    `unknown` in a fresh `rulebook check` and proved only after other checks had run in the same process,
+    because one strategy's luck on their hardest case depends on the seed and on z3's term order."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "rulebook", "check", "proofs/paper.rb", "--model", "exact",
+                           "--timeout", "10", "--json"], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[2])
+    rows = [json.loads(line) for line in done.stdout.splitlines() if line.strip()]
+    assert {r["lemma"] for r in rows} >= {"gap_kept", "lemma1"}
+    assert [(r["lemma"], r["status"]) for r in rows if not verdict_ok(r)] == [], done.stderr[-2000:]
+    assert done.returncode == 0
+
+
 def test_paper_lemmas_have_their_expected_verdicts_under_every_model():
     """proofs/paper.rb: Lemma 1 is proved under the exact model from its cited steps, refuted (with a replayed
     counterexample) under the others; every row has its expected verdict."""
