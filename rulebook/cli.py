@@ -356,6 +356,8 @@ def cmd_check(args: argparse.Namespace) -> int:
         mark = "ok" if verdict_ok(r) else "FAIL"
         table.add_row(r["lemma"], r["model"], r["status"], r["expected"], mark, f"{r['time_s']:.2f}", detail)
     Console().print(table)
+    if any(r["status"] == "proved" for r in rows):  # where every proof stops (check/run.py ARITHMETIC)
+        print(f"proved: in {rows[0]['arithmetic']}")
     return 0 if ok else 1
 
 

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from rulebook import ir
+from rulebook import ir, strict_json
 from rulebook.api import compile_file, resolve_params
 from rulebook.check.engine import SEARCH_OBJECTS, check_cites, check_schema, prove
 from rulebook.check.models import model as step_model
@@ -19,17 +18,23 @@ from rulebook.errors import RulebookError
 # only `proved` is a proof; only a replayed model a refutation; `vacuous`: no state meets the premises
 STATUSES = ("proved", "counterexample", "unknown", "vacuous")
 
+# What every verdict's arithmetic is (each row's "arithmetic"): z3 decides over the real numbers, with
+# IEEE's inf and NaN modelled where the language produces them (a NaN or an infinity reachable in a
+# statement is a counterexample); float64 rounding and overflow are not: `(v + 1) - v == 1` is proved
+# although it fails at v = 1e16 (docs/check.md, "What a verdict covers").
+ARITHMETIC = "real numbers with IEEE inf and NaN; float64 rounding and overflow are not modelled"
+
 
 def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
                params: Mapping[str, float] | None = None, falsify_n: int = 0,
-               save_dir: str | None = None) -> list[dict]:
+               save_dir: str | None = None, include_paths: Sequence[str | Path] = ()) -> list[dict]:
     """Every lemma of the file under one model -> one report row each.
 
     Parameters are symbolic except those `params` fixes (--param). A z3 model is a counterexample only
     when its replay through the compiled controller and scorer violates the statement; a model of the
     abstraction that does not replay is searched again in concrete worlds of 1..4 objects, and the row
-    is `unknown` if none replays either."""
-    program = compile_file(path)
+    is `unknown` if none replays either. Includes resolve as in `compile_file` (`include_paths`)."""
+    program = compile_file(path, include_paths)
     if not program.lemmas:
         raise RulebookError(f"{path} states no lemma (write `lemma NAME {{ ... show EXPR }}`)")
     check_schema(program)
@@ -56,6 +61,7 @@ def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
             "objects": result.objects if result.status == "proved" else None,
             "counterexample": None, "replay": None, "trace": None,
             "case": result.case, "reason": result.reason, "queries": result.queries, "doc": lemma.doc,
+            "arithmetic": ARITHMETIC,
         }
         if result.status == "counterexample":
             rep, result = _replayed(program, sp, lemma, lemmas, step, values, fixed, timeout_s, proved, result, row)
@@ -134,6 +140,6 @@ def save_fixture(folder: str, source: str, lemma: str, model_name: str, row: dic
     data = {"file": source, "lemma": lemma, "model": model_name, "params": dict(params),
             "counterexample": row["counterexample"], "exact": row["exact"], "replay": row["replay"]}
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
+    tmp.write_text(strict_json.dumps(data, indent=1, sort_keys=True))
     tmp.replace(path)
     return path

@@ -283,6 +283,19 @@ def test_json_contract(tmp_path, capsys):
     assert row["counterexample"]["ego.a"] in (0.0, -row["counterexample"]["param.a_brake"])
     fixture = json.loads((tmp_path / "cex" / "lemmas.always_brakes.exact.json").read_text())
     assert fixture["replay"]["confirmed"] is True
+    assert "rounding" in row["arithmetic"]
+
+
+def test_a_saved_counterexample_is_strict_json(tmp_path):
+    """`check --save` writes inf/nan as strings, never the non-JSON tokens Infinity / NaN."""
+    from rulebook.check.run import save_fixture
+
+    row = {"counterexample": {"v_max": float("inf"), "x": float("nan")}, "exact": {}, "replay": {"d": -1.0}}
+    path = save_fixture(str(tmp_path), "f.rb", "l", "exact", row, {"v_lim": 20.0})
+    text = path.read_text()
+    assert "Infinity" not in text and "NaN" not in text
+    data = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON token {c}"))
+    assert data["counterexample"] == {"v_max": "inf", "x": "nan"}
 
 
 # ---------------------------------------------------------------- a robust engine (issue 11)

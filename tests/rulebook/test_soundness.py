@@ -379,3 +379,17 @@ def test_next_of_a_step_quantity_is_refused_like_next_of_next(tmp_path, statemen
     with pytest.raises(RulebookError, match="belong to the step") as err:
         check_file(path, "exact", timeout_s=3.0)
     assert err.value.span is not None
+
+
+def test_a_proof_says_that_float_rounding_is_not_modelled(tmp_path, capsys):
+    """`(v + 1) - v == 1` holds in the reals and fails in float64 at v = 1e16 (audit finding 8): the checker
+    proves it, so every row and the table must say that its arithmetic is the reals, without rounding."""
+    path = tmp_path / "rounding.rb"
+    (tmp_path / "paper.rb").write_text(RULES.read_text())
+    path.write_text('include "paper.rb"\nlemma cancel { show (ego.v + 1 [m/s]) - ego.v == 1 [m/s] }\n')
+    row = check_file(str(path), "exact", timeout_s=5.0)[0]
+    assert row["status"] == "proved" and "rounding" in row["arithmetic"] and "not modelled" in row["arithmetic"]
+    v = 1e16
+    assert (v + 1.0) - v != 1.0  # the float64 counterexample the words must cover
+    assert main(["check", str(path), "--model", "exact"]) == 0
+    assert "rounding and overflow are not modelled" in capsys.readouterr().out
