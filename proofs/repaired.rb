@@ -164,10 +164,11 @@ lemma lemma1_eps_margin "Lemma 1 with a collision distance 0 < eps <= d_0 (refut
 }
 
 # ---------------------------------------------------------------- the corollary (repaired)
-# Proved under the exact model. Under explicit Euler it is refuted by a trace; under semi-implicit Euler
-# Lemma 1 fails, the induction step with it, and no violating trace of one step is found: unknown.
+# Proved under the exact model. Under both Euler models it is refuted by a trace: a state meeting `init`
+# from which r2 (clearance) is > 0 after one step (semi-implicit: a lead vehicle and a standing object
+# closer than it; Lemma 1 fails there for the same reason).
 invariant corollary "Corollary (repaired): zero violation of r1..r4 along the whole realization"
-    expect counterexample "euler" {
+    expect counterexample "semi-implicit" "euler" {
   for o in O
   cite lemma1, speed_limit_kept, lemma2, lemma3
   init collision == 0 and clearance == 0 and unnecessary_brake == 0 and progress == 0 and ego.v <= v_lim

@@ -47,7 +47,12 @@ EGO_MOVING = ("v", "a")  # the ego's fields a step changes (next(ego.a) is the c
 MAX_OBJECTS = 24  # symbolic objects (member and witnesses) one encoding may create: nested aggregates stop here
 SEARCH_OBJECTS = (1, 2, 3, 4)  # concrete worlds searched when a model of the abstraction does not replay
 MOVED_FIELDS = (ir.NEXT + "d", ir.NEXT + "v", "travel")  # an object's fields that the step defines
-BMC_OBJECTS = (1, 2)  # the worlds in which an invariant's trace is searched
+# The worlds in which an invariant's trace is searched: concrete worlds of 1 and 2 objects (exact
+# aggregates: a model is a world), then the abstraction (any number of objects: the witnesses become the
+# replayed world's objects; a model that does not replay is no trace). The repaired corollary's trace
+# under semi-implicit Euler needs a lead vehicle and a standing object closer than it (proofs/repaired.rb):
+# no 1- or 2-object search found it within its time, the abstraction in 0.3 s.
+BMC_OBJECTS: tuple[int | None, ...] = (1, 2, None)
 BMC_TIMEOUT_S = 1.0  # per case of the trace search: a trace z3 finds at all, it finds fast
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
 _SPEED = LENGTH / TIME
@@ -793,7 +798,7 @@ def _search_trace(program, lemma, lemmas, step, timeout_s, usable, searches) -> 
         trace = _decide_part(program, lemma, lemmas, step, min(timeout_s, BMC_TIMEOUT_S), values, usable, "bmc", n)
         queries += trace.queries
         if trace.status == "counterexample":
-            trace.objects, trace.queries = f"{n} objects", queries
+            trace.objects, trace.queries = ("the abstraction's objects" if n is None else f"{n} objects"), queries
             return trace
         reasons.append(trace.reason)
     return EngineResult("unknown", reason="; ".join(r for r in reasons if r)[:300], queries=queries)
