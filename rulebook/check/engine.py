@@ -822,6 +822,7 @@ def _decide_part(program, lemma, lemmas, step, timeout_s, params, usable, part, 
                 assert answer.model is not None  # a sat answer carries its model
                 where = label if lemma.kind == "lemma" else f"{part}: {label}"
                 why = _undefined(q, answer.model) if _holds(q.statement, answer.model) else ""
+                why = _located(why, program, lemma, lemmas) if why else ""
                 if why:
                     where = f"{where}; undefined: {why}"
                 return EngineResult("counterexample", model=answer.model, case=where, queries=queries,
@@ -869,3 +870,41 @@ def _undefined(q: Query, model: Mapping[str, tuple]) -> str:
         except z3.Z3Exception:
             continue
     return ""
+
+
+def _located(what: str, program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaIR]) -> str:
+    """A hazard's description (its expression in backticks) with where it is written: file:line:column of
+    the first declaration holding that expression (the lemma, a cited lemma, a rule, a controller), as
+    `x/0 in `(a / b)` at f.rb:3:1 (rule `r`)`. IR expressions carry no position of their own, so the place
+    is the declaration's; an expression inside a def is placed at the first declaration that uses the def."""
+    parts = what.split("`")
+    if len(parts) < 3 or not parts[1]:
+        return what
+    snippet, stepped = parts[1], "next(" in parts[1]
+
+    def holds(root: ir.Node, through: Collection[str]) -> bool:
+        for n in ir.walk(root):
+            if isinstance(n, ir.DefRef) and n.name.replace(ir.NEXT, "") in through:
+                return True
+            if text(n) == snippet or (stepped and text(ir.to_next(n)) == snippet):
+                return True
+        return False
+
+    defs: list[str] = []  # the defs whose body holds it, innermost first (program.defs is in dependency order)
+    for name, body in program.defs:
+        if holds(body, defs):
+            defs.append(name)
+
+    def roots(lem: ir.LemmaIR) -> list[ir.Node]:
+        return [*(n for _, n in lem.assumptions), *(x for x in (lem.show, lem.init) if x is not None)]
+
+    places = [(lemma.span, f"lemma `{lemma.name}`", roots(lemma))]
+    places += [(lemmas[c].span, f"lemma `{c}`", roots(lemmas[c])) for c in lemma.cites if c in lemmas]
+    places += [(r.span, f"rule `{r.name}`", [r.body]) for r in program.rules]
+    places += [(c.span, f"controller `{c.name}`", [c.body]) for c in program.controllers]
+    for span, label, nodes in places:
+        if any(holds(root, ()) for root in nodes):
+            return f"{what} at {span} ({label})"
+        if defs and any(holds(root, defs) for root in nodes):
+            return f"{what} at {span} (def `{defs[0]}`, used in {label})"
+    return what

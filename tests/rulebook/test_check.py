@@ -344,6 +344,22 @@ lemma after_it { show ego.v >= 0 [m/s] }
     assert rows["after_it"]["status"] == "proved"
 
 
+def test_an_undefined_value_is_placed_at_the_line_and_column_of_its_declaration(tmp_path):
+    """`undefined: x/0 ... at FILE:LINE:COL`: the lemma that writes it, or (inside a def) the declaration
+    that uses the def, named."""
+    path = _paper_lemmas(tmp_path, """rule r_div = max(0, (ego.v - ego.v) / (ego.v - ego.v))
+lemma div_in_lemma { show (ego.v / (ego.v - ego.v)) * 0 == 0 }
+lemma min_in_def { show v_max - v_max == 0 [m/s] }
+lemma div_in_rule { show r_div >= 0 }
+rulebook with_r_div { collision > clearance > unnecessary_brake, progress, r_div }""")
+    rows = {r["lemma"]: r for r in check_file(path, "exact", timeout_s=3.0)}
+    assert rows["div_in_lemma"]["case"].endswith(f"undefined: x/0 in `(ego.v / (ego.v - ego.v))` at {path}:3:1 "
+                                                 "(lemma `div_in_lemma`)")
+    assert rows["min_in_def"]["case"].endswith(f"at {path}:4:1 (def `v_max`, used in lemma `min_in_def`)")
+    assert rows["div_in_rule"]["status"] == "counterexample"
+    assert rows["div_in_rule"]["replay"]["confirmed"] and "not a number" in rows["div_in_rule"]["replay"]["note"]
+
+
 def test_parameters_are_symbolic_unless_fixed_and_the_record_says_which(tmp_path):
     path = _paper_lemmas(tmp_path, "lemma tau_dt { show tau >= dt }")
     free = check_file(path, "exact", timeout_s=3.0)[0]
