@@ -3,16 +3,20 @@
 A handful of immutable node types, produced and type-checked once by `typecheck.py`. Names are
 resolved (a `Param` is a parameter, an `ObjField` a field of a bound object), per-object functions
 are inlined, sets are flattened into the filter conditions of each `Aggregate`, and every node carries
-its type. Backends are tables from `Node.op` to an implementation (see backends/).
+its type. Backends are tables from `Node.op` to an implementation and one `visit_<Node>` method per
+node kind (see backends/); `NODE_KINDS` lists the kinds, `Visitor` dispatches on them and refuses a kind
+its backend has no method for, by name. `map_children` is the one structural rewrite every pass shares.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Mapping
+import operator
+import typing
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import Any, Generic, TypeVar, get_args, get_origin
 
-from rulebook.errors import Span
+from rulebook.errors import BackendError, Span
 from rulebook.units import Dim
 
 # ---------------------------------------------------------------- types
@@ -59,7 +63,8 @@ class Node:
     ty: Type
 
     def children(self) -> tuple[Node, ...]:
-        return ()
+        """The direct subexpressions, in field order (a Piecewise's cases flattened, then `otherwise`)."""
+        return _CHILDREN[type(self)](self)
 
 
 @dataclass(frozen=True)
@@ -95,9 +100,6 @@ class Unary(Node):
     op: str
     operand: Node
 
-    def children(self) -> tuple[Node, ...]:
-        return (self.operand,)
-
 
 @dataclass(frozen=True)
 class Binary(Node):
@@ -105,17 +107,11 @@ class Binary(Node):
     left: Node
     right: Node
 
-    def children(self) -> tuple[Node, ...]:
-        return (self.left, self.right)
-
 
 @dataclass(frozen=True)
 class Call(Node):
     fn: str
     args: tuple[Node, ...]
-
-    def children(self) -> tuple[Node, ...]:
-        return self.args
 
 
 @dataclass(frozen=True)
@@ -124,9 +120,6 @@ class Piecewise(Node):
 
     cases: tuple[tuple[Node, Node], ...]
     otherwise: Node
-
-    def children(self) -> tuple[Node, ...]:
-        return tuple(x for case in self.cases for x in case) + (self.otherwise,)
 
 
 @dataclass(frozen=True)
@@ -146,16 +139,168 @@ class Aggregate(Node):
     written_var: str = field(default="", compare=False)
     set_conds: int = field(default=0, compare=False)
 
-    def children(self) -> tuple[Node, ...]:
-        return (*self.conds, self.body)
 
-
-_NODE_TYPES = (Const, Param, EgoField, ObjField, DefRef, Unary, Binary, Call, Piecewise, Aggregate)
+# Every node kind. A backend covers each one (a `visit_<Node>` method) or refuses it by name;
+# tests/rulebook/test_backends_cover.py checks this list against Node's subclasses and every backend.
+NODE_KINDS: tuple[type[Node], ...] = (Const, Param, EgoField, ObjField, DefRef, Unary, Binary, Call, Piecewise,
+                                      Aggregate)
 _HASHED: dict[type[Node], tuple[str, ...]] = {
-    cls: tuple(f.name for f in fields(cls) if f.compare) for cls in _NODE_TYPES}
-for _cls in _NODE_TYPES:
+    cls: tuple(f.name for f in fields(cls) if f.compare) for cls in NODE_KINDS}
+for _cls in NODE_KINDS:
     # mypy forbids assigning to a method; a frozen dataclass's generated __hash__ is replaced on purpose here.
     _cls.__hash__ = lambda self: _cached_hash(self)  # type: ignore[method-assign, arg-type]  # noqa: B023 (the same function for every class)
+
+
+# ---------------------------------------------------------------- children, from the fields' types
+# A field holds children when its declared type is Node, tuple[Node, ...] or tuple[tuple[Node, Node], ...]
+# (Piecewise's cases): `children` and `map_children` read this one layout, so a new node kind declares
+# its children by its fields' types and nothing else.
+
+
+def _node_depth(hint: Any) -> int | None:
+    """0 for a Node, 1 for a tuple of Nodes, 2 for a tuple of tuples of Nodes; None for anything else."""
+    if isinstance(hint, type) and issubclass(hint, Node):
+        return 0
+    if get_origin(hint) is tuple:
+        inner = {_node_depth(a) for a in get_args(hint) if a is not Ellipsis}
+        if len(inner) == 1 and None not in inner:
+            return 1 + inner.pop()  # type: ignore[operator]  # the one element is an int
+    return None
+
+
+def child_fields(cls: type[Node]) -> tuple[tuple[str, int], ...]:
+    """(field name, nesting depth) of every field of `cls` that holds children, in field order."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in fields(cls):
+        depth = _node_depth(hints[f.name]) if f.name != "ty" else None
+        if depth is not None:
+            out.append((f.name, depth))
+    return tuple(out)
+
+
+def _children_getter(layout: tuple[tuple[str, int], ...]) -> Callable[[Node], tuple[Node, ...]]:
+    if not layout:
+        return lambda node: ()
+    if all(depth == 0 for _, depth in layout):  # the common kinds: a tuple of attributes, read in C
+        names = [name for name, _ in layout]
+        if len(names) == 1:
+            name = names[0]
+            return lambda node: (getattr(node, name),)
+        getter = operator.attrgetter(*names)
+        return lambda node: getter(node)
+    if layout == ((layout[0][0], 1),):
+        name = layout[0][0]
+        return lambda node: getattr(node, name)
+
+    def children(node: Node) -> tuple[Node, ...]:
+        out: list[Node] = []
+        for name, depth in layout:
+            value = getattr(node, name)
+            if depth == 0:
+                out.append(value)
+            elif depth == 1:
+                out.extend(value)
+            else:
+                out.extend(x for group in value for x in group)
+        return tuple(out)
+
+    return children
+
+
+class _ChildrenTable(dict):
+    """type -> its children getter, built on first use (also for a node kind outside NODE_KINDS)."""
+
+    def __missing__(self, cls: type[Node]) -> Callable[[Node], tuple[Node, ...]]:
+        getter = self[cls] = _children_getter(child_fields(cls))
+        return getter
+
+
+_CHILDREN: dict[type[Node], Callable[[Node], tuple[Node, ...]]] = _ChildrenTable()
+_LAYOUT: dict[type[Node], tuple[tuple[str, int], ...]] = {}
+
+
+def map_children(node: Node, fn: Callable[[Node], Node]) -> Node:
+    """`node` with every child c replaced by fn(c), the other fields kept (display-only ones too);
+    `node` itself when every fn(c) is c. The one structural rewrite: to_next, interning, lemma rewrites."""
+    cls = type(node)
+    layout = _LAYOUT.get(cls)
+    if layout is None:
+        layout = _LAYOUT[cls] = child_fields(cls)
+    changes: dict[str, Any] = {}
+    for name, depth in layout:
+        value = getattr(node, name)
+        if depth == 0:
+            new = fn(value)
+            if new is not value:
+                changes[name] = new
+        elif depth == 1:
+            items = tuple(fn(v) for v in value)
+            if any(a is not b for a, b in zip(items, value)):
+                changes[name] = items
+        else:
+            groups = tuple(tuple(fn(v) for v in group) for group in value)
+            if any(a is not b for g, h in zip(groups, value) for a, b in zip(g, h)):
+                changes[name] = groups
+    return replace(node, **changes) if changes else node
+
+
+# ---------------------------------------------------------------- dispatch on node kinds
+
+Result = TypeVar("Result")
+
+
+class Visitor(Generic[Result]):
+    """One `visit_<Node>(node, *args)` method per node kind: `visit` finds it by the node's class (once
+    per class) and refuses a kind without one by name (BackendError "<backend>: no rule for node kind
+    `<Kind>`"), never a silent default. `backend` names the backend in that error.
+
+    A backend with more than one semantics (z3: the term and its definedness) names each method family
+    in `semantics` and dispatches with `dispatch(prefix, node, ...)`; the cover test checks every
+    family of every backend against NODE_KINDS."""
+
+    backend: str = "a backend"
+    semantics: tuple[str, ...] = ("visit",)
+
+    def visit(self, node: Node, *args: Any) -> Result:
+        return self.dispatch("visit", node, *args)
+
+    def dispatch(self, prefix: str, node: Node, *args: Any) -> Any:
+        table = self.__dict__.get("_visit_table")
+        if table is None:
+            table = self.__dict__["_visit_table"] = {}
+        key = (prefix, type(node))
+        method = table.get(key)
+        if method is None:
+            method = table[key] = self.method_for(type(node), prefix)
+        return method(node, *args)
+
+    def method_for(self, kind: type[Node], prefix: str = "visit") -> Callable[..., Any]:
+        """The bound `<prefix>_<Kind>` method, or BackendError naming the kind and this backend."""
+        method = getattr(self, f"{prefix}_{kind.__name__}", None)
+        if method is None:
+            raise unsupported(self.backend, kind)
+        return method
+
+
+def unsupported(backend: str, kind: type[Node] | str) -> BackendError:
+    """The error of a backend that has no rule for a node kind (a class) or an op (`what` and its name,
+    as `rule_for` words it)."""
+    if isinstance(kind, str):
+        return BackendError(f"{backend}: no rule for {kind}")
+    return BackendError(f"{backend}: no rule for node kind `{kind.__name__}`")
+
+
+Impl = TypeVar("Impl")
+
+
+def rule_for(table: Mapping[str, Impl], op: str, backend: str, what: str) -> Impl:
+    """`table[op]`, or BackendError naming the backend and the op (`what` says which kind: "the
+    binary op", "the function", "the aggregate")."""
+    try:
+        return table[op]
+    except KeyError:
+        raise unsupported(backend, f"{what} `{op}`") from None
 
 
 NEXT = "next:"  # prefix of a field or definition at x_{t+dt} (lemmas only)
@@ -172,16 +317,7 @@ def to_next(node: Node) -> Node:
         return node
     if isinstance(node, EgoField | ObjField | DefRef):
         return replace(node, name=_next(node.name))
-    changes: dict[str, Any] = {}
-    for f in fields(node):
-        value = getattr(node, f.name)
-        if isinstance(value, Node):
-            changes[f.name] = to_next(value)
-        elif isinstance(value, tuple) and value and isinstance(value[0], Node):
-            changes[f.name] = tuple(to_next(v) for v in value)
-        elif isinstance(value, tuple) and value and isinstance(value[0], tuple):
-            changes[f.name] = tuple(tuple(to_next(v) for v in pair) for pair in value)
-    return replace(node, **changes) if changes else node
+    return map_children(node, to_next)
 
 
 def _next(name: str) -> str:

@@ -26,7 +26,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import z3
 
@@ -80,6 +82,9 @@ class _RealEncoder(Z3Encoder):
     value: sound, only less precise. Divisors are recorded for the counterexample search.
     """
 
+    backend = "nonneg proof"
+    semantics = ("visit", "defined", "hazard")
+
     def __init__(self, program: ir.Program, params, n_objects: int, prefix: str = ""):
         self.divisors: list[z3.ArithRef] = []
         self.work = 0
@@ -92,13 +97,18 @@ class _RealEncoder(Z3Encoder):
 
     def _encode(self, node: ir.Node, env):
         self.spend()
-        if isinstance(node, ir.Const) and isinstance(node.value, float) and math.isinf(node.value):
-            return self.infinity(node.value > 0)
-        if isinstance(node, ir.Param):
-            v = self.params[node.name]
-            if not isinstance(v, z3.ExprRef) and math.isinf(v):
-                return self.infinity(v > 0)
         return super()._encode(node, env)
+
+    def visit_Const(self, node: ir.Const, env):
+        if isinstance(node.value, float) and math.isinf(node.value):
+            return self.infinity(node.value > 0)
+        return super().visit_Const(node, env)
+
+    def visit_Param(self, node: ir.Param, env):
+        v = self.params[node.name]
+        if not isinstance(v, z3.ExprRef) and math.isinf(v):
+            return self.infinity(v > 0)
+        return super().visit_Param(node, env)
 
     def infinity(self, positive: bool) -> z3.ArithRef:
         v = self.fresh("inf" if positive else "neginf")
@@ -137,94 +147,50 @@ class _RealEncoder(Z3Encoder):
         memo[key] = (node, out)
         return out
 
-    def _ih_node(self, node: ir.Node, env) -> tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]:
-        F = z3.BoolVal(False)
-        if isinstance(node, ir.Const | ir.Param):
-            v = node.value if isinstance(node, ir.Const) else self.params[node.name]
-            if not isinstance(v, float):  # a z3 parameter symbol, a bool or an enum code: finite
-                return F, F, F
-            return z3.BoolVal(v == math.inf), z3.BoolVal(v == -math.inf), z3.BoolVal(math.isnan(v))
-        if isinstance(node, ir.EgoField | ir.ObjField):
-            return F, F, F  # world fields are finite numbers
-        if isinstance(node, ir.DefRef):
-            return self._ih(self.program.def_body(node.name), {})
-        if isinstance(node, ir.Unary):
-            pos, neg, hz = self._ih(node.operand, env)
-            return (neg, pos, hz) if node.op == "neg" else (F, F, hz)
-        if isinstance(node, ir.Binary):
-            return self._binary_hazard(node, env)
-        if isinstance(node, ir.Call):
-            parts = [self._ih(a, env) for a in node.args]
-            hz = z3.Or(F, *[q[2] for q in parts])
-            if node.fn == "min":
-                return z3.And(*[q[0] for q in parts]), z3.Or(*[q[1] for q in parts]), hz
-            if node.fn == "max":
-                return z3.Or(*[q[0] for q in parts]), z3.And(*[q[1] for q in parts]), hz
-            if node.fn == "clip":  # min(max(x, lo), hi)
-                (px, nx, _), (pl, nl, _), (ph, nh, _) = parts
-                return z3.And(z3.Or(px, pl), ph), z3.Or(z3.And(nx, nl), nh), hz
-            if node.fn == "abs":
-                return z3.Or(parts[0][0], parts[0][1]), F, hz
-            if node.fn == "sqrt":  # sqrt of a negative (-inf included) is 0
-                return parts[0][0], F, hz
-            raise BackendError(f"nonneg: unknown function {node.fn}")
-        if isinstance(node, ir.Piecewise):
-            pos, neg, hz = self._ih(node.otherwise, env)
-            for cond, value in reversed(node.cases):
-                c = self.encode(cond, env)
-                hc = self._ih(cond, env)[2]
-                vp, vn, vh = self._ih(value, env)
-                pos, neg, hz = z3.If(c, vp, pos), z3.If(c, vn, neg), z3.Or(hc, z3.If(c, vh, hz))
-            return pos, neg, hz
-        if isinstance(node, ir.Aggregate):
-            return self._aggregate_hazard(node, env)
-        raise BackendError(f"nonneg: unknown node {type(node).__name__}")
+    def _ih_node(self, node: ir.Node, env) -> Hazard:
+        return self.dispatch("hazard", node, env)
 
-    def _binary_hazard(self, node: ir.Binary, env) -> tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]:
-        F = z3.BoolVal(False)
-        pa, na, ha = self._ih(node.left, env)
-        ia = z3.Or(pa, na)
-        if node.op == "pow":
-            k = _constant(node.right)
-            base = self.encode(node.left, env)
-            if k is None or math.isnan(k) or not k.is_integer():  # NaN for a negative base
-                pe, ne, he = self._ih(node.right, env)
-                return z3.BoolVal(True), z3.BoolVal(True), z3.Or(ha, he, pe, ne, ia, base < 0)
-            if abs(k) > MAX_EXPANDED_POWER:
-                return z3.BoolVal(True), z3.BoolVal(True), ha
-            if k == 0:
-                return F, F, F
-            if k > 0:
-                return ia, ia, ha
-            return z3.Or(ia, base == 0), z3.Or(ia, base == 0), z3.Or(ha, ia)  # 1/inf is 0, no real 1/v is
-        pb, nb, hb = self._ih(node.right, env)
-        ib = z3.Or(pb, nb)
-        if node.op == "add":
-            return z3.Or(pa, pb), z3.Or(na, nb), z3.Or(ha, hb, z3.And(pa, nb), z3.And(na, pb))
-        if node.op == "sub":
-            return z3.Or(pa, nb), z3.Or(na, pb), z3.Or(ha, hb, z3.And(pa, pb), z3.And(na, nb))
-        if node.op == "mul":  # the sign of a product with an infinity: from the other factor
-            a, b = self.encode(node.left, env), self.encode(node.right, env)
-            fa, fb = z3.Not(ia), z3.Not(ib)
-            pos = z3.Or(z3.And(pa, pb), z3.And(na, nb), z3.And(pa, fb, b > 0), z3.And(na, fb, b < 0),
-                        z3.And(pb, fa, a > 0), z3.And(nb, fa, a < 0))
-            neg = z3.Or(z3.And(pa, nb), z3.And(na, pb), z3.And(pa, fb, b < 0), z3.And(na, fb, b > 0),
-                        z3.And(pb, fa, a < 0), z3.And(nb, fa, a > 0))
-            return pos, neg, z3.Or(ha, hb, z3.And(ia, fb, b == 0), z3.And(ib, fa, a == 0))
-        if node.op == "div":  # x/0 is +-inf (either sign: -0.0), 0/0 NaN, x/inf 0 (not a real quotient)
-            a, b = self.encode(node.left, env), self.encode(node.right, env)
-            by_zero = z3.And(b == 0, z3.Or(ia, a != 0))
-            pos = z3.Or(by_zero, z3.And(pa, b > 0), z3.And(na, b < 0))
-            neg = z3.Or(by_zero, z3.And(na, b > 0), z3.And(pa, b < 0))
-            return pos, neg, z3.Or(ha, hb, ib, z3.And(z3.Not(ia), a == 0, b == 0))
-        if node.op in ("and", "or"):
-            # a wrong operand matters unless the other one decides the result
-            a, b = self.encode(node.left, env), self.encode(node.right, env)
-            deciding_a, deciding_b = (z3.Not(a), z3.Not(b)) if node.op == "and" else (a, b)
-            return F, F, z3.Or(z3.And(ha, z3.Or(hb, z3.Not(deciding_b))), z3.And(hb, z3.Or(ha, z3.Not(deciding_a))))
-        return F, F, z3.Or(ha, hb)  # comparisons: "inf is beyond every real" decides them as IEEE does
+    def hazard_Const(self, node: ir.Const, env) -> Hazard:
+        return _number_hazard(node.value)
 
-    def _aggregate_hazard(self, node: ir.Aggregate, env) -> tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]:
+    def hazard_Param(self, node: ir.Param, env) -> Hazard:
+        return _number_hazard(self.params[node.name])
+
+    def hazard_EgoField(self, node: ir.EgoField, env) -> Hazard:
+        return _F, _F, _F  # world fields are finite numbers
+
+    def hazard_ObjField(self, node: ir.ObjField, env) -> Hazard:
+        return _F, _F, _F
+
+    def hazard_DefRef(self, node: ir.DefRef, env) -> Hazard:
+        return self._ih(self.program.def_body(node.name), {})
+
+    def hazard_Unary(self, node: ir.Unary, env) -> Hazard:
+        rule = ir.rule_for(UNARY_HAZARD, node.op, NAME, "the hazard of the unary op")
+        return rule(*self._ih(node.operand, env))
+
+    def hazard_Binary(self, node: ir.Binary, env) -> Hazard:
+        return ir.rule_for(BINARY_HAZARD, node.op, NAME, "the hazard of the binary op")(self, node, env)
+
+    def hazard_Call(self, node: ir.Call, env) -> Hazard:
+        rule = ir.rule_for(CALL_HAZARD, node.fn, NAME, "the hazard of the function")
+        parts = [self._ih(a, env) for a in node.args]
+        pos, neg = rule(parts)
+        return pos, neg, z3.Or(_F, *[q[2] for q in parts])
+
+    def hazard_Piecewise(self, node: ir.Piecewise, env) -> Hazard:
+        pos, neg, hz = self._ih(node.otherwise, env)
+        for cond, value in reversed(node.cases):
+            c = self.encode(cond, env)
+            hc = self._ih(cond, env)[2]
+            vp, vn, vh = self._ih(value, env)
+            pos, neg, hz = z3.If(c, vp, pos), z3.If(c, vn, neg), z3.Or(hc, z3.If(c, vh, hz))
+        return pos, neg, hz
+
+    def hazard_Aggregate(self, node: ir.Aggregate, env) -> Hazard:
+        return self._aggregate_hazard(node, env)
+
+    def _aggregate_hazard(self, node: ir.Aggregate, env) -> Hazard:
         """Over the n concrete objects (the counterexample search)."""
         F = z3.BoolVal(False)
         members, parts, hazards = [], [], []
@@ -237,15 +203,130 @@ class _RealEncoder(Z3Encoder):
             members.append(member)
             parts.append((bp, bn))
         hz = z3.Or(F, *hazards)
-        some_pos = z3.Or(F, *[z3.And(m, q[0]) for m, q in zip(members, parts)])
-        some_neg = z3.Or(F, *[z3.And(m, q[1]) for m, q in zip(members, parts)])
-        if node.op == "min":  # +inf: empty or every member +inf
-            return z3.And(*[z3.Implies(m, q[0]) for m, q in zip(members, parts)]), some_neg, hz
-        if node.op == "max":
-            return some_pos, z3.And(*[z3.Implies(m, q[1]) for m, q in zip(members, parts)]), hz
-        if node.op == "sum":
-            return some_pos, some_neg, hz
-        return F, F, hz
+        rule = ir.rule_for(AGGREGATE_HAZARD, node.op, NAME, "the hazard of the aggregate")
+        return (*rule(members, parts), hz)
+
+
+# ---------------------------------------------------------------- the hazard tables
+# A hazard triple (may be +inf, may be -inf, hazard) of a node from its operands' triples, per op.
+Hazard = tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]
+NAME = "nonneg proof"
+_F = z3.BoolVal(False)
+_T = z3.BoolVal(True)
+
+
+def _number_hazard(v) -> Hazard:
+    if not isinstance(v, float):  # a z3 parameter symbol, a bool or an enum code: finite
+        return _F, _F, _F
+    return z3.BoolVal(v == math.inf), z3.BoolVal(v == -math.inf), z3.BoolVal(math.isnan(v))
+
+
+UNARY_HAZARD: dict[str, Callable[[z3.BoolRef, z3.BoolRef, z3.BoolRef], Hazard]] = {
+    "neg": lambda pos, neg, hz: (neg, pos, hz),
+    "not": lambda pos, neg, hz: (_F, _F, hz),
+}
+
+
+def _both(enc: _RealEncoder, node: ir.Binary, env) -> tuple[Hazard, Hazard]:
+    return enc._ih(node.left, env), enc._ih(node.right, env)
+
+
+def _add_hazard(enc: _RealEncoder, node: ir.Binary, env) -> Hazard:
+    (pa, na, ha), (pb, nb, hb) = _both(enc, node, env)
+    return z3.Or(pa, pb), z3.Or(na, nb), z3.Or(ha, hb, z3.And(pa, nb), z3.And(na, pb))
+
+
+def _sub_hazard(enc: _RealEncoder, node: ir.Binary, env) -> Hazard:
+    (pa, na, ha), (pb, nb, hb) = _both(enc, node, env)
+    return z3.Or(pa, nb), z3.Or(na, pb), z3.Or(ha, hb, z3.And(pa, pb), z3.And(na, nb))
+
+
+def _mul_hazard(enc: _RealEncoder, node: ir.Binary, env) -> Hazard:
+    """The sign of a product with an infinity: from the other factor."""
+    (pa, na, ha), (pb, nb, hb) = _both(enc, node, env)
+    ia, ib = z3.Or(pa, na), z3.Or(pb, nb)
+    a, b = enc.encode(node.left, env), enc.encode(node.right, env)
+    fa, fb = z3.Not(ia), z3.Not(ib)
+    pos = z3.Or(z3.And(pa, pb), z3.And(na, nb), z3.And(pa, fb, b > 0), z3.And(na, fb, b < 0),
+                z3.And(pb, fa, a > 0), z3.And(nb, fa, a < 0))
+    neg = z3.Or(z3.And(pa, nb), z3.And(na, pb), z3.And(pa, fb, b < 0), z3.And(na, fb, b > 0),
+                z3.And(pb, fa, a < 0), z3.And(nb, fa, a > 0))
+    return pos, neg, z3.Or(ha, hb, z3.And(ia, fb, b == 0), z3.And(ib, fa, a == 0))
+
+
+def _div_hazard(enc: _RealEncoder, node: ir.Binary, env) -> Hazard:
+    """x/0 is +-inf (either sign: -0.0), 0/0 NaN, x/inf 0 (not a real quotient)."""
+    (pa, na, ha), (pb, nb, hb) = _both(enc, node, env)
+    ia, ib = z3.Or(pa, na), z3.Or(pb, nb)
+    a, b = enc.encode(node.left, env), enc.encode(node.right, env)
+    by_zero = z3.And(b == 0, z3.Or(ia, a != 0))
+    pos = z3.Or(by_zero, z3.And(pa, b > 0), z3.And(na, b < 0))
+    neg = z3.Or(by_zero, z3.And(na, b > 0), z3.And(pa, b < 0))
+    return pos, neg, z3.Or(ha, hb, ib, z3.And(z3.Not(ia), a == 0, b == 0))
+
+
+def _pow_hazard(enc: _RealEncoder, node: ir.Binary, env) -> Hazard:
+    pa, na, ha = enc._ih(node.left, env)
+    ia = z3.Or(pa, na)
+    k = _constant(node.right)
+    base = enc.encode(node.left, env)
+    if k is None or math.isnan(k) or not k.is_integer():  # NaN for a negative base
+        pe, ne, he = enc._ih(node.right, env)
+        return _T, _T, z3.Or(ha, he, pe, ne, ia, base < 0)
+    if abs(k) > MAX_EXPANDED_POWER:
+        return _T, _T, ha
+    if k == 0:
+        return _F, _F, _F
+    if k > 0:
+        return ia, ia, ha
+    return z3.Or(ia, base == 0), z3.Or(ia, base == 0), z3.Or(ha, ia)  # 1/inf is 0, no real 1/v is
+
+
+def _logic_hazard(op: str) -> Callable[[_RealEncoder, ir.Binary, Any], Hazard]:
+    def hazard(enc: _RealEncoder, node: ir.Binary, env) -> Hazard:
+        """A wrong operand matters unless the other one decides the result."""
+        (_, _, ha), (_, _, hb) = _both(enc, node, env)
+        a, b = enc.encode(node.left, env), enc.encode(node.right, env)
+        deciding_a, deciding_b = (z3.Not(a), z3.Not(b)) if op == "and" else (a, b)
+        return _F, _F, z3.Or(z3.And(ha, z3.Or(hb, z3.Not(deciding_b))), z3.And(hb, z3.Or(ha, z3.Not(deciding_a))))
+
+    return hazard
+
+
+def _comparison_hazard(enc: _RealEncoder, node: ir.Binary, env) -> Hazard:
+    """"inf is beyond every real" decides a comparison as IEEE does: only the operands' hazards."""
+    (_, _, ha), (_, _, hb) = _both(enc, node, env)
+    return _F, _F, z3.Or(ha, hb)
+
+
+BINARY_HAZARD: dict[str, Callable[[_RealEncoder, ir.Binary, Any], Hazard]] = {
+    "add": _add_hazard, "sub": _sub_hazard, "mul": _mul_hazard, "div": _div_hazard, "pow": _pow_hazard,
+    "and": _logic_hazard("and"), "or": _logic_hazard("or"),
+    **{op: _comparison_hazard for op in ("lt", "le", "gt", "ge", "eq", "ne")},
+}
+# function -> the arguments' triples -> (may be +inf, may be -inf); the hazard is any argument's
+CALL_HAZARD: dict[str, Callable[[list[Hazard]], tuple[z3.BoolRef, z3.BoolRef]]] = {
+    "min": lambda parts: (z3.And(*[q[0] for q in parts]), z3.Or(*[q[1] for q in parts])),
+    "max": lambda parts: (z3.Or(*[q[0] for q in parts]), z3.And(*[q[1] for q in parts])),
+    # clip(x, lo, hi) = min(max(x, lo), hi)
+    "clip": lambda parts: (z3.And(z3.Or(parts[0][0], parts[1][0]), parts[2][0]),
+                           z3.Or(z3.And(parts[0][1], parts[1][1]), parts[2][1])),
+    "abs": lambda parts: (z3.Or(parts[0][0], parts[0][1]), _F),
+    "sqrt": lambda parts: (parts[0][0], _F),  # sqrt of a negative (-inf included) is 0
+}
+# aggregate over n concrete objects -> (members, the bodies' (pos, neg)) -> (may be +inf, may be -inf)
+AGGREGATE_HAZARD: dict[str, Callable[[list, list], tuple[z3.BoolRef, z3.BoolRef]]] = {
+    # min is +inf when empty or every member is +inf
+    "min": lambda members, parts: (z3.And(*[z3.Implies(m, q[0]) for m, q in zip(members, parts)]),
+                                   z3.Or(_F, *[z3.And(m, q[1]) for m, q in zip(members, parts)])),
+    "max": lambda members, parts: (z3.Or(_F, *[z3.And(m, q[0]) for m, q in zip(members, parts)]),
+                                   z3.And(*[z3.Implies(m, q[1]) for m, q in zip(members, parts)])),
+    "sum": lambda members, parts: (z3.Or(_F, *[z3.And(m, q[0]) for m, q in zip(members, parts)]),
+                                   z3.Or(_F, *[z3.And(m, q[1]) for m, q in zip(members, parts)])),
+    "all": lambda members, parts: (_F, _F),
+    "any": lambda members, parts: (_F, _F),
+    "count": lambda members, parts: (_F, _F),
+}
 
 
 class _AbstractEncoder(_RealEncoder):
@@ -258,70 +339,100 @@ class _AbstractEncoder(_RealEncoder):
         # per aggregate and binding: (node, its nonempty symbol, its sum proved >= 0, its witness)
         self._agg_info: dict[tuple, tuple[ir.Aggregate, z3.BoolRef, bool, int]] = {}
 
-    def _encode(self, node: ir.Node, env):
-        if isinstance(node, ir.Aggregate):
-            return self._aggregate_abstract(node, env)
-        return super()._encode(node, env)
-
-    def _aggregate_abstract(self, node: ir.Aggregate, env):
+    def _aggregate(self, node: ir.Aggregate, env):
+        """Through a fresh generic witness member j; the op's ABSTRACT_AGGREGATE entry says what the
+        value is in terms of it."""
+        rule = ir.rule_for(ABSTRACT_AGGREGATE, node.op, NAME, "the aggregate")
         j = self.add_object()
         inner = {**env, node.var: j}
         member = z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
         body = self.encode(node.body, inner)
         self._fresh += 1
         nonempty = z3.Bool(f"{self.prefix}nonempty!{self._fresh}")  # a witness exists (see each op)
-        info = self._agg_info
-        info[(node, tuple(sorted(env.items())))] = (node, nonempty, False, j)
-        side = self.side
-        if node.op in ("all", "any"):
-            self._fresh += 1
-            b = z3.Bool(f"{self.prefix}{node.op}!{self._fresh}")
-            if node.op == "any":  # true: some member satisfies the body
-                side.append(z3.Implies(b, z3.And(member, body)))
-            else:  # false: some member violates it
-                side.append(z3.Implies(z3.Not(b), z3.And(member, z3.Not(body))))
-            return b
-        if node.op == "count":
-            self._fresh += 1
-            v = z3.ToReal(z3.Int(f"{self.prefix}count!{self._fresh}"))
-            side.extend([v >= 0, z3.Implies(v >= 1, z3.And(member, body))])
-            return v
-        v = self.fresh(node.op)
-        if node.op in ("min", "max"):
-            side.append(z3.Implies(nonempty, z3.And(member, v == body)))
-            side.append(z3.Implies(z3.Not(nonempty), v > 0 if node.op == "min" else v < 0))  # +-inf
-            return v
-        # sum: >= 0 when every member's term is; 0 when the set is empty
-        side.append(z3.Implies(z3.Not(nonempty), v == 0))
-        self.spend(SUB_QUERY_WORK)
-        verdict, _ = _check([*self.assumptions, *side, *self.world_constraints(), member], body < 0,
-                            SUB_TIMEOUT_MS)
-        if verdict == "unsat":
-            side.append(v >= 0)
-            info[(node, tuple(sorted(env.items())))] = (node, nonempty, True, j)
-        return v
+        key = (node, tuple(sorted(env.items())))
+        self._agg_info[key] = (node, nonempty, False, j)
+        return rule(self, key, member, body, nonempty)
 
-    def _aggregate_hazard(self, node: ir.Aggregate, env) -> tuple[z3.BoolRef, z3.BoolRef, z3.BoolRef]:
+    def _aggregate_hazard(self, node: ir.Aggregate, env) -> Hazard:
         """Through a fresh generic member k (any object of any world): a hazard at some member is a
         hazard at k for some choice of k's fields. A min is +inf when empty or when its witness is."""
-        F = z3.BoolVal(False)
+        rule = ir.rule_for(ABSTRACT_AGGREGATE_HAZARD, node.op, NAME, "the hazard of the aggregate")
         self.encode(node, env)
         _, nonempty, sum_proved, j = self._agg_info[(node, tuple(sorted(env.items())))]
         k = self.add_object()
         inner = {**env, node.var: k}
         member = z3.And(self.objects[k]["valid"], *(self.encode(c, inner) for c in node.conds))
         bp, bn, bh = self._ih(node.body, inner)
-        hc = z3.Or(F, *[self._ih(c, inner)[2] for c in node.conds])
+        hc = z3.Or(_F, *[self._ih(c, inner)[2] for c in node.conds])
         hazard = z3.And(self.objects[k]["valid"], z3.Or(hc, z3.And(member, bh)))
         some_pos, some_neg = z3.And(member, bp), z3.And(member, bn)
         wp, wn, _ = self._ih(node.body, {**env, node.var: j})
-        if node.op == "min":
-            return z3.Or(z3.Not(nonempty), wp), some_neg, hazard
-        if node.op == "max":
-            return some_pos, z3.Or(z3.Not(nonempty), wn), hazard
-        if node.op == "sum":  # +inf + -inf is NaN: not when every term is >= 0
-            return some_pos, some_neg, hazard if sum_proved else z3.Or(hazard, some_pos, some_neg)
-        return F, F, hazard
+        return rule(some_pos, some_neg, z3.Not(nonempty), wp, wn, hazard, sum_proved)
+
+
+# ---------------------------------------------------------------- the generic-member tables
+# aggregate -> (encoder, its key, the witness's membership, its body, "a witness exists") -> the value
+
+
+def _abstract_any(enc: _AbstractEncoder, key: tuple, member, body, nonempty):
+    enc._fresh += 1
+    b = z3.Bool(f"{enc.prefix}any!{enc._fresh}")
+    enc.side.append(z3.Implies(b, z3.And(member, body)))  # true: some member satisfies the body
+    return b
+
+
+def _abstract_all(enc: _AbstractEncoder, key: tuple, member, body, nonempty):
+    enc._fresh += 1
+    b = z3.Bool(f"{enc.prefix}all!{enc._fresh}")
+    enc.side.append(z3.Implies(z3.Not(b), z3.And(member, z3.Not(body))))  # false: some member violates it
+    return b
+
+
+def _abstract_count(enc: _AbstractEncoder, key: tuple, member, body, nonempty):
+    enc._fresh += 1
+    v = z3.ToReal(z3.Int(f"{enc.prefix}count!{enc._fresh}"))
+    enc.side.extend([v >= 0, z3.Implies(v >= 1, z3.And(member, body))])  # a natural number
+    return v
+
+
+def _abstract_extreme(op: str):
+    def extreme(enc: _AbstractEncoder, key: tuple, member, body, nonempty):
+        v = enc.fresh(op)
+        enc.side.append(z3.Implies(nonempty, z3.And(member, v == body)))
+        enc.side.append(z3.Implies(z3.Not(nonempty), v > 0 if op == "min" else v < 0))  # +-inf
+        return v
+
+    return extreme
+
+
+def _abstract_sum(enc: _AbstractEncoder, key: tuple, member, body, nonempty):
+    """>= 0 when every member's term is (a sub-query); 0 when the set is empty."""
+    v = enc.fresh("sum")
+    enc.side.append(z3.Implies(z3.Not(nonempty), v == 0))
+    enc.spend(SUB_QUERY_WORK)
+    verdict, _ = _check([*enc.assumptions, *enc.side, *enc.world_constraints(), member], body < 0,
+                        SUB_TIMEOUT_MS)
+    if verdict == "unsat":
+        enc.side.append(v >= 0)
+        node, _, _, j = enc._agg_info[key]
+        enc._agg_info[key] = (node, nonempty, True, j)
+    return v
+
+
+ABSTRACT_AGGREGATE: dict[str, Callable[..., Any]] = {
+    "any": _abstract_any, "all": _abstract_all, "count": _abstract_count,
+    "min": _abstract_extreme("min"), "max": _abstract_extreme("max"), "sum": _abstract_sum,
+}
+# aggregate -> (some member may be +inf, some may be -inf, empty, the witness may be +inf, -inf, the
+# members' hazard, its sum proved >= 0) -> the hazard triple
+ABSTRACT_AGGREGATE_HAZARD: dict[str, Callable[..., Hazard]] = {
+    "min": lambda some_pos, some_neg, empty, wp, wn, hz, sum_proved: (z3.Or(empty, wp), some_neg, hz),
+    "max": lambda some_pos, some_neg, empty, wp, wn, hz, sum_proved: (some_pos, z3.Or(empty, wn), hz),
+    # +inf + -inf is NaN: not when every term is >= 0
+    "sum": lambda some_pos, some_neg, empty, wp, wn, hz, sum_proved: (
+        some_pos, some_neg, hz if sum_proved else z3.Or(hz, some_pos, some_neg)),
+    **{op: (lambda some_pos, some_neg, empty, wp, wn, hz, sum_proved: (_F, _F, hz)) for op in ("all", "any", "count")},
+}
 
 
 def _param_symbols(program: ir.Program, enc_cls=_RealEncoder) -> tuple[dict, list]:

@@ -7,18 +7,70 @@ for every state and may divide by zero there.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
 from rulebook import ir
 from rulebook.backends.vectorized import ArrayOps, VectorizedEvaluator
 
-_IDENTITY = {"sum": 0.0, "min": np.inf, "max": -np.inf, "all": True, "any": False, "count": 0.0}
 _INF_BITS = {"min": np.uint64(0x7FF0000000000000), "max": np.uint64(0xFFF0000000000000)}  # +inf, -inf
 # A member's penalty is -0.0, not +0.0: x + -0.0 is x bit for bit (also for x = -0.0, which + 0.0 would
 # turn into +0.0 and so flip 1 / min(...) from -inf to +inf).
 _SIGN_BIT = np.uint64(0x8000000000000000)
+
+
+def _fast_sum(values: np.ndarray, mask: np.ndarray, members_only: bool) -> np.ndarray:
+    return np.einsum("...j->...", np.multiply(values, mask))
+
+
+def _fast_extreme(op: str) -> Callable[[np.ndarray, np.ndarray, bool], np.ndarray]:
+    fold = np.minimum if op == "min" else np.maximum
+
+    def extreme(values: np.ndarray, mask: np.ndarray, members_only: bool) -> np.ndarray:
+        penalty = ((np.logical_not(mask).astype(np.uint64) * (_INF_BITS[op] ^ _SIGN_BIT)) ^ _SIGN_BIT).view(np.float64)
+        return _fold_columns(fold, values + penalty)
+
+    return extreme
+
+
+def _hits(values: np.ndarray, mask: np.ndarray, members_only: bool) -> np.ndarray:
+    return mask if members_only else np.logical_and(mask, values)
+
+
+def _fast_all(values: np.ndarray, mask: np.ndarray, members_only: bool) -> np.ndarray:
+    return ~_fold_columns(np.logical_or, np.logical_and(mask, np.logical_not(values)))
+
+
+def _fast_any(values: np.ndarray, mask: np.ndarray, members_only: bool) -> np.ndarray:
+    return _fold_columns(np.logical_or, _hits(values, mask, members_only))
+
+
+def _fast_count(values: np.ndarray, mask: np.ndarray, members_only: bool) -> np.ndarray:
+    return np.einsum("...j->...", _hits(values, mask, members_only), dtype=np.float64, casting="safe")
+
+
+@dataclass(frozen=True)
+class _Reduction:
+    """One aggregate over the last axis: the empty set's value, the obvious `where` form over the
+    masked values, and the fast form (values, mask, members_only) -> result."""
+
+    identity: float | bool
+    plain: Callable[[np.ndarray], np.ndarray]
+    fast: Callable[[np.ndarray, np.ndarray, bool], np.ndarray]
+    floats: bool  # a float result: a NaN in it sends the chunk to the plain form
+
+
+REDUCTIONS: dict[str, _Reduction] = {
+    "sum": _Reduction(0.0, lambda masked: masked.sum(axis=-1), _fast_sum, True),
+    "min": _Reduction(np.inf, lambda masked: masked.min(axis=-1, initial=np.inf), _fast_extreme("min"), True),
+    "max": _Reduction(-np.inf, lambda masked: masked.max(axis=-1, initial=-np.inf), _fast_extreme("max"), True),
+    "all": _Reduction(True, lambda masked: np.all(masked, axis=-1), _fast_all, False),
+    "any": _Reduction(False, lambda masked: np.any(masked, axis=-1), _fast_any, False),
+    "count": _Reduction(0.0, lambda masked: masked.sum(axis=-1, dtype=np.float64), _fast_count, False),
+}
 
 
 def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -29,42 +81,24 @@ def _reduce(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     So the float reductions multiply or add a branch-free penalty and fold the columns; they fall back
     to the obvious form for a chunk whose result holds a NaN (a masked-out inf or NaN can cause one,
     and only the obvious form gives the reference's answer then). bench_scorer.py measures the gain.
+    `values is mask` (count(S), empty(S)) counts the members themselves.
     """
-    members_only = values is mask and op in ("any", "count")  # empty(S), count(S)
+    reduction = ir.rule_for(REDUCTIONS, op, "backend `numpy`", "the aggregate")
+    members_only = values is mask and op in ("any", "count")
     if values is not mask:
         shape = np.broadcast_shapes(np.shape(values), mask.shape)
         values, mask = np.broadcast_to(values, shape), np.broadcast_to(mask, shape)
     if mask.shape[-1] == 0:
         return _reduce_with_where(op, values, mask)
-    if op in ("all", "any", "count"):
-        hit = mask if members_only else np.logical_and(mask, np.logical_not(values) if op == "all" else values)
-        if op == "count":
-            return np.einsum("...j->...", hit, dtype=np.float64, casting="safe")
-        found = _fold_columns(np.logical_or, hit)
-        return ~found if op == "all" else found
-    if op == "sum":
-        result = np.einsum("...j->...", np.multiply(values, mask))
-    else:
-        penalty = ((np.logical_not(mask).astype(np.uint64) * (_INF_BITS[op] ^ _SIGN_BIT)) ^ _SIGN_BIT).view(np.float64)
-        result = _fold_columns(np.minimum if op == "min" else np.maximum, values + penalty)
-    if np.isnan(result).any():
+    result = reduction.fast(values, mask, members_only)
+    if reduction.floats and np.isnan(result).any():
         return _reduce_with_where(op, values, mask)
     return result
 
 
 def _reduce_with_where(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    masked = np.where(mask, values, _IDENTITY[op])
-    if op == "count":
-        return masked.sum(axis=-1, dtype=np.float64)
-    if op == "sum":
-        return masked.sum(axis=-1)
-    if op == "min":
-        return masked.min(axis=-1, initial=np.inf)
-    if op == "max":
-        return masked.max(axis=-1, initial=-np.inf)
-    if op == "all":
-        return np.all(masked, axis=-1)
-    return np.any(masked, axis=-1)
+    reduction = REDUCTIONS[op]
+    return reduction.plain(np.where(mask, values, reduction.identity))
 
 
 def _fold_columns(f: np.ufunc, x: np.ndarray) -> np.ndarray:
@@ -107,7 +141,7 @@ NUMPY_OPS = ArrayOps(
     call={"sqrt": _sqrt, "abs": np.abs, "min": lambda *xs: _fold(np.minimum, xs),
           "max": lambda *xs: _fold(np.maximum, xs), "clip": _clip},
     where=np.where,
-    reduce=_reduce,
+    reduce={op: functools.partial(_reduce, op) for op in REDUCTIONS},
     reshape=lambda x, shape: np.reshape(x, shape),
     broadcast_to=lambda x, shape: np.broadcast_to(x, shape),
     constant=lambda value, like: np.float64(value) if isinstance(value, float | int) and not isinstance(
@@ -124,7 +158,7 @@ def _fold(f, xs):
 
 
 def compile_program(program: ir.Program, params: Mapping[str, float]) -> VectorizedEvaluator:
-    return VectorizedEvaluator(program, params, NUMPY_OPS)
+    return VectorizedEvaluator(program, params, NUMPY_OPS, "backend `numpy`")
 
 
 def evaluate(ev: VectorizedEvaluator, roots: list[ir.Node], world: Mapping[str, np.ndarray],

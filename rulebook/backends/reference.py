@@ -79,7 +79,15 @@ BINARY: dict[str, Callable[[Value, Value], Value]] = {
     "eq": lambda a, b: a == b,
     "ne": lambda a, b: a != b,
 }
+# The short-circuit operators take their operands as thunks: the right one is computed only when needed,
+# as a reader expects.
+LAZY_BINARY: dict[str, Callable[[Callable[[], Value], Callable[[], Value]], Value]] = {
+    "and": lambda a, b: bool(a()) and bool(b()),
+    "or": lambda a, b: bool(a()) or bool(b()),
+}
 CALL: dict[str, Callable[..., float]] = {"sqrt": _sqrt, "abs": abs, "min": _min, "max": _max, "clip": _clip}
+
+
 def _sum(xs: list) -> float:
     """The correctly rounded sum (fsum), with IEEE's answer where fsum refuses: finite terms whose partial
     sums overflow give +-inf (as float addition does), inf + -inf gives NaN."""
@@ -91,6 +99,7 @@ def _sum(xs: list) -> float:
         return math.nan
 
 
+# op -> (the empty set's value, the combination of the members' values)
 AGGREGATE: dict[str, tuple[Value, Callable[[list], Value]]] = {
     "sum": (0.0, lambda xs: _sum(xs)),
     "min": (math.inf, lambda xs: _min(*xs)),
@@ -100,23 +109,31 @@ AGGREGATE: dict[str, tuple[Value, Callable[[list], Value]]] = {
     "count": (0.0, lambda xs: float(sum(1 for x in xs if x))),
 }
 
+NAME = "reference interpreter"
+_CACHED = (ir.Binary, ir.Call, ir.Piecewise, ir.Aggregate, ir.Unary)  # compound nodes: worth a cache entry
 
-class Interpreter:
-    """Evaluates IR nodes of one program on one state."""
+Env = Mapping[str, Mapping[str, Value]]
+
+
+class Interpreter(ir.Visitor[Value]):
+    """Evaluates IR nodes of one program on one state: one `visit_<Node>(node, state, env, cache)` per
+    node kind, the op tables above for the ops."""
+
+    backend = NAME
 
     def __init__(self, program: ir.Program, params: Mapping[str, float]):
         self.program = program
         self.params = dict(params)
         self.defs = dict(program.defs)
 
-    def eval(self, node: ir.Node, state: State, env: Mapping[str, Mapping[str, Value]] | None = None,
+    def eval(self, node: ir.Node, state: State, env: Env | None = None,
              cache: dict[Any, Value] | None = None) -> Value:
         """The value of `node` on `state`; `cache` (one per state) holds defs by name and every compound
         node by (node, the objects its variables are bound to): an inlined per-object def is one shared
         subtree of the IR, evaluated once per object instead of once per path to it (od40.rb: 2^40)."""
         env = env or {}
         cache = {} if cache is None else cache
-        if isinstance(node, ir.Binary | ir.Call | ir.Piecewise | ir.Aggregate | ir.Unary):
+        if isinstance(node, _CACHED):
             key = (id(node), *((k, id(v)) for k, v in env.items()))
             if key in cache:
                 return cache[key]
@@ -125,47 +142,58 @@ class Interpreter:
             return value
         return self._eval(node, state, env, cache)
 
-    def _eval(self, node: ir.Node, state: State, env: Mapping[str, Mapping[str, Value]],
-              cache: dict[Any, Value]) -> Value:
+    def _eval(self, node: ir.Node, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        """One node's own evaluation (no cache): its kind's `visit_` method."""
+        return self.visit(node, state, env, cache)
+
+    def visit_Const(self, node: ir.Const, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        return node.value
+
+    def visit_Param(self, node: ir.Param, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        return self.params[node.name]
+
+    def visit_EgoField(self, node: ir.EgoField, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        return state.ego[node.name]
+
+    def visit_ObjField(self, node: ir.ObjField, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        return env[node.var][node.name]
+
+    def visit_DefRef(self, node: ir.DefRef, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        if node.name not in cache:
+            cache[node.name] = self.eval(self.defs[node.name], state, {}, cache)
+        return cache[node.name]
+
+    def visit_Unary(self, node: ir.Unary, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        return ir.rule_for(UNARY, node.op, NAME, "the unary op")(self.eval(node.operand, state, env, cache))
+
+    def visit_Binary(self, node: ir.Binary, state: State, env: Env, cache: dict[Any, Value]) -> Value:
         ev = self.eval
-        if isinstance(node, ir.Const):
-            return node.value
-        if isinstance(node, ir.Param):
-            return self.params[node.name]
-        if isinstance(node, ir.EgoField):
-            return state.ego[node.name]
-        if isinstance(node, ir.ObjField):
-            return env[node.var][node.name]
-        if isinstance(node, ir.DefRef):
-            if node.name not in cache:
-                cache[node.name] = ev(self.defs[node.name], state, {}, cache)
-            return cache[node.name]
-        if isinstance(node, ir.Unary):
-            return UNARY[node.op](ev(node.operand, state, env, cache))
-        if isinstance(node, ir.Binary):
-            if node.op == "and":  # short-circuit, as a reader expects
-                return bool(ev(node.left, state, env, cache)) and bool(ev(node.right, state, env, cache))
-            if node.op == "or":
-                return bool(ev(node.left, state, env, cache)) or bool(ev(node.right, state, env, cache))
-            return BINARY[node.op](ev(node.left, state, env, cache), ev(node.right, state, env, cache))
-        if isinstance(node, ir.Call):
-            return CALL[node.fn](*(ev(a, state, env, cache) for a in node.args))
-        if isinstance(node, ir.Piecewise):
-            for cond, value in node.cases:
-                if ev(cond, state, env, cache):
-                    return ev(value, state, env, cache)
-            return ev(node.otherwise, state, env, cache)
-        if isinstance(node, ir.Aggregate):
-            identity, combine = AGGREGATE[node.op]
-            values = []
-            for obj in state.objects:
-                if not obj["valid"]:
-                    continue
-                inner = {**env, node.var: obj}
-                if all(ev(c, state, inner, cache) for c in node.conds):
-                    values.append(ev(node.body, state, inner, cache))
-            return combine(values) if values else identity
-        raise NotImplementedError(f"reference interpreter: unknown node {type(node).__name__}")
+        lazy = LAZY_BINARY.get(node.op)
+        if lazy is not None:
+            return lazy(lambda: ev(node.left, state, env, cache), lambda: ev(node.right, state, env, cache))
+        fn = ir.rule_for(BINARY, node.op, NAME, "the binary op")
+        return fn(ev(node.left, state, env, cache), ev(node.right, state, env, cache))
+
+    def visit_Call(self, node: ir.Call, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        fn = ir.rule_for(CALL, node.fn, NAME, "the function")
+        return fn(*(self.eval(a, state, env, cache) for a in node.args))
+
+    def visit_Piecewise(self, node: ir.Piecewise, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        for cond, value in node.cases:
+            if self.eval(cond, state, env, cache):
+                return self.eval(value, state, env, cache)
+        return self.eval(node.otherwise, state, env, cache)
+
+    def visit_Aggregate(self, node: ir.Aggregate, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        identity, combine = ir.rule_for(AGGREGATE, node.op, NAME, "the aggregate")
+        values = []
+        for obj in state.objects:
+            if not obj["valid"]:
+                continue
+            inner = {**env, node.var: obj}
+            if all(self.eval(c, state, inner, cache) for c in node.conds):
+                values.append(self.eval(node.body, state, inner, cache))
+        return combine(values) if values else identity
 
     def rule_scores(self, state: State) -> list[float]:
         cache: dict[Any, Value] = {}

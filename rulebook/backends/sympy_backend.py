@@ -24,8 +24,9 @@ from sympy.printing.numpy import NumPyPrinter
 from rulebook import ir
 from rulebook.errors import BackendError
 
-_REL = {"lt": sp.Lt, "le": sp.Le, "gt": sp.Gt, "ge": sp.Ge}
-_AGG_LATEX = {"sum": r"\sum", "min": r"\min", "max": r"\max", "all": r"\bigwedge", "any": r"\bigvee"}
+# aggregate -> its LaTeX operator (count is printed as the size of a set: `|{o in O : ...}|`)
+AGGREGATE_LATEX = {"sum": r"\sum", "min": r"\min", "max": r"\max", "all": r"\bigwedge", "any": r"\bigvee",
+                   "count": None}
 
 
 def latex_name(name: str) -> str:
@@ -78,7 +79,7 @@ class _SetAggregate(sp.Function):
             return r"\left(\exists\, " + sub + (r" : " + r" \wedge ".join(filters) if filters else "") + r"\right)"
         if filters:
             sub += r",\ " + r",\ ".join(filters)
-        return rf"{_AGG_LATEX[self.op]}_{{{sub}}} \left({body}\right)"
+        return rf"{AGGREGATE_LATEX[self.op]}_{{{sub}}} \left({body}\right)"
 
     def _sympystr(self, printer):
         body = printer._print(self.args[0])
@@ -212,8 +213,68 @@ def _select(cond, a, b, boolean: bool):
     return sp.ITE(cond, a, b) if boolean else Where(cond, a, b)
 
 
-class SympyTranslator:
+def _same(a, b, node: ir.Binary, evaluate: bool = True) -> sp.Basic:
+    """`a == b`: an equivalence for conditions, an equation for numbers (kept unevaluated)."""
+    if isinstance(node.left.ty, ir.BoolT):
+        return sp.Equivalent(a, b) if evaluate else sp.Equivalent(a, b, evaluate=False)
+    return sp.Eq(a, b, evaluate=False)
+
+
+NAME = "backend `sympy`"
+
+# The expanded form's op tables: operands already translated (binary ops also get the node, for the
+# operand type that `==` depends on).
+UNARY: dict[str, Callable[[sp.Basic], sp.Basic]] = {"neg": lambda x: -x, "not": sp.Not}
+BINARY: dict[str, Callable[[Any, Any, ir.Binary], sp.Basic]] = {
+    "add": lambda a, b, node: a + b,
+    "sub": lambda a, b, node: a - b,
+    "mul": lambda a, b, node: a * b,
+    "div": lambda a, b, node: Divide(a, b),
+    "pow": lambda a, b, node: Power(a, b),
+    "lt": lambda a, b, node: sp.Lt(a, b),
+    "le": lambda a, b, node: sp.Le(a, b),
+    "gt": lambda a, b, node: sp.Gt(a, b),
+    "ge": lambda a, b, node: sp.Ge(a, b),
+    "eq": lambda a, b, node: _same(a, b, node),
+    "ne": lambda a, b, node: sp.Not(_same(a, b, node)),
+    "and": lambda a, b, node: sp.And(a, b),
+    "or": lambda a, b, node: sp.Or(a, b),
+}
+CALL: dict[str, Callable[..., sp.Basic]] = {
+    "sqrt": lambda x: Power(Maximum(x, 0), sp.Rational(1, 2)),  # the language's sqrt: 0 below 0
+    "abs": sp.Abs,
+    "min": lambda *xs: Minimum(*xs),
+    "max": lambda *xs: Maximum(*xs),
+    "clip": lambda x, lo, hi: Minimum(Maximum(x, lo), hi),
+}
+
+
+def _extreme(op: str) -> Callable[[list, list], sp.Basic]:
+    fill = sp.oo if op == "min" else -sp.oo
+    fold = Minimum if op == "min" else Maximum
+
+    def extreme(members: list, bodies: list) -> sp.Basic:
+        terms = [Where(m, b, fill) for m, b in zip(members, bodies)]
+        return fold(*terms) if terms else fill
+
+    return extreme
+
+
+# aggregate -> (the members' conditions, their bodies) -> the unrolled expression
+AGGREGATE: dict[str, Callable[[list, list], sp.Basic]] = {
+    "sum": lambda members, bodies: sp.Add(*(Where(m, b, 0) for m, b in zip(members, bodies))),
+    "count": lambda members, bodies: sp.Add(*(Where(sp.And(m, b), 1, 0) for m, b in zip(members, bodies))),
+    "all": lambda members, bodies: sp.And(*(sp.Or(sp.Not(m), b) for m, b in zip(members, bodies))),
+    "any": lambda members, bodies: sp.Or(*(sp.And(m, b) for m, b in zip(members, bodies))),
+    "min": _extreme("min"),
+    "max": _extreme("max"),
+}
+
+
+class SympyTranslator(ir.Visitor[sp.Basic]):
     """The expanded form: aggregates unrolled over `n_objects` symbolic objects (for lambdify)."""
+
+    backend = NAME
 
     def __init__(self, program: ir.Program, params: Mapping[str, float] | None = None,
                  n_objects: int = 1):
@@ -231,83 +292,56 @@ class SympyTranslator:
         return sp.Symbol(key) if isinstance(ty, ir.BoolT) else sp.Symbol(key, real=True)
 
     def translate(self, node: ir.Node, env: Mapping[str, str | int] | None = None) -> sp.Basic:
-        env = env or {}
-        t = self.translate
-        if isinstance(node, ir.Const):
-            if isinstance(node.value, bool):
-                return sp.true if node.value else sp.false
-            if node.value == float("inf"):
-                return sp.oo
-            return sp.Integer(node.value) if float(node.value).is_integer() else sp.Float(node.value, 17)
-        if isinstance(node, ir.Param):
-            if self.params is not None:
-                return sp.Float(self.params[node.name], 17)
-            return sp.Symbol(node.name, real=True)
-        if isinstance(node, ir.EgoField):
-            return self.ego(node.name, node.ty)
-        if isinstance(node, ir.ObjField):
-            return self.obj(env[node.var], node.name, node.ty)
-        if isinstance(node, ir.DefRef):
-            if node.name not in self._defs:
-                self._defs[node.name] = t(self.program.def_body(node.name), {})
-            return self._defs[node.name]
-        if isinstance(node, ir.Unary):
-            x = t(node.operand, env)
-            return sp.Not(x) if node.op == "not" else -x
-        if isinstance(node, ir.Binary):
-            a, b = t(node.left, env), t(node.right, env)
-            op = node.op
-            if op in _REL:
-                return _REL[op](a, b)
-            if op in ("eq", "ne"):
-                if isinstance(node.left.ty, ir.BoolT):
-                    same = sp.Equivalent(a, b)
-                else:
-                    same = sp.Eq(a, b, evaluate=False)
-                return same if op == "eq" else sp.Not(same)
-            return {"add": lambda: a + b, "sub": lambda: a - b, "mul": lambda: a * b, "div": lambda: Divide(a, b),
-                    "pow": lambda: Power(a, b), "and": lambda: sp.And(a, b), "or": lambda: sp.Or(a, b)}[op]()
-        if isinstance(node, ir.Call):
-            args = [t(a, env) for a in node.args]
-            if node.fn == "sqrt":
-                return Power(Maximum(args[0], 0), sp.Rational(1, 2))  # the language's sqrt: 0 below 0
-            if node.fn == "abs":
-                return sp.Abs(args[0])
-            if node.fn == "min":
-                return Minimum(*args)
-            if node.fn == "max":
-                return Maximum(*args)
-            if node.fn == "clip":
-                return Minimum(Maximum(args[0], args[1]), args[2])
-            raise BackendError(f"sympy backend: no function `{node.fn}`")
-        if isinstance(node, ir.Piecewise):
-            result = t(node.otherwise, env)
-            for c, v in reversed(node.cases):
-                result = _select(t(c, env), t(v, env), result, isinstance(node.ty, ir.BoolT))
-            return result
-        if isinstance(node, ir.Aggregate):
-            return self._aggregate(node, env)
-        raise BackendError(f"sympy backend: unknown node {type(node).__name__}")
+        return self.visit(node, env or {})
 
-    def _aggregate(self, node: ir.Aggregate, env) -> sp.Basic:
+    def visit_Const(self, node: ir.Const, env) -> sp.Basic:
+        if isinstance(node.value, bool):
+            return sp.true if node.value else sp.false
+        if node.value == float("inf"):
+            return sp.oo
+        return sp.Integer(node.value) if float(node.value).is_integer() else sp.Float(node.value, 17)
+
+    def visit_Param(self, node: ir.Param, env) -> sp.Basic:
+        if self.params is not None:
+            return sp.Float(self.params[node.name], 17)
+        return sp.Symbol(node.name, real=True)
+
+    def visit_EgoField(self, node: ir.EgoField, env) -> sp.Basic:
+        return self.ego(node.name, node.ty)
+
+    def visit_ObjField(self, node: ir.ObjField, env) -> sp.Basic:
+        return self.obj(env[node.var], node.name, node.ty)
+
+    def visit_DefRef(self, node: ir.DefRef, env) -> sp.Basic:
+        if node.name not in self._defs:
+            self._defs[node.name] = self.translate(self.program.def_body(node.name), {})
+        return self._defs[node.name]
+
+    def visit_Unary(self, node: ir.Unary, env) -> sp.Basic:
+        return ir.rule_for(UNARY, node.op, NAME, "the unary op")(self.translate(node.operand, env))
+
+    def visit_Binary(self, node: ir.Binary, env) -> sp.Basic:
+        fn = ir.rule_for(BINARY, node.op, NAME, "the binary op")
+        return fn(self.translate(node.left, env), self.translate(node.right, env), node)
+
+    def visit_Call(self, node: ir.Call, env) -> sp.Basic:
+        fn = ir.rule_for(CALL, node.fn, NAME, "the function")
+        return fn(*[self.translate(a, env) for a in node.args])
+
+    def visit_Piecewise(self, node: ir.Piecewise, env) -> sp.Basic:
+        result = self.translate(node.otherwise, env)
+        for c, v in reversed(node.cases):
+            result = _select(self.translate(c, env), self.translate(v, env), result, isinstance(node.ty, ir.BoolT))
+        return result
+
+    def visit_Aggregate(self, node: ir.Aggregate, env) -> sp.Basic:
+        combine = ir.rule_for(AGGREGATE, node.op, NAME, "the aggregate")
         members, bodies = [], []
         for j in range(self.n):
             inner = {**env, node.var: j}
             members.append(sp.And(sp.Symbol(f"obj.valid[{j}]"), *(self.translate(c, inner) for c in node.conds)))
             bodies.append(self.translate(node.body, inner))
-        if node.op == "sum":
-            return sp.Add(*(Where(m, b, 0) for m, b in zip(members, bodies)))
-        if node.op == "count":
-            return sp.Add(*(Where(sp.And(m, b), 1, 0) for m, b in zip(members, bodies)))
-        if node.op == "all":
-            return sp.And(*(sp.Or(sp.Not(m), b) for m, b in zip(members, bodies)))
-        if node.op == "any":
-            return sp.Or(*(sp.And(m, b) for m, b in zip(members, bodies)))
-        fill = sp.oo if node.op == "min" else -sp.oo
-        terms = [Where(m, b, fill) for m, b in zip(members, bodies)]
-        if not terms:
-            return fill
-        return Minimum(*terms) if node.op == "min" else Maximum(*terms)
+        return combine(members, bodies)
 
 
 class _NumpyPrinter(NumPyPrinter):
@@ -348,18 +382,20 @@ class _NumpyPrinter(NumPyPrinter):
                                                    self._module_format("numpy.nan"))
 
 
-class DisplayTranslator:
+class DisplayTranslator(ir.Visitor[sp.Basic]):
     """IR -> the display form: aggregates over named sets with their filters, definitions by name,
     `if` as written, every name a DisplaySymbol. `evaluate_display` computes it back (the test that the
-    display is the scored formula)."""
+    display is the scored formula). One `visit_<Node>` per node kind; the op tables follow the class."""
+
+    backend = "backend `sympy` (display)"
 
     def __init__(self, program: ir.Program):
         self.program = program
 
     def translate(self, node: ir.Node, env: Mapping[str, str] | None = None) -> sp.Basic:
-        return getattr(self, "t_" + type(node).__name__.lower())(node, env or {})
+        return self.visit(node, env or {})
 
-    def t_const(self, node: ir.Const, env) -> sp.Basic:
+    def visit_Const(self, node: ir.Const, env) -> sp.Basic:
         if isinstance(node.value, bool):
             return sp.true if node.value else sp.false
         if isinstance(node.ty, ir.EnumT):
@@ -370,51 +406,37 @@ class DisplayTranslator:
             return -sp.oo
         return sp.Integer(int(node.value)) if float(node.value).is_integer() else sp.Float(node.value, 17)
 
-    def t_param(self, node: ir.Param, env) -> sp.Basic:
+    def visit_Param(self, node: ir.Param, env) -> sp.Basic:
         return DisplaySymbol(node.name, real=True)
 
-    def t_egofield(self, node: ir.EgoField, env) -> sp.Basic:
+    def visit_EgoField(self, node: ir.EgoField, env) -> sp.Basic:
         return DisplaySymbol(f"ego.{node.name}", **({} if isinstance(node.ty, ir.BoolT) else {"real": True}))
 
-    def t_objfield(self, node: ir.ObjField, env) -> sp.Basic:
+    def visit_ObjField(self, node: ir.ObjField, env) -> sp.Basic:
         return DisplaySymbol(f"{env[node.var]}.{node.name}", **({} if isinstance(node.ty, ir.BoolT) else
                                                                   {"real": True}))
 
-    def t_defref(self, node: ir.DefRef, env) -> sp.Basic:
+    def visit_DefRef(self, node: ir.DefRef, env) -> sp.Basic:
         return DisplaySymbol(node.name, **({} if isinstance(node.ty, ir.BoolT) else {"real": True}))
 
-    def t_unary(self, node: ir.Unary, env) -> sp.Basic:
-        x = self.translate(node.operand, env)
-        return sp.Not(x, evaluate=False) if node.op == "not" else _Neg(x)
+    def visit_Unary(self, node: ir.Unary, env) -> sp.Basic:
+        return ir.rule_for(DISPLAY_UNARY, node.op, self.backend, "the unary op")(self.translate(node.operand, env))
 
-    def t_binary(self, node: ir.Binary, env) -> sp.Basic:
-        a, b = self.translate(node.left, env), self.translate(node.right, env)
-        op = node.op
-        if op in _REL:
-            return _REL[op](a, b, evaluate=False)
-        if op in ("eq", "ne"):
-            same = sp.Equivalent(a, b, evaluate=False) if isinstance(node.left.ty, ir.BoolT) else \
-                sp.Eq(a, b, evaluate=False)
-            return same if op == "eq" else sp.Not(same, evaluate=False)
-        if op == "and":
-            return sp.And(a, b, evaluate=False)
-        if op == "or":
-            return sp.Or(a, b, evaluate=False)
-        return {"add": _Add, "sub": _Sub, "mul": _Mul, "div": _Div, "pow": _Pow}[op](a, b)
+    def visit_Binary(self, node: ir.Binary, env) -> sp.Basic:
+        fn = ir.rule_for(DISPLAY_BINARY, node.op, self.backend, "the binary op")
+        return fn(self.translate(node.left, env), self.translate(node.right, env), node)
 
-    def t_call(self, node: ir.Call, env) -> sp.Basic:
-        args = [self.translate(a, env) for a in node.args]
-        fn = {"sqrt": _DisplaySqrt, "abs": _DisplayAbs, "min": _DisplayMin, "max": _DisplayMax, "clip": _DisplayClip}
-        if node.fn not in fn:
-            raise BackendError(f"sympy backend: no function `{node.fn}`")
-        return fn[node.fn](*args)
+    def visit_Call(self, node: ir.Call, env) -> sp.Basic:
+        fn = ir.rule_for(DISPLAY_CALL, node.fn, self.backend, "the function")
+        return fn(*[self.translate(a, env) for a in node.args])
 
-    def t_piecewise(self, node: ir.Piecewise, env) -> sp.Basic:
+    def visit_Piecewise(self, node: ir.Piecewise, env) -> sp.Basic:
         args = [x for c, v in node.cases for x in (self.translate(c, env), self.translate(v, env))]
         cls = _BoolPiecewise if isinstance(node.ty, ir.BoolT) else DisplayPiecewise
         return cls(*args, self.translate(node.otherwise, env))
 
-    def t_aggregate(self, node: ir.Aggregate, env) -> sp.Basic:
+    def visit_Aggregate(self, node: ir.Aggregate, env) -> sp.Basic:
+        ir.rule_for(AGGREGATE_LATEX, node.op, self.backend, "the aggregate")
         var = node.written_var or "o"
         while var in env.values():  # a shadowing variable gets a prime, so the two stay apart
             var += "'"
@@ -475,6 +497,27 @@ _DisplayAbs = _display_function("abs", r"\left|{}\right|")
 _DisplayMin = _display_function("min", r"\min\left({}\right)")
 _DisplayMax = _display_function("max", r"\max\left({}\right)")
 _DisplayClip = _display_function("clip", r"\mathrm{{clip}}\left({}\right)")
+
+# The display form's op tables (operands already translated; a binary op also gets its node).
+DISPLAY_UNARY: dict[str, Callable[[sp.Basic], sp.Basic]] = {
+    "neg": lambda x: _Neg(x), "not": lambda x: sp.Not(x, evaluate=False)}
+DISPLAY_BINARY: dict[str, Callable[[Any, Any, ir.Binary], sp.Basic]] = {
+    "add": lambda a, b, node: _Add(a, b),
+    "sub": lambda a, b, node: _Sub(a, b),
+    "mul": lambda a, b, node: _Mul(a, b),
+    "div": lambda a, b, node: _Div(a, b),
+    "pow": lambda a, b, node: _Pow(a, b),
+    "lt": lambda a, b, node: sp.Lt(a, b, evaluate=False),
+    "le": lambda a, b, node: sp.Le(a, b, evaluate=False),
+    "gt": lambda a, b, node: sp.Gt(a, b, evaluate=False),
+    "ge": lambda a, b, node: sp.Ge(a, b, evaluate=False),
+    "eq": lambda a, b, node: _same(a, b, node, evaluate=False),
+    "ne": lambda a, b, node: sp.Not(_same(a, b, node, evaluate=False), evaluate=False),
+    "and": lambda a, b, node: sp.And(a, b, evaluate=False),
+    "or": lambda a, b, node: sp.Or(a, b, evaluate=False),
+}
+DISPLAY_CALL: dict[str, Callable[..., sp.Basic]] = {
+    "sqrt": _DisplaySqrt, "abs": _DisplayAbs, "min": _DisplayMin, "max": _DisplayMax, "clip": _DisplayClip}
 
 
 def display(program: ir.Program, node: ir.Node, env: Mapping[str, str] | None = None) -> sp.Basic:

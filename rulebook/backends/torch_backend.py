@@ -7,14 +7,23 @@ fractional powers of non-positive numbers use the "double where" trick, so an un
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import functools
+from collections.abc import Callable, Mapping
 
 import torch
 
 from rulebook import ir
 from rulebook.backends.vectorized import ArrayOps, VectorizedEvaluator
 
-_IDENTITY = {"sum": 0.0, "min": float("inf"), "max": float("-inf"), "all": True, "any": False}
+# op -> (the empty set's value, the reduction of the masked values over the last axis)
+REDUCTIONS: dict[str, tuple[float | bool, Callable[[torch.Tensor], torch.Tensor]]] = {
+    "sum": (0.0, lambda masked: masked.sum(dim=-1)),
+    "min": (float("inf"), lambda masked: masked.amin(dim=-1)),
+    "max": (float("-inf"), lambda masked: masked.amax(dim=-1)),
+    "all": (True, lambda masked: masked.all(dim=-1)),
+    "any": (False, lambda masked: masked.any(dim=-1)),
+    "count": (0.0, lambda masked: masked.bool().sum(dim=-1).to(torch.float64)),
+}
 
 
 def _t(x, like: torch.Tensor) -> torch.Tensor:
@@ -52,24 +61,14 @@ def _pow(a, b):
 
 
 def _reduce(op: str, values, mask):
+    identity, reduce = ir.rule_for(REDUCTIONS, op, "backend `torch`", "the aggregate")
     values = torch.as_tensor(values, device=mask.device)
     values, mask = torch.broadcast_tensors(values, mask)
-    if op == "count":
-        return torch.logical_and(mask, values.bool()).sum(dim=-1).to(torch.float64)
     if values.shape[-1] == 0:
         dtype = torch.bool if op in ("all", "any") else torch.float64
-        return torch.full(values.shape[:-1], _IDENTITY[op], dtype=dtype, device=mask.device)
-    fill = torch.tensor(_IDENTITY[op], dtype=values.dtype, device=mask.device)
-    masked = torch.where(mask, values, fill)
-    if op == "sum":
-        return masked.sum(dim=-1)
-    if op == "min":
-        return masked.amin(dim=-1)
-    if op == "max":
-        return masked.amax(dim=-1)
-    if op == "all":
-        return masked.all(dim=-1)
-    return masked.any(dim=-1)
+        return torch.full(values.shape[:-1], identity, dtype=dtype, device=mask.device)
+    fill = torch.tensor(identity, dtype=values.dtype, device=mask.device)
+    return reduce(torch.where(mask, values, fill))
 
 
 def _fold(f, xs):
@@ -106,7 +105,7 @@ TORCH_OPS = ArrayOps(
           "max": lambda *xs: _fold(torch.maximum, xs),
           "clip": lambda x, lo, hi: _fold(torch.minimum, [_fold(torch.maximum, [x, lo]), hi])},
     where=_where,
-    reduce=_reduce,
+    reduce={op: functools.partial(_reduce, op) for op in REDUCTIONS},
     reshape=lambda x, shape: torch.reshape(x, shape),
     broadcast_to=lambda x, shape: torch.broadcast_to(torch.as_tensor(x), shape),
     constant=_t,
@@ -115,7 +114,7 @@ TORCH_OPS = ArrayOps(
 
 
 def compile_program(program: ir.Program, params: Mapping[str, float]) -> VectorizedEvaluator:
-    return VectorizedEvaluator(program, params, TORCH_OPS)
+    return VectorizedEvaluator(program, params, TORCH_OPS, "backend `torch`")
 
 
 def to_tensors(world: Mapping[str, object], device: str | torch.device | None = None) -> dict[str, torch.Tensor]:

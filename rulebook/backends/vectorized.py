@@ -1,7 +1,8 @@
 """The evaluator shared by the array backends (numpy, torch): IR -> arrays over states x objects.
 
-Each array backend supplies an `ArrayOps` table (op name -> implementation); this module walks the IR
-once per chunk of states. A value inside k nested aggregates has k+1 axes: states, then one object
+Each array backend supplies an `ArrayOps` table (op name -> implementation, aggregate -> reduction);
+this module compiles the IR to closures, one `visit_<Node>` method per node kind, and runs them once
+per chunk of states. A value inside k nested aggregates has k+1 axes: states, then one object
 axis per enclosing aggregate (length 1 where it does not depend on that object). Aggregates mask the
 last axis with `valid` and their conditions and reduce it. No Python loop runs over states or
 objects; the only loop is over chunks, which bounds memory for large N.
@@ -14,7 +15,7 @@ maps them to one instance.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 from rulebook import ir
@@ -28,8 +29,9 @@ class ArrayOps:
     binary: Mapping[str, Callable[[Any, Any], Any]]
     call: Mapping[str, Callable[..., Any]]
     where: Callable[[Any, Any, Any], Any]
-    # reduce(op, masked_values_last_axis, mask) -> array without the last axis
-    reduce: Callable[[str, Any, Any], Any]
+    # aggregate op -> reduce(values, mask): the last axis reduced over the members `mask` (an array
+    # without the last axis); `values is mask` asks for the members themselves (count(S), empty(S))
+    reduce: Mapping[str, Callable[[Any, Any], Any]]
     reshape: Callable[[Any, tuple[int, ...]], Any]
     broadcast_to: Callable[[Any, tuple[int, ...]], Any]
     constant: Callable[[float | bool | int, Any], Any]  # (value, like) -> array
@@ -47,27 +49,21 @@ def intern(node: ir.Node, table: dict[ir.Node, ir.Node] | None = None,
     hit = done.get(id(node))
     if hit is not None and hit[0] is node:
         return hit[1]
-    original = node
-    changes: dict[str, Any] = {}
-    for f in fields(node):
-        value = getattr(node, f.name)
-        if isinstance(value, ir.Node):
-            changes[f.name] = intern(value, table, done)
-        elif isinstance(value, tuple) and value and isinstance(value[0], ir.Node):
-            changes[f.name] = tuple(intern(v, table, done) for v in value)
-        elif isinstance(value, tuple) and value and isinstance(value[0], tuple):
-            changes[f.name] = tuple(tuple(intern(v, table, done) for v in pair) for pair in value)
-    if changes and any(changes[k] is not getattr(node, k) for k in changes):
-        node = type(node)(**{**{f.name: getattr(node, f.name) for f in fields(node)}, **changes})
-    out = table.setdefault(node, node)
-    done[id(original)] = (original, out)  # the original is kept, so its id stays its own
+    rebuilt = ir.map_children(node, lambda child: intern(child, table, done))
+    out = table.setdefault(rebuilt, rebuilt)
+    done[id(node)] = (node, out)  # the original is kept, so its id stays its own
     return out
 
 
-class VectorizedEvaluator:
+Closure = Callable[["_Context"], Any]
+
+
+class VectorizedEvaluator(ir.Visitor[Closure]):
     """Evaluates a program's rules and controllers on a chunk of states."""
 
-    def __init__(self, program: ir.Program, params: Mapping[str, float], ops: ArrayOps):
+    def __init__(self, program: ir.Program, params: Mapping[str, float], ops: ArrayOps,
+                 backend: str = "the vectorized evaluator"):
+        self.backend = backend  # the array library's name, for refusals
         self.program = program
         self.params = dict(params)
         self.ops = ops
@@ -111,67 +107,83 @@ class VectorizedEvaluator:
             self._fns[key] = (node, fn)  # holding the node keeps its id from being reused
         return self._fns[key][1]
 
-    def _compile(self, node: ir.Node, depth: int) -> Callable[[_Context], Any]:
-        ops = self.ops
-        if isinstance(node, ir.Const | ir.Param):
-            value = node.value if isinstance(node, ir.Const) else self.params[node.name]
-            return lambda ctx: ops.constant(value, ctx.like)
-        if isinstance(node, ir.EgoField):
-            key, ones = f"ego.{node.name}", (1,) * depth
-            return lambda ctx: ops.reshape(ctx.world[key], (ctx.n, *ones))
-        if isinstance(node, ir.ObjField):
-            key, axis = f"obj.{node.name}", int(node.var[1:])
-            return lambda ctx: ops.reshape(ctx.world[key], ctx.leaf_shape(depth, axis))
-        if isinstance(node, ir.DefRef):
-            name, ones = node.name, (1,) * depth
-            body = self.compiled(self.defs[name], 0)
+    def _compile(self, node: ir.Node, depth: int) -> Closure:
+        return self.visit(node, depth)
 
-            def definition(ctx):
-                if name not in ctx.defs:
-                    ctx.defs[name] = ops.broadcast_to(body(ctx), (ctx.n,))
-                return ops.reshape(ctx.defs[name], (ctx.n, *ones))
+    def visit_Const(self, node: ir.Const, depth: int) -> Closure:
+        value, constant = node.value, self.ops.constant
+        return lambda ctx: constant(value, ctx.like)
 
-            return definition
-        if isinstance(node, ir.Unary):
-            unary_op, x = ops.unary[node.op], self.compiled(node.operand, depth)
-            return lambda ctx: unary_op(x(ctx))
-        if isinstance(node, ir.Binary):
-            binary_op, a, b = ops.binary[node.op], self.compiled(node.left, depth), self.compiled(node.right, depth)
-            return lambda ctx: binary_op(a(ctx), b(ctx))
-        if isinstance(node, ir.Call):
-            f, args = ops.call[node.fn], [self.compiled(a, depth) for a in node.args]
-            return lambda ctx: f(*(a(ctx) for a in args))
-        if isinstance(node, ir.Piecewise):
-            cases = [(self.compiled(c, depth), self.compiled(v, depth)) for c, v in reversed(node.cases)]
-            otherwise, where = self.compiled(node.otherwise, depth), ops.where
+    def visit_Param(self, node: ir.Param, depth: int) -> Closure:
+        value, constant = self.params[node.name], self.ops.constant
+        return lambda ctx: constant(value, ctx.like)
 
-            def piecewise(ctx):
-                result = otherwise(ctx)
-                for cond, value in cases:
-                    result = where(cond(ctx), value(ctx), result)
-                return result
+    def visit_EgoField(self, node: ir.EgoField, depth: int) -> Closure:
+        key, ones, reshape = f"ego.{node.name}", (1,) * depth, self.ops.reshape
+        return lambda ctx: reshape(ctx.world[key], (ctx.n, *ones))
 
-            return piecewise
-        if isinstance(node, ir.Aggregate):
-            inner = depth + 1
-            conds = [self.compiled(c, inner) for c in node.conds]
-            mask_key = (tuple(id(c) for c in node.conds), inner)
-            op, reduce, logical_and = node.op, ops.reduce, ops.logical_and
+    def visit_ObjField(self, node: ir.ObjField, depth: int) -> Closure:
+        key, axis, reshape = f"obj.{node.name}", int(node.var[1:]), self.ops.reshape
+        return lambda ctx: reshape(ctx.world[key], ctx.leaf_shape(depth, axis))
 
-            def membership(ctx):  # valid & every condition, shared by aggregates over the same set
-                mask = ctx.masks.get(mask_key)
-                if mask is None:
-                    mask = ops.reshape(ctx.world["obj.valid"], ctx.leaf_shape(inner, inner))
-                    for cond in conds:
-                        mask = logical_and(mask, cond(ctx))
-                    ctx.masks[mask_key] = mask
-                return mask
+    def visit_DefRef(self, node: ir.DefRef, depth: int) -> Closure:
+        ops, name, ones = self.ops, node.name, (1,) * depth
+        body = self.compiled(self.defs[name], 0)
 
-            if isinstance(node.body, ir.Const) and node.body.value is True and op in ("any", "count"):
-                return lambda ctx: reduce(op, membership(ctx), membership(ctx))  # count(S), empty(S)
-            body = self.compiled(node.body, inner)
-            return lambda ctx: reduce(op, body(ctx), membership(ctx))
-        raise NotImplementedError(f"vectorized evaluator: unknown node {type(node).__name__}")
+        def definition(ctx):
+            if name not in ctx.defs:
+                ctx.defs[name] = ops.broadcast_to(body(ctx), (ctx.n,))
+            return ops.reshape(ctx.defs[name], (ctx.n, *ones))
+
+        return definition
+
+    def visit_Unary(self, node: ir.Unary, depth: int) -> Closure:
+        unary_op = ir.rule_for(self.ops.unary, node.op, self.backend, "the unary op")
+        x = self.compiled(node.operand, depth)
+        return lambda ctx: unary_op(x(ctx))
+
+    def visit_Binary(self, node: ir.Binary, depth: int) -> Closure:
+        binary_op = ir.rule_for(self.ops.binary, node.op, self.backend, "the binary op")
+        a, b = self.compiled(node.left, depth), self.compiled(node.right, depth)
+        return lambda ctx: binary_op(a(ctx), b(ctx))
+
+    def visit_Call(self, node: ir.Call, depth: int) -> Closure:
+        f = ir.rule_for(self.ops.call, node.fn, self.backend, "the function")
+        args = [self.compiled(a, depth) for a in node.args]
+        return lambda ctx: f(*(a(ctx) for a in args))
+
+    def visit_Piecewise(self, node: ir.Piecewise, depth: int) -> Closure:
+        cases = [(self.compiled(c, depth), self.compiled(v, depth)) for c, v in reversed(node.cases)]
+        otherwise, where = self.compiled(node.otherwise, depth), self.ops.where
+
+        def piecewise(ctx):
+            result = otherwise(ctx)
+            for cond, value in cases:
+                result = where(cond(ctx), value(ctx), result)
+            return result
+
+        return piecewise
+
+    def visit_Aggregate(self, node: ir.Aggregate, depth: int) -> Closure:
+        ops, inner = self.ops, depth + 1
+        reduce = ir.rule_for(ops.reduce, node.op, self.backend, "the aggregate")
+        conds = [self.compiled(c, inner) for c in node.conds]
+        mask_key = (tuple(id(c) for c in node.conds), inner)
+        logical_and = ops.logical_and
+
+        def membership(ctx):  # valid & every condition, shared by aggregates over the same set
+            mask = ctx.masks.get(mask_key)
+            if mask is None:
+                mask = ops.reshape(ctx.world["obj.valid"], ctx.leaf_shape(inner, inner))
+                for cond in conds:
+                    mask = logical_and(mask, cond(ctx))
+                ctx.masks[mask_key] = mask
+            return mask
+
+        if isinstance(node.body, ir.Const) and node.body.value is True and node.op in ("any", "count"):
+            return lambda ctx: reduce(membership(ctx), membership(ctx))  # count(S), empty(S)
+        body = self.compiled(node.body, inner)
+        return lambda ctx: reduce(body(ctx), membership(ctx))
 
 
 def _memoized(fn: Callable[[_Context], Any], key: tuple[int, int]) -> Callable[[_Context], Any]:

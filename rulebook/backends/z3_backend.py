@@ -20,19 +20,30 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from fractions import Fraction
+from typing import Any
 
 import z3
 
 from rulebook import ir
 from rulebook.errors import BackendError
 
+NAME = "z3 backend"
+Env = Mapping[str, int]
 
-class Z3Encoder:
+
+class Z3Encoder(ir.Visitor[z3.ExprRef]):
     """Encodes IR nodes of `program` for `n_objects` symbolic objects.
 
     `params` maps a parameter to a number or a z3 term (symbolic parameters for proofs). World fields
     become z3 constants named like the world dict keys: `ego.v`, `obj.d[0]`, `obj.valid[0]`.
+    Two semantics, one method per node kind each: `visit_<Node>` (the term) and `defined_<Node>` (the
+    condition under which the term is the node's IEEE value); the op tables follow the class.
+    Subclasses (nonneg.py, check/engine.py) override `_encode` (every node), `_aggregate` and
+    `_defined_aggregate` (the aggregates), `divide` and `sqrt`.
     """
+
+    backend = NAME
+    semantics: tuple[str, ...] = ("visit", "defined")
 
     def __init__(self, program: ir.Program, params: Mapping[str, float | z3.ExprRef], n_objects: int,
                  prefix: str = ""):
@@ -103,54 +114,55 @@ class Z3Encoder:
         by_id[(id(node), bound)] = (node, cache[key])  # the node is kept, so its id stays its own
         return cache[key]
 
-    def _encode(self, node: ir.Node, env: Mapping[str, int]) -> z3.ExprRef:
-        if isinstance(node, ir.Const):
-            if isinstance(node.value, bool):
-                return z3.BoolVal(node.value)
-            if isinstance(node.ty, ir.EnumT):
-                return z3.IntVal(node.value)
-            if node.value in (float("inf"), float("-inf")) or node.value != node.value:
-                return self.fresh("inf")  # meaningless: `defined` is false here
-            return z3.RealVal(Fraction(node.value))
-        if isinstance(node, ir.Param):
-            v = self.params[node.name]
-            if isinstance(v, z3.ExprRef):
-                return v
-            if not math.isfinite(v):
-                return self.fresh("inf")
-            return z3.RealVal(Fraction(v))
-        if isinstance(node, ir.EgoField):
-            return self.ego[node.name]
-        if isinstance(node, ir.ObjField):
-            return self.objects[env[node.var]][node.name]
-        if isinstance(node, ir.DefRef):
-            if node.name not in self._defs:
-                self._defs[node.name] = self.encode(self.program.def_body(node.name), {})
-            return self._defs[node.name]
-        if isinstance(node, ir.Unary):
-            x = self.encode(node.operand, env)
-            return z3.Not(x) if node.op == "not" else -x
-        if isinstance(node, ir.Binary):
-            return self._binary(node, env)
-        if isinstance(node, ir.Call):
-            args = [self.encode(a, env) for a in node.args]
-            return CALLS[node.fn](self, *args)
-        if isinstance(node, ir.Piecewise):
-            result = self.encode(node.otherwise, env)
-            for cond, value in reversed(node.cases):
-                result = z3.If(self.encode(cond, env), self.encode(value, env), result)
-            return result
-        if isinstance(node, ir.Aggregate):
-            return self._aggregate(node, env)
-        raise BackendError(f"z3 backend: unknown node {type(node).__name__}")
+    def _encode(self, node: ir.Node, env: Env) -> z3.ExprRef:
+        return self.visit(node, env)
 
-    def _binary(self, node: ir.Binary, env) -> z3.ExprRef:
-        if node.op == "pow":
-            return self._pow(node, env)
-        a, b = self.encode(node.left, env), self.encode(node.right, env)
-        if node.op == "div":
-            return self.divide(a, b)
-        return BINARY[node.op](a, b)
+    def visit_Const(self, node: ir.Const, env: Env) -> z3.ExprRef:
+        if isinstance(node.value, bool):
+            return z3.BoolVal(node.value)
+        if isinstance(node.ty, ir.EnumT):
+            return z3.IntVal(node.value)
+        if node.value in (float("inf"), float("-inf")) or node.value != node.value:
+            return self.fresh("inf")  # meaningless: `defined` is false here
+        return z3.RealVal(Fraction(node.value))
+
+    def visit_Param(self, node: ir.Param, env: Env) -> z3.ExprRef:
+        v = self.params[node.name]
+        if isinstance(v, z3.ExprRef):
+            return v
+        if not math.isfinite(v):
+            return self.fresh("inf")
+        return z3.RealVal(Fraction(v))
+
+    def visit_EgoField(self, node: ir.EgoField, env: Env) -> z3.ExprRef:
+        return self.ego[node.name]
+
+    def visit_ObjField(self, node: ir.ObjField, env: Env) -> z3.ExprRef:
+        return self.objects[env[node.var]][node.name]
+
+    def visit_DefRef(self, node: ir.DefRef, env: Env) -> z3.ExprRef:
+        if node.name not in self._defs:
+            self._defs[node.name] = self.encode(self.program.def_body(node.name), {})
+        return self._defs[node.name]
+
+    def visit_Unary(self, node: ir.Unary, env: Env) -> z3.ExprRef:
+        return ir.rule_for(UNARY, node.op, NAME, "the unary op")(self.encode(node.operand, env))
+
+    def visit_Binary(self, node: ir.Binary, env: Env) -> z3.ExprRef:
+        return ir.rule_for(BINARY, node.op, NAME, "the binary op")(self, node, env)
+
+    def visit_Call(self, node: ir.Call, env: Env) -> z3.ExprRef:
+        fn = ir.rule_for(CALLS, node.fn, NAME, "the function")
+        return fn(self, *[self.encode(a, env) for a in node.args])
+
+    def visit_Piecewise(self, node: ir.Piecewise, env: Env) -> z3.ExprRef:
+        result = self.encode(node.otherwise, env)
+        for cond, value in reversed(node.cases):
+            result = z3.If(self.encode(cond, env), self.encode(value, env), result)
+        return result
+
+    def visit_Aggregate(self, node: ir.Aggregate, env: Env) -> z3.ExprRef:
+        return self._aggregate(node, env)
 
     def divide(self, a, b) -> z3.ArithRef:
         q = self.fresh("quot")
@@ -181,32 +193,27 @@ class Z3Encoder:
             return out if k >= 0 else self.divide(z3.RealVal(1), out)
         raise BackendError(f"z3 backend: `x ^ {value:g}` (a non-integer power other than 1/2) is not supported")
 
-    def _aggregate(self, node: ir.Aggregate, env) -> z3.ExprRef:
+    def _aggregate(self, node: ir.Aggregate, env: Env) -> z3.ExprRef:
+        """Over the n objects: each one's membership and body, combined by the op's AGGREGATE entry."""
+        combine = ir.rule_for(AGGREGATE, node.op, NAME, "the aggregate")
         members, bodies = [], []
         for j in range(self.n):
             inner = {**env, node.var: j}
             member = z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
             members.append(member)
             bodies.append(self.encode(node.body, inner))
-        if node.op == "sum":
-            return z3.Sum([z3.If(m, b, 0) for m, b in zip(members, bodies)]) if members else z3.RealVal(0)
-        if node.op == "count":
-            return z3.Sum([z3.If(z3.And(m, b), 1, 0) for m, b in zip(members, bodies)]) if members else \
-                z3.RealVal(0)
-        if node.op == "all":
-            return z3.And([z3.Implies(m, b) for m, b in zip(members, bodies)])
-        if node.op == "any":
-            return z3.Or([z3.And(m, b) for m, b in zip(members, bodies)])
-        # min / max: fold over members, starting from a fresh symbol that stands for +-inf
-        infinity = self.fresh("inf" if node.op == "min" else "neginf")
+        return combine(self, members, bodies)
+
+    def extreme(self, op: str, members: list, bodies: list) -> z3.ExprRef:
+        """min / max: a fold over the members, from a fresh symbol that stands for +-inf (the empty set)."""
+        infinity = self.fresh("inf" if op == "min" else "neginf")
         acc, seen = infinity, z3.BoolVal(False)
-        better = (lambda x, y: x < y) if node.op == "min" else (lambda x, y: x > y)
+        better = (lambda x, y: x < y) if op == "min" else (lambda x, y: x > y)
         for m, b in zip(members, bodies):
             acc = z3.If(m, z3.If(z3.Or(z3.Not(seen), better(b, acc)), b, acc), acc)
             seen = z3.Or(seen, m)
         self.infinities.append((infinity, seen))
         return acc
-
 
     # ------------------------------------------------------------ definedness (IEEE values)
     def defined(self, node: ir.Node, env: Mapping[str, int] | None = None) -> z3.BoolRef:
@@ -220,59 +227,50 @@ class Z3Encoder:
         hit = self._defined_memo.get(key)
         if hit is not None and hit[0] is node:
             return hit[1]
-        value = z3.simplify(self._defined(node, env)) if _may_be_undefined(self.program, node) else z3.BoolVal(True)
+        value = z3.simplify(self.dispatch("defined", node, env)) if _may_be_undefined(self.program, node) \
+            else z3.BoolVal(True)
         self._defined_memo[key] = (node, value)
         return value
 
-    def _defined(self, node: ir.Node, env: Mapping[str, int]) -> z3.BoolRef:
-        if isinstance(node, ir.Const):
-            finite = isinstance(node.value, bool | int) or math.isfinite(node.value)
-            if not finite:
-                self.hazards.append((z3.BoolVal(True), f"`{node.value}` (the literal)"))
-            return z3.BoolVal(finite)
-        if isinstance(node, ir.Param):
-            v = self.params[node.name]
-            return z3.BoolVal(isinstance(v, z3.ExprRef) or math.isfinite(v))
-        if isinstance(node, ir.EgoField | ir.ObjField):
-            return z3.BoolVal(True)  # world fields are finite numbers
-        if isinstance(node, ir.DefRef):
-            return self.defined(self.program.def_body(node.name), {})
-        if isinstance(node, ir.Unary):
-            return self.defined(node.operand, env)
-        if isinstance(node, ir.Binary):
-            da, db = self.defined(node.left, env), self.defined(node.right, env)
-            if node.op == "and":  # false and X is false whatever X is
-                a, b = self.encode(node.left, env), self.encode(node.right, env)
-                return z3.Or(z3.And(da, db), z3.And(da, z3.Not(a)), z3.And(db, z3.Not(b)))
-            if node.op == "or":
-                a, b = self.encode(node.left, env), self.encode(node.right, env)
-                return z3.Or(z3.And(da, db), z3.And(da, a), z3.And(db, b))
-            if node.op == "div":
-                b = self.encode(node.right, env)
-                self.hazards.append((z3.And(da, db, b == 0), f"x/0 in `{text(node)}`"))
-                return z3.And(da, db, b != 0)
-            exponent = _exponent(node) if node.op == "pow" else None
-            if exponent is not None and not float(exponent).is_integer():
-                # a fractional power of a negative number is nan in the language (IEEE pow), not sqrt's 0
-                base = self.encode(node.left, env)
-                self.hazards.append((z3.And(da, base < 0), f"negative^{exponent:g} in `{text(node)}`"))
-                ok = [da, base >= 0] + ([base != 0] if exponent < 0 else [])
-                return z3.And(*ok)
-            if exponent is not None and exponent < 0:
-                base = self.encode(node.left, env)
-                self.hazards.append((z3.And(da, base == 0), f"0^negative in `{text(node)}`"))
-                return z3.And(da, base != 0)
-            return z3.And(da, db)
-        if isinstance(node, ir.Call):
-            return z3.And(*[self.defined(a, env) for a in node.args])
-        if isinstance(node, ir.Piecewise):
-            out = self.defined(node.otherwise, env)
-            for cond, value in reversed(node.cases):
-                out = z3.And(self.defined(cond, env), z3.If(self.encode(cond, env), self.defined(value, env), out))
-            return out
-        if isinstance(node, ir.Aggregate):
-            return self._defined_aggregate(node, env)
-        raise BackendError(f"z3 backend: unknown node {type(node).__name__}")
+    def defined_Const(self, node: ir.Const, env: Env) -> z3.BoolRef:
+        finite = isinstance(node.value, bool | int) or math.isfinite(node.value)
+        if not finite:
+            self.hazards.append((z3.BoolVal(True), f"`{node.value}` (the literal)"))
+        return z3.BoolVal(finite)
+
+    def defined_Param(self, node: ir.Param, env: Env) -> z3.BoolRef:
+        v = self.params[node.name]
+        return z3.BoolVal(isinstance(v, z3.ExprRef) or math.isfinite(v))
+
+    def defined_EgoField(self, node: ir.EgoField, env: Env) -> z3.BoolRef:
+        return z3.BoolVal(True)  # world fields are finite numbers
+
+    def defined_ObjField(self, node: ir.ObjField, env: Env) -> z3.BoolRef:
+        return z3.BoolVal(True)
+
+    def defined_DefRef(self, node: ir.DefRef, env: Env) -> z3.BoolRef:
+        return self.defined(self.program.def_body(node.name), {})
+
+    def defined_Unary(self, node: ir.Unary, env: Env) -> z3.BoolRef:
+        ir.rule_for(UNARY, node.op, NAME, "the unary op")  # both unary ops are total
+        return self.defined(node.operand, env)
+
+    def defined_Binary(self, node: ir.Binary, env: Env) -> z3.BoolRef:
+        rule = ir.rule_for(DEFINED_BINARY, node.op, NAME, "the definedness of the binary op")
+        return rule(self, node, env, self.defined(node.left, env), self.defined(node.right, env))
+
+    def defined_Call(self, node: ir.Call, env: Env) -> z3.BoolRef:
+        ir.rule_for(CALLS, node.fn, NAME, "the function")  # every function is total on finite arguments
+        return z3.And(*[self.defined(a, env) for a in node.args])
+
+    def defined_Piecewise(self, node: ir.Piecewise, env: Env) -> z3.BoolRef:
+        out = self.defined(node.otherwise, env)
+        for cond, value in reversed(node.cases):
+            out = z3.And(self.defined(cond, env), z3.If(self.encode(cond, env), self.defined(value, env), out))
+        return out
+
+    def defined_Aggregate(self, node: ir.Aggregate, env: Env) -> z3.BoolRef:
+        return self._defined_aggregate(node, env)
 
     def member_ok(self, node: ir.Aggregate, env: Mapping[str, int], j: int) -> z3.BoolRef:
         """Object j's part of an aggregate is defined: its filter, and its body where it is a member."""
@@ -282,9 +280,11 @@ class Z3Encoder:
         ok.append(z3.Implies(z3.And(*conds), self.defined(node.body, inner)))
         return z3.Implies(self.objects[j]["valid"], z3.And(*ok))
 
-    def _defined_aggregate(self, node: ir.Aggregate, env: Mapping[str, int]) -> z3.BoolRef:
+    def _defined_aggregate(self, node: ir.Aggregate, env: Env) -> z3.BoolRef:
+        """Every member's part is defined; a min / max also needs a member (empty is +-inf)."""
+        needs_member = ir.rule_for(NEEDS_MEMBER, node.op, NAME, "the definedness of the aggregate")
         every = z3.And(*[self.member_ok(node, env, j) for j in range(self.n)])
-        if node.op not in ("min", "max"):
+        if not needs_member:
             return every
         inner = [{**env, node.var: j} for j in range(self.n)]
         nonempty = z3.Or(*[z3.And(self.objects[j]["valid"], *(self.encode(c, inner[j]) for c in node.conds))
@@ -302,30 +302,46 @@ def _exponent(node: ir.Binary) -> float | None:
     return None
 
 
-def _may_be_undefined(program: ir.Program, node: ir.Node, _seen: dict | None = None) -> bool:
+def _finite_default(program: ir.Program, name: str) -> bool:
+    return all(math.isfinite(p.default) for p in program.params if p.name == name)
+
+
+def _binary_leaves_reals(program: ir.Program, node: ir.Binary) -> bool:
+    if node.op == "div":
+        return not (isinstance(node.right, ir.Const) and node.right.value != 0)
+    if node.op == "pow":
+        exponent = _exponent(node) or 0.0
+        return exponent < 0 or not float(exponent).is_integer()
+    return False
+
+
+# node class -> can this node itself (its children aside) leave the reals: a division by a non-constant,
+# an inf, an empty min. `_may_be_undefined` adds the children.
+_LEAVES_REALS: dict[type, Callable[[ir.Program, Any], bool]] = {
+    ir.Const: lambda program, node: isinstance(node.value, float) and not math.isfinite(node.value),
+    ir.Param: lambda program, node: not _finite_default(program, node.name),
+    ir.EgoField: lambda program, node: False,
+    ir.ObjField: lambda program, node: False,
+    ir.DefRef: lambda program, node: _may_be_undefined(program, program.def_body(node.name)),
+    ir.Unary: lambda program, node: False,
+    ir.Binary: _binary_leaves_reals,
+    ir.Call: lambda program, node: False,
+    ir.Piecewise: lambda program, node: False,
+    ir.Aggregate: lambda program, node: node.op in ("min", "max"),
+}
+
+
+def _may_be_undefined(program: ir.Program, node: ir.Node) -> bool:
     """Can `node` leave the reals at all (a division by a non-constant, an inf, an empty min)?
     A static test that spares the definedness condition of most nodes."""
-    memo = _seen if _seen is not None else program.__dict__.setdefault("_z3_may_be_undefined", {})
+    memo = program.__dict__.setdefault("_z3_may_be_undefined", {})
     key = id(node)
     if key in memo and memo[key][0] is node:
         return memo[key][1]
-    out = False
-    if isinstance(node, ir.Const):
-        out = isinstance(node.value, float) and not math.isfinite(node.value)
-    elif isinstance(node, ir.Param):
-        out = not math.isfinite(program.param(node.name).default) if any(
-            p.name == node.name for p in program.params) else False
-    elif isinstance(node, ir.DefRef):
-        out = _may_be_undefined(program, program.def_body(node.name), memo)
-    elif isinstance(node, ir.Binary) and node.op == "div":
-        out = not (isinstance(node.right, ir.Const) and node.right.value != 0)
-    elif isinstance(node, ir.Binary) and node.op == "pow":
-        exponent = _exponent(node) or 0.0
-        out = exponent < 0 or not float(exponent).is_integer()
-    elif isinstance(node, ir.Aggregate) and node.op in ("min", "max"):
-        out = True
-    if not out:
-        out = any(_may_be_undefined(program, c, memo) for c in node.children())
+    rule = _LEAVES_REALS.get(type(node))
+    if rule is None:
+        raise ir.unsupported(NAME, type(node))
+    out = rule(program, node) or any(_may_be_undefined(program, c) for c in node.children())
     memo[key] = (node, out)
     return out
 
@@ -383,11 +399,86 @@ def _max(enc, *xs):
     return out
 
 
-BINARY = {
-    "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b,
-    "lt": lambda a, b: a < b, "le": lambda a, b: a <= b, "gt": lambda a, b: a > b, "ge": lambda a, b: a >= b,
-    "eq": lambda a, b: a == b, "ne": lambda a, b: a != b, "and": z3.And, "or": z3.Or,
+def _terms(f: Callable[..., z3.ExprRef]) -> Callable[[Z3Encoder, ir.Binary, Env], z3.ExprRef]:
+    """A binary op of the two operands' terms (most of them): f(encoder, a, b)."""
+    return lambda enc, node, env: f(enc, enc.encode(node.left, env), enc.encode(node.right, env))
+
+
+UNARY: dict[str, Callable[[Any], z3.ExprRef]] = {"neg": lambda x: -x, "not": z3.Not}
+# op -> (encoder, node, env) -> term: `pow` reads its exponent from the node (a constant), not a term
+BINARY: dict[str, Callable[[Z3Encoder, ir.Binary, Env], z3.ExprRef]] = {
+    "add": _terms(lambda enc, a, b: a + b),
+    "sub": _terms(lambda enc, a, b: a - b),
+    "mul": _terms(lambda enc, a, b: a * b),
+    "div": _terms(lambda enc, a, b: enc.divide(a, b)),
+    "pow": lambda enc, node, env: enc._pow(node, env),
+    "lt": _terms(lambda enc, a, b: a < b),
+    "le": _terms(lambda enc, a, b: a <= b),
+    "gt": _terms(lambda enc, a, b: a > b),
+    "ge": _terms(lambda enc, a, b: a >= b),
+    "eq": _terms(lambda enc, a, b: a == b),
+    "ne": _terms(lambda enc, a, b: a != b),
+    "and": _terms(lambda enc, a, b: z3.And(a, b)),
+    "or": _terms(lambda enc, a, b: z3.Or(a, b)),
 }
+
+
+def _defined_operands(enc: Z3Encoder, node: ir.Binary, env: Env, da: z3.BoolRef, db: z3.BoolRef) -> z3.BoolRef:
+    return z3.And(da, db)
+
+
+def _defined_and(enc: Z3Encoder, node: ir.Binary, env: Env, da: z3.BoolRef, db: z3.BoolRef) -> z3.BoolRef:
+    a, b = enc.encode(node.left, env), enc.encode(node.right, env)  # false and X is false whatever X is
+    return z3.Or(z3.And(da, db), z3.And(da, z3.Not(a)), z3.And(db, z3.Not(b)))
+
+
+def _defined_or(enc: Z3Encoder, node: ir.Binary, env: Env, da: z3.BoolRef, db: z3.BoolRef) -> z3.BoolRef:
+    a, b = enc.encode(node.left, env), enc.encode(node.right, env)
+    return z3.Or(z3.And(da, db), z3.And(da, a), z3.And(db, b))
+
+
+def _defined_div(enc: Z3Encoder, node: ir.Binary, env: Env, da: z3.BoolRef, db: z3.BoolRef) -> z3.BoolRef:
+    b = enc.encode(node.right, env)
+    enc.hazards.append((z3.And(da, db, b == 0), f"x/0 in `{text(node)}`"))
+    return z3.And(da, db, b != 0)
+
+
+def _defined_pow(enc: Z3Encoder, node: ir.Binary, env: Env, da: z3.BoolRef, db: z3.BoolRef) -> z3.BoolRef:
+    exponent = _exponent(node)
+    if exponent is not None and not float(exponent).is_integer():
+        # a fractional power of a negative number is nan in the language (IEEE pow), not sqrt's 0
+        base = enc.encode(node.left, env)
+        enc.hazards.append((z3.And(da, base < 0), f"negative^{exponent:g} in `{text(node)}`"))
+        ok = [da, base >= 0] + ([base != 0] if exponent < 0 else [])
+        return z3.And(*ok)
+    if exponent is not None and exponent < 0:
+        base = enc.encode(node.left, env)
+        enc.hazards.append((z3.And(da, base == 0), f"0^negative in `{text(node)}`"))
+        return z3.And(da, base != 0)
+    return z3.And(da, db)
+
+
+# op -> (encoder, node, env, left defined, right defined) -> the node is defined
+DEFINED_BINARY: dict[str, Callable[[Z3Encoder, ir.Binary, Env, z3.BoolRef, z3.BoolRef], z3.BoolRef]] = {
+    **{op: _defined_operands for op in ("add", "sub", "mul", "lt", "le", "gt", "ge", "eq", "ne")},
+    "and": _defined_and,
+    "or": _defined_or,
+    "div": _defined_div,
+    "pow": _defined_pow,
+}
+# aggregate -> (encoder, members, bodies) -> term
+AGGREGATE: dict[str, Callable[[Z3Encoder, list, list], z3.ExprRef]] = {
+    "sum": lambda enc, members, bodies: z3.Sum([z3.If(m, b, 0) for m, b in zip(members, bodies)]) if members
+    else z3.RealVal(0),
+    "count": lambda enc, members, bodies: z3.Sum([z3.If(z3.And(m, b), 1, 0) for m, b in zip(members, bodies)])
+    if members else z3.RealVal(0),
+    "all": lambda enc, members, bodies: z3.And([z3.Implies(m, b) for m, b in zip(members, bodies)]),
+    "any": lambda enc, members, bodies: z3.Or([z3.And(m, b) for m, b in zip(members, bodies)]),
+    "min": lambda enc, members, bodies: enc.extreme("min", members, bodies),
+    "max": lambda enc, members, bodies: enc.extreme("max", members, bodies),
+}
+# aggregate -> is it undefined on the empty set (+-inf)?
+NEEDS_MEMBER: dict[str, bool] = {"sum": False, "count": False, "all": False, "any": False, "min": True, "max": True}
 CALLS: dict[str, Callable[..., z3.ExprRef]] = {
     "sqrt": lambda enc, x: enc.sqrt(x),
     "abs": lambda enc, x: z3.If(x >= 0, x, -x),
