@@ -15,15 +15,15 @@ from typing import Any
 import numpy as np
 
 from rulebook import ir
-from rulebook.backends.reference import Interpreter, State, states_from_world
+from rulebook.backends import registry
+from rulebook.backends.reference import Interpreter, State
 from rulebook.errors import EvaluationError, ParamError, RulebookError, did_you_mean
 from rulebook.limits import SHALLOW, run_deep
 from rulebook.priority import Comparison, compare_scores
 from rulebook.syntax import parse_file, parse_text
 from rulebook.typecheck import check_program
-from rulebook.world import validate_world
 
-BACKENDS = ("numpy", "torch", "reference", "fused")
+BACKENDS = registry.names("scorer")  # what `score` / `control` take (backends/registry.py)
 
 
 def resolve_params(program: ir.Program, overrides: Mapping[str, Any] | None) -> dict[str, float]:
@@ -56,6 +56,7 @@ class Rulebook:
         self.program = program
         self.params: dict[str, float] = resolve_params(program, params)
         self._fields_needed: dict[str, set[str]] = {}
+        self._compiled: dict[str, Any] = {}  # backend name -> this book's compiled program, on first use
 
     # ------------------------------------------------------------ description
     @property
@@ -78,34 +79,30 @@ class Rulebook:
         return ir.max_depth(roots)
 
     def with_params(self, params: Mapping[str, Any]) -> Rulebook:
-        """A copy with more overrides (on top of this book's values); compiled fused kernels are shared."""
+        """A copy with more overrides (on top of this book's values); compiled programs that do not
+        depend on parameter values (the fused kernels take them as arguments) are shared."""
         book = Rulebook(self.program, {**self.params, **params})
-        if "_fused" in self.__dict__:  # the fused kernels take parameters as arguments
-            book.__dict__["_fused"] = self.__dict__["_fused"]
+        for name, compiled in self._compiled.items():
+            if registry.get(name).param_free:
+                book._compiled[name] = compiled
         return book
 
     # ------------------------------------------------------------ compiled backends
-    @cached_property
-    def _numpy(self):
-        from rulebook.backends import numpy_backend
+    def compiled(self, backend: str) -> Any:
+        """This book's program compiled by a scoring backend (on first use, then kept): it has `rules`
+        (one root per rule) and `controllers` (name -> root)."""
+        if backend not in self._compiled:
+            _, scorer = registry.scorer(backend)
+            self._compiled[backend] = scorer.compile(self.program, self.params)
+        return self._compiled[backend]
 
-        return numpy_backend.compile_program(self.program, self.params)
-
-    @cached_property
-    def _torch(self):
-        from rulebook.backends import torch_backend
-
-        return torch_backend.compile_program(self.program, self.params)
-
-    @cached_property
+    @property
     def _fused(self):
-        from rulebook.backends import fused
+        return self.compiled("fused")
 
-        return fused.compile_program(self.program)
-
-    @cached_property
+    @property
     def _reference(self) -> Interpreter:
-        return Interpreter(self.program, self.params)
+        return self.compiled("reference")
 
     def _controller(self, name: str | None) -> ir.ControllerIR:
         if not self.program.controllers:
@@ -129,53 +126,23 @@ class Rulebook:
 
     def _run(self, roots_of, world: Mapping[str, Any], backend: str, needed: set[str] | None,
              chunk_size: int, device: Any = None, threads: int | None = None):
-        if backend not in BACKENDS:
-            raise RulebookError(f"unknown backend `{backend}`{did_you_mean(backend, BACKENDS)}")
-        if backend == "fused":
-            ev = self._fused
-            return ev.evaluate(roots_of(ev), validate_world(self.program, world, needed), self.params, threads)
-        if backend == "numpy":
-            from rulebook.backends import numpy_backend
-
-            checked = validate_world(self.program, world, needed, check_finite=False)
-            arrays = {k: np.asarray(v.cpu() if hasattr(v, "cpu") else v) for k, v in checked.items()}
-            floats = [k for k, v in arrays.items() if v.dtype == np.float64]
-            fully_checked: list[bool] = []
-
-            def check_chunk(chunk):  # NaN/inf, chunk by chunk; the full check names the first bad value
-                if not fully_checked and not all(np.isfinite(chunk[k].sum()) for k in floats):
-                    validate_world(self.program, world, needed)
-                    fully_checked.append(True)  # only padded slots hold NaN/inf: fine
-
-            ev = self._numpy
-            return numpy_backend.evaluate(ev, roots_of(ev), arrays, chunk_size, check_chunk)
-        checked = validate_world(self.program, world, needed)
-        if backend == "torch":
-            from rulebook.backends import torch_backend
-
-            ev = self._torch
-            return torch_backend.evaluate(ev, roots_of(ev), torch_backend.to_tensors(checked, device), chunk_size)
-        arrays = {k: np.asarray(v.cpu() if hasattr(v, "cpu") else v) for k, v in checked.items()}
-        return None, arrays
+        _, scorer = registry.scorer(backend)
+        compiled = self.compiled(backend)
+        return scorer.evaluate(compiled, roots_of(compiled), self.program, self.params, world, needed, chunk_size,
+                               device, threads)
 
     def score(self, world: Mapping[str, Any], backend: str = "numpy", chunk_size: int = 1 << 14,
               device: Any = None, threads: int | None = None):
         """Per-state violation of every rule: (N, K) float64 (numpy array, or tensor for torch).
 
         `threads` (fused backend only): numba threads over states; None keeps numba's setting."""
-        if threads is not None and backend != "fused":
-            raise RulebookError(f"`threads` is for backend `fused`, not `{backend}`")
+        if threads is not None and not registry.scorer(backend)[0].threads:
+            raise RulebookError(f"`threads` is for backend {registry.threaded()}, not `{backend}`")
         return run_deep(lambda: self._score(world, backend, chunk_size, device, threads), self.depth)
 
     def _score(self, world: Mapping[str, Any], backend: str, chunk_size: int, device: Any,
                threads: int | None):
-        if backend == "reference":
-            _, arrays = self._run(None, world, "reference", None, chunk_size)
-            states = states_from_world(arrays, self.program)
-            out = np.array([self._reference.rule_scores(s) for s in states], dtype=np.float64)
-            out = out.reshape(len(states), len(self.rule_names))
-        else:
-            out = self._run(lambda ev: ev.rules, world, backend, None, chunk_size, device, threads)
+        out = self._run(lambda ev: ev.rules, world, backend, None, chunk_size, device, threads)
         self._check_values(out, world)
         return out
 
@@ -222,10 +189,6 @@ class Rulebook:
         if ctrl.name not in self._fields_needed:  # the closed loop calls this every step: walk the IR once
             self._fields_needed[ctrl.name] = ir.fields_read([ctrl.body], dict(self.program.defs))
         needed = self._fields_needed[ctrl.name]
-        if backend == "reference":
-            _, arrays = self._run(None, world, "reference", needed, chunk_size)
-            full = _fill_unread(arrays, self.program)
-            return np.array([self._reference.control(s, ctrl.name) for s in states_from_world(full, self.program)])
         out = self._run(lambda ev: [ev.controllers[ctrl.name]], world, backend, needed, chunk_size, device)
         return out[:, 0]
 
@@ -267,17 +230,6 @@ def aggregate_realization(scores: np.ndarray, overs: Sequence[str]) -> np.ndarra
     if scores.shape[0] == 0:
         return np.zeros(len(overs))
     return np.array([scores[:, k].max() if over == "max" else scores[:, k].sum() for k, over in enumerate(overs)])
-
-
-def _fill_unread(arrays: dict, program: ir.Program) -> dict:
-    """Zeros for fields a controller does not read, so the oracle's State has every field."""
-    n, m = arrays["obj.valid"].shape
-    full = dict(arrays)
-    for f in program.ego:
-        full.setdefault(f"ego.{f.name}", np.zeros(n, dtype=bool if isinstance(f.ty, ir.BoolT) else float))
-    for f in program.objects:
-        full.setdefault(f"obj.{f.name}", np.zeros((n, m), dtype=bool if isinstance(f.ty, ir.BoolT) else float))
-    return full
 
 
 def compile_file(path: str | Path, include_paths: Sequence[str | Path] = ()) -> ir.Program:

@@ -18,6 +18,7 @@ from typing import Literal
 
 import numpy as np
 
+from rulebook.backends import registry
 from rulebook.errors import RulebookError
 
 
@@ -196,6 +197,11 @@ def json_number(x: float) -> float | str:
     return x
 
 
+def _check_threads(args: argparse.Namespace) -> None:
+    if args.threads is not None and not registry.get(args.backend).threads:
+        raise RulebookError(f"--threads is for --backend {' or '.join(registry.names_with_threads())}")
+
+
 def cmd_score(args: argparse.Namespace) -> int:
     from rulebook.api import load
 
@@ -212,8 +218,7 @@ def cmd_score(args: argparse.Namespace) -> int:
         raise RulebookError("scoring Parquet logs writes a file: add --out scores.parquet")
     from rulebook.logs import score_logs
 
-    if args.threads is not None and args.backend != "fused":
-        raise RulebookError("--threads is for --backend fused")
+    _check_threads(args)
     summary = score_logs(book, inputs, args.out, backend=args.backend, batch_size=args.batch_size,
                          threads=args.threads, per_state=args.per_state, engine=args.engine, address=args.address,
                          progress=not args.json and sys.stderr.isatty())
@@ -236,8 +241,7 @@ def _score_world(book, args: argparse.Namespace) -> int:
 
     world = load_world_npz(args.inputs[0])
     kwargs = {"threads": args.threads} if args.threads is not None else {}
-    if kwargs and args.backend != "fused":
-        raise RulebookError("--threads is for --backend fused")
+    _check_threads(args)
     scores = book.score(world, backend=args.backend, **kwargs)
     scores = np.asarray(scores.detach().cpu().numpy() if hasattr(scores, "detach") else scores, dtype=np.float64)
     totals = aggregate_realization(scores, [r.over for r in book.rules])
@@ -379,8 +383,10 @@ def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
     p.add_argument("file", metavar="FILE")
     p.add_argument("inputs", nargs="+", metavar="WORLD.npz|LOGS", help="one .npz world, or log files/directories")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="override a parameter (SI)")
-    p.add_argument("--backend", choices=("numpy", "torch", "reference", "fused"), default="numpy")
-    p.add_argument("--threads", type=int, default=None, help="numba threads (--backend fused)")
+    p.add_argument("--backend", choices=registry.names("scorer"), default="numpy",
+                   help="; ".join(f"{b.name}: {b.summary}" for b in registry.BACKENDS.values() if b.role == "scorer"))
+    p.add_argument("--threads", type=int, default=None,
+                   help=f"threads over states (--backend {' or '.join(registry.names_with_threads())})")
     p.add_argument("--out", default=None, metavar="SCORES.parquet", help="per-log totals, one row per log, ranked")
     p.add_argument("--per-state", default=None, metavar="PATH",
                    help="per-state scores: .npz or .parquet (N, K) for a world; .parquet rows for logs")

@@ -125,6 +125,9 @@ class Interpreter(ir.Visitor[Value]):
         self.program = program
         self.params = dict(params)
         self.defs = dict(program.defs)
+        # the roots, as every compiled program names them (backends/registry.py)
+        self.rules = [r.body for r in program.rules]
+        self.controllers = {c.name: c.body for c in program.controllers}
 
     def eval(self, node: ir.Node, state: State, env: Env | None = None,
              cache: dict[Any, Value] | None = None) -> Value:

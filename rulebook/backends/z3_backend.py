@@ -146,13 +146,13 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         return self._defs[node.name]
 
     def visit_Unary(self, node: ir.Unary, env: Env) -> z3.ExprRef:
-        return ir.rule_for(UNARY, node.op, NAME, "the unary op")(self.encode(node.operand, env))
+        return ir.rule_for(UNARY, node.op, self.backend, "the unary op")(self.encode(node.operand, env))
 
     def visit_Binary(self, node: ir.Binary, env: Env) -> z3.ExprRef:
-        return ir.rule_for(BINARY, node.op, NAME, "the binary op")(self, node, env)
+        return ir.rule_for(BINARY, node.op, self.backend, "the binary op")(self, node, env)
 
     def visit_Call(self, node: ir.Call, env: Env) -> z3.ExprRef:
-        fn = ir.rule_for(CALLS, node.fn, NAME, "the function")
+        fn = ir.rule_for(CALLS, node.fn, self.backend, "the function")
         return fn(self, *[self.encode(a, env) for a in node.args])
 
     def visit_Piecewise(self, node: ir.Piecewise, env: Env) -> z3.ExprRef:
@@ -195,7 +195,7 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
 
     def _aggregate(self, node: ir.Aggregate, env: Env) -> z3.ExprRef:
         """Over the n objects: each one's membership and body, combined by the op's AGGREGATE entry."""
-        combine = ir.rule_for(AGGREGATE, node.op, NAME, "the aggregate")
+        combine = ir.rule_for(AGGREGATE, node.op, self.backend, "the aggregate")
         members, bodies = [], []
         for j in range(self.n):
             inner = {**env, node.var: j}
@@ -252,15 +252,15 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         return self.defined(self.program.def_body(node.name), {})
 
     def defined_Unary(self, node: ir.Unary, env: Env) -> z3.BoolRef:
-        ir.rule_for(UNARY, node.op, NAME, "the unary op")  # both unary ops are total
+        ir.rule_for(UNARY, node.op, self.backend, "the unary op")  # both unary ops are total
         return self.defined(node.operand, env)
 
     def defined_Binary(self, node: ir.Binary, env: Env) -> z3.BoolRef:
-        rule = ir.rule_for(DEFINED_BINARY, node.op, NAME, "the definedness of the binary op")
+        rule = ir.rule_for(DEFINED_BINARY, node.op, self.backend, "the definedness of the binary op")
         return rule(self, node, env, self.defined(node.left, env), self.defined(node.right, env))
 
     def defined_Call(self, node: ir.Call, env: Env) -> z3.BoolRef:
-        ir.rule_for(CALLS, node.fn, NAME, "the function")  # every function is total on finite arguments
+        ir.rule_for(CALLS, node.fn, self.backend, "the function")  # every function is total on finite arguments
         return z3.And(*[self.defined(a, env) for a in node.args])
 
     def defined_Piecewise(self, node: ir.Piecewise, env: Env) -> z3.BoolRef:
@@ -282,7 +282,7 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
 
     def _defined_aggregate(self, node: ir.Aggregate, env: Env) -> z3.BoolRef:
         """Every member's part is defined; a min / max also needs a member (empty is +-inf)."""
-        needs_member = ir.rule_for(NEEDS_MEMBER, node.op, NAME, "the definedness of the aggregate")
+        needs_member = ir.rule_for(NEEDS_MEMBER, node.op, self.backend, "the definedness of the aggregate")
         every = z3.And(*[self.member_ok(node, env, j) for j in range(self.n)])
         if not needs_member:
             return every
@@ -306,12 +306,30 @@ def _finite_default(program: ir.Program, name: str) -> bool:
     return all(math.isfinite(p.default) for p in program.params if p.name == name)
 
 
-def _binary_leaves_reals(program: ir.Program, node: ir.Binary) -> bool:
-    if node.op == "div":
-        return not (isinstance(node.right, ir.Const) and node.right.value != 0)
-    if node.op == "pow":
-        exponent = _exponent(node) or 0.0
-        return exponent < 0 or not float(exponent).is_integer()
+def _division_leaves_reals(node: ir.Binary) -> bool:
+    return not (isinstance(node.right, ir.Const) and node.right.value != 0)
+
+
+def _power_leaves_reals(node: ir.Binary) -> bool:
+    exponent = _exponent(node) or 0.0
+    return exponent < 0 or not float(exponent).is_integer()
+
+
+# binary op -> can it leave the reals on finite operands (x/0, 0^-1, (-1)^0.5)?
+LEAVES_REALS_BINARY: dict[str, Callable[[ir.Binary], bool]] = {
+    **{op: (lambda node: False) for op in ("add", "sub", "mul", "lt", "le", "gt", "ge", "eq", "ne", "and", "or")},
+    "div": _division_leaves_reals,
+    "pow": _power_leaves_reals,
+}
+
+
+def _unary_leaves_reals(program: ir.Program, node: ir.Unary) -> bool:
+    ir.rule_for(UNARY, node.op, NAME, "the unary op")  # both are total
+    return False
+
+
+def _call_leaves_reals(program: ir.Program, node: ir.Call) -> bool:
+    ir.rule_for(CALLS, node.fn, NAME, "the function")  # total on finite arguments (sqrt of a negative is 0)
     return False
 
 
@@ -323,11 +341,11 @@ _LEAVES_REALS: dict[type, Callable[[ir.Program, Any], bool]] = {
     ir.EgoField: lambda program, node: False,
     ir.ObjField: lambda program, node: False,
     ir.DefRef: lambda program, node: _may_be_undefined(program, program.def_body(node.name)),
-    ir.Unary: lambda program, node: False,
-    ir.Binary: _binary_leaves_reals,
-    ir.Call: lambda program, node: False,
+    ir.Unary: _unary_leaves_reals,
+    ir.Binary: lambda program, node: ir.rule_for(LEAVES_REALS_BINARY, node.op, NAME, "the binary op")(node),
+    ir.Call: _call_leaves_reals,
     ir.Piecewise: lambda program, node: False,
-    ir.Aggregate: lambda program, node: node.op in ("min", "max"),
+    ir.Aggregate: lambda program, node: ir.rule_for(NEEDS_MEMBER, node.op, NAME, "the aggregate"),
 }
 
 

@@ -14,6 +14,7 @@ import rulebook
 from rulebook.api import Rulebook
 from rulebook.backends.reference import states_from_world
 from rulebook.backends.sympy_backend import display, evaluate_display, latex
+from rulebook.world import validate_world
 from tests.rulebook.worlds import params, worlds
 
 RULE_FILES = sorted(str(p) for p in [*Path("rules").rglob("*.rb"), *Path("proofs").rglob("*.rb")])
@@ -48,7 +49,7 @@ PROGRAMS = _programs()
 def _agree(program, book, world) -> None:
     roots = [*(r.body for r in program.rules), *(c.body for c in program.controllers)]
     shown = [display(program, root) for root in roots]
-    for state in states_from_world(book._run(None, world, "reference", None, 1)[1], program):
+    for state in states_from_world(validate_world(program, world), program):
         for root, form in zip(roots, shown):
             expected = float(book._reference.eval(root, state))
             got = float(evaluate_display(program, form, book.params, state))
