@@ -47,9 +47,14 @@ class ClosedLoopBook:
         return self.controller.params
 
     @property
+    def rules(self) -> tuple[Any, ...]:
+        """The reward file's rules (IR), in rule_names' order."""
+        return self.reward.rules
+
+    @property
     def overs(self) -> tuple[str, ...]:
         """Each rule's aggregation over a realization ("sum" | "max")."""
-        return tuple(r.over for r in self.reward.rules)
+        return tuple(r.over for r in self.rules)
 
     def _cut(self, world: Mapping[str, Any], book: rulebook.Rulebook) -> dict[str, Any]:
         keep = set(schema_fields(book))

@@ -37,6 +37,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from rulebook.api import aggregate_realization
 from safeperc.perception.radar import RadarSpec, scan
 from safeperc.world.camera import CameraSpec, Frame, VisibleTruth, make_frame
 from safeperc.world.kinematics import advance
@@ -55,6 +56,7 @@ class RuleBook(Protocol):
     """What the loop needs of a `rulebook.Rulebook`."""
 
     rule_names: tuple[str, ...]
+    rules: tuple[Any, ...]  # the rules' IR (each with `.over`: "sum" | "max"), in rule_names' order
     params: dict[str, float]
 
     def score(self, world: Mapping[str, Any]) -> np.ndarray: ...
@@ -322,6 +324,7 @@ class EpisodeResult:
 
     scenario: Scenario
     rule_names: tuple[str, ...]
+    overs: tuple[str, ...]  # each rule's aggregation over the realization ("sum" | "max"), as the file says
     images: np.ndarray  # (N, H, W, 3) uint8 camera frames s_t (fogged); (0, H, W, 3) when not rendered
     frames: tuple[Frame, ...]  # the full sensor records (empty when not rendered or not kept)
     perceived: tuple[tuple[Box3D, ...], ...]  # e_t per step
@@ -333,8 +336,10 @@ class EpisodeResult:
 
     @property
     def totals(self) -> dict[str, float]:
-        """Violation of each rule summed over the realization."""
-        return {name: float(self.violations[:, k].sum()) for k, name in enumerate(self.rule_names)}
+        """Each rule's realization score, aggregated as the rule says (sum, or max for `over max`):
+        rulebook's own aggregation, so it equals `book.total(realization)`."""
+        totals = aggregate_realization(np.asarray(self.violations, dtype=np.float64), self.overs)
+        return {name: float(totals[k]) for k, name in enumerate(self.rule_names)}
 
 
 def ground_truth(frame: Frame) -> None:
@@ -392,6 +397,7 @@ def run_episode(book: RuleBook, scenario: Scenario | str, perception: Perception
     return EpisodeResult(
         scenario=scenario,
         rule_names=tuple(used_book.rule_names),
+        overs=tuple(r.over for r in used_book.rules),
         images=np.stack(images) if images else np.zeros((0, n, n, 3), dtype=np.uint8),
         frames=tuple(frames),
         perceived=tuple(r.perceived for r in records),

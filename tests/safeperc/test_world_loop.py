@@ -249,3 +249,39 @@ def test_a_dataclass_of_rule_books_is_reparameterized_member_by_member(book):
     sc = make_scenario("highway_lead_brake", "eval", 1, book.params)
     pair = scenario_book(Pair(book, book), sc)
     assert pair.reward.params["v_lim"] == pair.controller.params["v_lim"] == sc.v_lim
+
+
+PEAK_RULES = """
+param a_brake "ego braking" = 3.0 m/s^2 where a_brake > 0
+param a_max "ego acceleration" = 2.0 m/s^2 where a_max > 0
+param v_lim "speed limit" = 15.0 m/s where v_lim > 0
+param dt "control period" = 0.1 s where dt > 0
+
+world {
+  ego { v: float m/s  a: float m/s^2 }
+  object { d: float m  v: float m/s  a_brake: float m/s^2  vehicle: bool  in_path: bool }
+}
+
+rule speed "the ego's speed, summed over states" = max(0, ego.v)
+rule peak "the ego's top speed in the realization" over max = max(0, ego.v)
+
+controller cruise "towards v_lim, ignoring every object" = clip((v_lim - ego.v) / dt, -a_brake, a_max)
+
+rulebook peaks { speed > peak }
+"""
+
+
+def test_episode_totals_respect_over_max(tmp_path):
+    """EpisodeResult.totals is rulebook's realization aggregate: an `over max` rule totals the largest
+    per-state score, not their sum (the bug: totals summed every rule, 173.0 for an 8.22 peak)."""
+    path = tmp_path / "peaks.rb"
+    path.write_text(PEAK_RULES)
+    book = rulebook.load(path)
+    r = run_episode(book, "empty_road", render=False, steps=30)
+    v = r.realization["ego.v"]
+    assert len(v) == 30 and v.max() > 0 and np.count_nonzero(v) > 1  # so a sum and a max differ
+    assert r.totals["peak"] == pytest.approx(float(v.max()))
+    assert r.totals["speed"] == pytest.approx(float(v.sum()))
+    assert r.totals["peak"] < r.totals["speed"]
+    assert list(r.totals.values()) == pytest.approx(list(book.total(r.realization)))
+    assert r.overs == ("sum", "max")
