@@ -8,6 +8,10 @@ never reverses within a step: its next speed is clipped at 0. What differs is th
 - euler: explicit Euler, s = v dt.
 
 Bodies moving backwards (v < 0, oncoming traffic) integrate without the stop.
+
+The z3 and numpy forms of a model are the same formula twice because a proof needs terms and a replay
+needs arrays; tests/rulebook/test_check_models.py checks they agree on random states. The numpy
+"exact" step is also the simulator's (safeperc/world/kinematics.py runs it), its one home.
 """
 
 from __future__ import annotations

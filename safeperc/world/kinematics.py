@@ -3,29 +3,31 @@
 Data flow: loop.py moves the ego with `advance`; traffic.py moves vehicles with `advance` and picks
 their accelerations with `idm_acceleration`. Pure numpy functions, vectorized over bodies.
 
-The one-step model decides whether the paper's lemmas hold (shared/NOTES.md), so it is stated here
-once: over a step of length dt with constant commanded acceleration a, a body at speed v >= 0 moves
+The one-step model decides whether the paper's lemmas hold (shared/NOTES.md), so it has one home:
+`rulebook check`'s model "exact" (rulebook/check/models.py, `StepModel.np_step`), which `advance` runs.
+Over a step of length dt with constant commanded acceleration a, a body at speed v >= 0 moves
 v·dt + a·dt²/2 and ends at v + a·dt — unless v + a·dt < 0, in which case it stops after v / (−a)
-seconds, having moved v² / (2·(−a)), and stays stopped (it never reverses).
+seconds, having moved v² / (2·(−a)), and stays stopped (it never reverses). So a lemma the checker
+proves under `--model exact` speaks of the motion these episodes have.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from rulebook.check.models import StepModel, model
+
+EXACT: StepModel = model("exact")  # the checker's exact constant-acceleration step
+
 
 def advance(v: np.ndarray | float, a: np.ndarray | float, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(distance travelled, new speed) after dt at constant acceleration a from speed v >= 0."""
+    """(distance travelled, new speed) after dt at constant acceleration a from speed v >= 0 (`EXACT`)."""
     v = np.asarray(v, dtype=np.float64)
     a = np.asarray(a, dtype=np.float64)
     if np.any(v < 0):
         raise ValueError("advance() takes speeds >= 0 (a body moving backwards is not modelled)")
-    v_end = v + a * dt
-    stops = v_end < 0
-    # where the body stops inside the step, a < 0 strictly; guard the division elsewhere
-    safe_a = np.where(stops, a, -1.0)
-    distance = np.where(stops, v * v / (2.0 * -safe_a), v * dt + 0.5 * a * dt * dt)
-    return distance, np.where(stops, 0.0, v_end)
+    v_next, distance = EXACT.np_step(v, a, dt)
+    return distance, v_next
 
 
 def idm_acceleration(v: np.ndarray, v_desired: np.ndarray, gap: np.ndarray, v_leader: np.ndarray,

@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
+from rulebook.check.models import model
 from safeperc.world.kinematics import advance, idm_acceleration
+from tests.rulebook.test_check_models import z3_values
 
 
 def test_constant_acceleration_step():
@@ -29,3 +31,21 @@ def test_idm_free_road_and_close_leader():
     close = idm_acceleration(np.array([10.0]), np.array([10.0]), np.array([5.0]), np.array([0.0]),
                              np.array([2.0]), np.array([3.0]))
     assert close[0] < -3.0
+
+
+def test_advance_is_the_checkers_exact_model_on_random_states():
+    """The simulator's step is `rulebook check --model exact`'s: on random states advance() equals the
+    closed form of docs/world.md written out here (to the bit) and the checker's z3 terms (1e-12)."""
+    rng = np.random.default_rng(3)
+    v = np.concatenate([[0.0, 0.3, 12.0], rng.uniform(0, 30, 2000)])
+    a = np.concatenate([[-6.0, -6.0, 0.0], rng.uniform(-8, 3, 2000)])
+    dt = 0.1
+    d, v_next = advance(v, a, dt)
+    stops = v + a * dt < 0
+    assert stops.sum() > 10 and (~stops).sum() > 10
+    by_hand_d = np.where(stops, v * v / (2.0 * -np.where(stops, a, -1.0)), v * dt + 0.5 * a * dt * dt)
+    assert np.array_equal(d, by_hand_d) and np.array_equal(v_next, np.where(stops, 0.0, v + a * dt))
+    exact = model("exact")
+    for k in range(0, 2003, 97):
+        assert (float(v_next[k]), float(d[k])) == pytest.approx(z3_values(exact, float(v[k]), float(a[k]), dt),
+                                                               rel=1e-12, abs=1e-12)
