@@ -29,7 +29,7 @@ from safeperc.world.camera import CameraSpec, Frame
 from safeperc.world.loop import DEFAULT_MAX_OBJECTS, Episode, RuleBook
 from safeperc.world.rules import DEFAULT_RULES, rule_file
 from safeperc.world.scenarios import FAMILIES, make_scenario
-from safeperc.world.schema import Box3D, LaneFrame, in_path
+from safeperc.world.schema import Box3D, LaneFrame, slot_order
 
 ACTION_COLUMNS: tuple[str, ...] = ("present", "x", "y", "z", "length", "width", "height", "speed", "class")
 _LOW = np.array([0.0, -20.0, -40.0, -5.0, 0.1, 0.1, 0.1, -40.0, 0.0], dtype=np.float64)
@@ -39,7 +39,7 @@ _HIGH = np.array([1.0, 200.0, 40.0, 10.0, 20.0, 5.0, 6.0, 40.0, len(CLASSES) - 1
 def encode_boxes(boxes: Sequence[Box3D], max_objects: int, lane: LaneFrame | None = None) -> np.ndarray:
     """3D boxes -> an action array; beyond max_objects keeps in-path boxes first, then nearest."""
     if lane is not None:
-        boxes = sorted(boxes, key=lambda b: (not in_path(b, lane), b.gap))
+        boxes = [boxes[i] for i in slot_order(boxes, lane, max_objects)]
     action = np.zeros((max_objects, len(ACTION_COLUMNS)), dtype=np.float64)
     action[:, 1:] = _LOW[1:]
     for row, box in enumerate(list(boxes)[:max_objects]):

@@ -21,8 +21,12 @@ from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.check.models import StepModel
 from rulebook.check.replay import control_si, statement_holds, step_world
+from rulebook.world import required_fields
 
 A_OBJ_MAX = 2.0  # m/s^2, the largest acceleration an adversarial object uses
+# m/s^2: the least braking rate of an adversarial object where the file has no `a_brake` parameter to
+# anchor it to (the paper's a_brake,i >= a_brake); with one, objects brake at a_brake..2.5 a_brake
+A_OBJ_BRAKE_WITHOUT_PARAM = 3.0
 
 
 @dataclass(frozen=True)
@@ -44,7 +48,8 @@ def _trajectory(draw, book: Rulebook, steps: int):
     objects = []
     for _ in range(m):
         vehicle = draw(st.booleans())
-        a_brake_i = draw(st.floats(p.get("a_brake", 3.0), 2.5 * p.get("a_brake", 3.0)))
+        least = p.get("a_brake", A_OBJ_BRAKE_WITHOUT_PARAM)
+        a_brake_i = draw(st.floats(least, 2.5 * least))
         objects.append({
             "d": draw(st.floats(-5, 80)), "v": draw(st.floats(0, v_lim)) if vehicle else 0.0,
             "a_brake": a_brake_i, "vehicle": vehicle, "in_path": draw(st.booleans()),
@@ -78,13 +83,15 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
     for key in ("vehicle", "in_path"):
         x[f"obj.{key}"] = np.array([[o[key] for o in objects]], dtype=bool)
     x["obj.valid"] = np.ones((1, len(objects)), dtype=bool)
-    schema = _schema_keys(book.program)
+    schema = required_fields(book.program)
     x = {k: v for k, v in x.items() if k in schema}
     for f in book.program.ego:  # the fields falsification does not draw: 0 (false, the first member)
         x.setdefault(f"ego.{f.name}", np.zeros(1, dtype=bool if isinstance(f.ty, ir.BoolT) else float))
     for f in book.program.objects:
         x.setdefault(f"obj.{f.name}", np.zeros((1, len(objects)), dtype=bool if isinstance(f.ty, ir.BoolT) else
                                                (int if isinstance(f.ty, ir.EnumT) else float)))
+    # each object brakes at its own drawn a_brake_i, whether or not the file declares obj.a_brake
+    a_brake = np.array([[o["a_brake"] for o in objects]], dtype=float)
     x["ego.a"] = control_si(book, x, lemma.controller)
     checked = 0
     if lemma.kind == "invariant":  # a realization from `init`: INV and every rule 0 in each of its states
@@ -94,7 +101,6 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
             return 0, None  # not a state the invariant speaks of
         lemma = obligation_each_state(lemma, book.program)
     for t, u in enumerate(accs):
-        a_brake = x["obj.a_brake"] if "obj.a_brake" in x else np.full((1, len(objects)), 3.0)
         # u in [-1, 1] -> acceleration in [-a_brake_i, A_OBJ_MAX]; pedestrians stay where they are
         acc = np.where(np.asarray(u)[None] < 0, np.asarray(u)[None] * a_brake, np.asarray(u)[None] * A_OBJ_MAX)
         if "obj.vehicle" in x:
@@ -116,10 +122,6 @@ def obligation_each_state(lemma: ir.LemmaIR, program: ir.Program) -> ir.LemmaIR:
     for r in program.rules:
         show = ir.Binary(t, "and", show, ir.Binary(t, "eq", ir.DefRef(r.body.ty, f"rule:{r.name}"), zero))
     return replace(lemma, kind="lemma", show=show)
-
-
-def _schema_keys(program: ir.Program) -> set[str]:
-    return {f"ego.{f.name}" for f in program.ego} | {f"obj.{f.name}" for f in program.objects} | {"obj.valid"}
 
 
 def _plain(world: Mapping[str, np.ndarray]) -> dict:

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from safeperc.world.schema import Box3D, LaneFrame, in_path, stack_states, world_state
+from safeperc.world.schema import Box3D, LaneFrame, slot_order, stack_states, world_state
 
 
 @dataclass(frozen=True)
@@ -143,11 +143,6 @@ def rest_of_realization(per_state: np.ndarray, overs: Sequence[str], horizon: in
             ends = np.minimum(np.arange(n) + h, n)
             out[..., k] = c[ends] - c[np.arange(n)]
     return out
-
-
-def slot_order(boxes: Sequence[Box3D], lane: LaneFrame, max_objects: int) -> list[int]:
-    """Which box fills each slot of `schema.boxes_to_state` (same key, same stable sort)."""
-    return sorted(range(len(boxes)), key=lambda i: (not in_path(boxes[i], lane), boxes[i].gap))[:max_objects]
 
 
 def object_shares(score: Callable[[Mapping[str, Any]], np.ndarray], steps: Sequence[StepPerception],

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 import rulebook
+from rulebook.world import required_fields
 from safeperc.world.schema import EGO_KEYS, OBJECT_KEYS
 
 SIMULATOR_PARAMS = ("dt", "a_brake", "a_max", "v_lim")
@@ -26,9 +27,8 @@ PROVIDED_FIELDS = frozenset((*EGO_KEYS, *OBJECT_KEYS))
 
 
 def schema_fields(book: rulebook.Rulebook) -> tuple[str, ...]:
-    """The world fields a rule file declares (obj.valid included)."""
-    prog = book.program
-    return (*(f"ego.{f.name}" for f in prog.ego), *(f"obj.{f.name}" for f in prog.objects), "obj.valid")
+    """The world fields a rule file declares (obj.valid included): rulebook's `required_fields`."""
+    return tuple(required_fields(book.program))
 
 
 @dataclass(frozen=True)

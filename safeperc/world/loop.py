@@ -44,7 +44,7 @@ from safeperc.world.kinematics import advance
 from safeperc.world.maps import get_map, lane_center
 from safeperc.world.scenarios import EGO_LENGTH, Scenario, make_scenario
 from safeperc.world.scene import Scene
-from safeperc.world.schema import Box3D, LaneFrame, in_path, stack_states, world_state
+from safeperc.world.schema import Box3D, LaneFrame, in_path, slot_order, stack_states, world_state
 from safeperc.world.traffic import Traffic
 
 DEFAULT_MAX_OBJECTS = 16
@@ -262,9 +262,8 @@ class Episode:
         record = StepRecord(state, perceived_state, seen, command, violations)
         self.records.append(record)
         if self.end_on_collision and contact_states(state):
-            # slot order of boxes_to_state: in-path first, then by gap
-            ordered = sorted(truth, key=lambda b: (not in_path(b, self.lane), b.gap))[:self.max_objects]
-            hit = first_collision(stack_states([state]), [b.cls for b in ordered])
+            slots = slot_order(truth, self.lane, self.max_objects)  # the boxes of `state`'s slots
+            hit = first_collision(stack_states([state]), [truth[i].cls for i in slots])
             assert hit is not None
             self.collision = dataclasses.replace(hit, step=self.t)
         distance, v_next = advance(self.ego_v, command, self.dt)

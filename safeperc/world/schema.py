@@ -34,7 +34,10 @@ from safeperc.world.actors import CLASSES, class_type
 
 PAD_D: float = 1.0e6  # "nothing there": far beyond any clearance, yet finite so masked sums stay finite
 PAD_A_BRAKE: float = 10.0
-OBJECT_KEYS: tuple[str, ...] = ("obj.d", "obj.v", "obj.a_brake", "obj.vehicle", "obj.in_path", "obj.valid")
+# The schema's one key list: each object field with the value of an empty (padding) slot
+OBJECT_PADDING: dict[str, float | bool] = {"obj.d": PAD_D, "obj.v": 0.0, "obj.a_brake": PAD_A_BRAKE,
+                                           "obj.vehicle": False, "obj.in_path": False, "obj.valid": False}
+OBJECT_KEYS: tuple[str, ...] = tuple(OBJECT_PADDING)
 EGO_KEYS: tuple[str, ...] = ("ego.v", "ego.a")
 
 
@@ -83,23 +86,27 @@ def in_path(box: Box3D, lane: LaneFrame) -> bool:
     return bool(overlaps_lane and box.center[0] > -lane.ego_length / 2)
 
 
+def slot_order(boxes: Sequence[Box3D], lane: LaneFrame, max_objects: int) -> list[int]:
+    """Which box fills each slot of `boxes_to_state`: indices into `boxes`, in-path boxes first, then
+    nearest `obj.d` first (a stable sort: ties keep their order), at most max_objects of them."""
+    return sorted(range(len(boxes)), key=lambda i: (not in_path(boxes[i], lane), boxes[i].gap))[:max_objects]
+
+
+def padded_objects(shape: tuple[int, ...]) -> dict[str, np.ndarray]:
+    """Object arrays of `shape` ((M,) one state, (N, M) a realization) holding only padding slots."""
+    return {key: np.full(shape, pad) for key, pad in OBJECT_PADDING.items()}
+
+
 def boxes_to_state(boxes: Sequence[Box3D], lane: LaneFrame, max_objects: int) -> dict[str, np.ndarray]:
     """One state's object arrays, each of shape (max_objects,).
 
-    Slots are filled in-path objects first, then nearest `obj.d` first; when there are more boxes than
-    slots, the farthest out-of-path boxes are the ones dropped (they cannot affect any rule).
+    Slots are filled in `slot_order`: in-path objects first, then nearest `obj.d` first; when there are
+    more boxes than slots, the farthest out-of-path boxes are the ones dropped (they cannot affect any rule).
     """
     if max_objects < 1:
         raise ValueError(f"max_objects must be >= 1, got {max_objects}")
-    ordered = sorted(boxes, key=lambda b: (not in_path(b, lane), b.gap))[:max_objects]
-    state = {
-        "obj.d": np.full(max_objects, PAD_D),
-        "obj.v": np.zeros(max_objects),
-        "obj.a_brake": np.full(max_objects, PAD_A_BRAKE),
-        "obj.vehicle": np.zeros(max_objects, dtype=bool),
-        "obj.in_path": np.zeros(max_objects, dtype=bool),
-        "obj.valid": np.zeros(max_objects, dtype=bool),
-    }
+    ordered = [boxes[i] for i in slot_order(boxes, lane, max_objects)]
+    state = padded_objects((max_objects,))
     for slot, box in enumerate(ordered):
         kind = class_type(box.cls)
         state["obj.d"][slot] = box.gap
@@ -130,5 +137,4 @@ def stack_states(states: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarra
 
 def empty_world(n: int, max_objects: int) -> dict[str, np.ndarray]:
     """A world dict of n states with no objects and a standing ego (for shapes and tests)."""
-    state = world_state(0.0, 0.0, (), LaneFrame(3.5, 4.5), max_objects)
-    return stack_states([state] * n)
+    return {**{key: np.zeros(n) for key in EGO_KEYS}, **padded_objects((n, max_objects))}

@@ -75,3 +75,28 @@ def test_bad_boxes_are_refused():
         Box3D((1, 0, 0), (0, 1, 1), 0.0, 0)
     with pytest.raises(ValueError, match="max_objects"):
         boxes_to_state([], LANE, 0)
+
+
+def test_slot_order_is_the_order_boxes_fill_the_slots():
+    """`slot_order`, the one home of the slot key (the loop's collision record, the env's action rows
+    and the attribution read it): in-path first, then nearest; equal keys keep their input order."""
+    from safeperc.envs import encode_boxes
+    from safeperc.world.schema import slot_order
+
+    boxes = [car(5.0, y=3.5), car(40.0), car(-10.0), car(20.0), car(40.0, v=3.0)]
+    assert slot_order(boxes, LANE, 5) == [3, 1, 4, 2, 0]  # ties (the two cars at 40 m) keep their order
+    assert slot_order(boxes, LANE, 2) == [3, 1] and slot_order([], LANE, 3) == []
+    s = boxes_to_state(boxes, LANE, 5)
+    assert s["obj.v"].tolist() == [0.0, 0.0, 3.0, 0.0, 0.0]
+    rows = encode_boxes(boxes, 3, LANE)
+    assert rows[:, 1].tolist() == [boxes[i].center[0] for i in (3, 1, 4)]
+
+
+def test_an_empty_world_is_all_padding():
+    from safeperc.world.schema import EGO_KEYS, OBJECT_KEYS, empty_world
+
+    w = empty_world(2, 3)
+    assert tuple(w) == (*EGO_KEYS, *OBJECT_KEYS)
+    assert (w["obj.d"] == PAD_D).all() and not w["obj.valid"].any() and w["obj.valid"].dtype == bool
+    assert w["ego.v"].shape == (2,) and w["obj.a_brake"].shape == (2, 3) and (w["ego.v"] == 0).all()
+    assert all(np.array_equal(w[k][0], v) for k, v in boxes_to_state([], LANE, 3).items())
