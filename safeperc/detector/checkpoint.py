@@ -8,12 +8,12 @@ safeperc/checkpoints/.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from rulebook.atomic import atomic_path
 from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
 from safeperc.detector.policy import DecodingRules, DetectorPolicy
 from safeperc.detector.tokenizer import Tokenizer
@@ -28,11 +28,8 @@ class CheckpointError(ValueError):
 
 def save_atomic(obj: Any, path: Path) -> None:
     """torch.save to a temporary file, then rename: a kill mid-write never leaves a torn file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def export_detector(model: Pix2SeqDetector, tokenizer: Tokenizer, max_objects: int, meta: dict,

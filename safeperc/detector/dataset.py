@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rulebook.atomic import atomic_path
+
 CACHE_VERSION = 2  # bump when the packing below or the frames themselves change (2: camera behind the
 # windscreen, near-field in-path objects at 0-3 m; world/frames.py)
 
@@ -88,10 +90,8 @@ def cache_path(cache_dir: Path, map_name: str, n: int, seed: int, fog: float, re
 
 def save_frameset(frames: FrameSet, path: Path) -> None:
     """Write atomically: the cache is either absent or whole."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **{f: getattr(frames, f) for f in FrameSet.__dataclass_fields__})
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:  # a handle: savez would append .npz to a name
+        np.savez_compressed(fh, **{f: getattr(frames, f) for f in FrameSet.__dataclass_fields__})
 
 
 def load_frameset(path: Path) -> FrameSet:

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import subprocess
 from pathlib import Path
 from typing import Any
 
+from rulebook.atomic import write_text_atomic
 from safeperc.detector.checkpoint import SHIPPED_CHECKPOINT
 
 LAST, DETECTOR, METRICS, CONFIG = "last.pt", "detector.pt", "metrics.jsonl", "config.json"
@@ -29,15 +29,6 @@ class RunFolderError(ValueError):
 def init_path(init: str | None) -> Path:
     """The starting detector of a run: `init`, or the shipped checkpoint when None."""
     return Path(init) if init else SHIPPED_CHECKPOINT
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write to a temporary sibling, then rename: a kill never leaves a torn file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def write_json_atomic(path: Path, data: Any, indent: int | None = None) -> None:
