@@ -14,7 +14,7 @@ lowers it even when decoding is not allowed to emit NOISE.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -34,6 +34,9 @@ class DecodingRules:
     """Most objects in one sequence; EOS is forced after this many."""
     allow_noise: bool = False
     """Whether the class slot may emit NOISE ("no object"); off for evaluation, as in Pix2Seq."""
+    _tables_by_key: dict[tuple[bool, str], tuple[torch.Tensor, torch.Tensor]] = field(
+        default_factory=dict, init=False, repr=False, compare=False)
+    """The grammar tables this instance built, per (allow_noise, device) (`_tables`); not part of its value."""
 
     @property
     def length(self) -> int:
@@ -61,7 +64,7 @@ class DecodingRules:
         Built once per (allow_noise, device): decoding calls `allowed` once per token, and rebuilding
         the grammar every time cost a seventh of the sampling time."""
         key = (allow_noise, str(device))
-        cache = self.__dict__.setdefault("_table_cache", {})  # a frozen dataclass may still cache
+        cache = self._tables_by_key
         if key not in cache:
             tok = self.tokenizer
             v = torch.arange(tok.vocab_size, device=device)

@@ -78,7 +78,9 @@ def _pixel_rays(camera: Any) -> np.ndarray:
     """(H, W, 3) ego-frame ray of every pixel centre, scaled to unit z-depth (cached per camera)."""
     n = camera.resolution
     v, u = np.mgrid[0:n, 0:n].astype(np.float64) + 0.5
-    return camera.rays(u, v)
+    rays = camera.rays(u, v)
+    rays.flags.writeable = False  # shared by every caller with an equal camera: nobody may edit it
+    return rays
 
 
 def _points(frame: Any, rows: slice = slice(None), cols: slice = slice(None)) -> np.ndarray:

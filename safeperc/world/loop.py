@@ -305,9 +305,9 @@ def step_lockstep(episodes: Sequence[Episode], perceived: Sequence[Sequence[Box3
     live = [i for i, ep in enumerate(episodes) if not ep.done]
     views = {i: episodes[i].perceive(perceived[i]) for i in live}
     commands: dict[int, float] = {}
-    groups: dict[int, list[int]] = {}
-    for i in live:  # episodes at another speed limit run another (re-parameterized) book
-        groups.setdefault(id(episodes[i].book), []).append(i)
+    groups: dict[float | None, list[int]] = {}
+    for i in live:  # one base book: the episodes of one scenario speed limit run one book (scenario_book)
+        groups.setdefault(episodes[i].scenario.v_lim, []).append(i)
     for members in groups.values():
         out = episodes[members[0]].book.control(stack_states([views[i][1] for i in members]))
         commands.update({i: float(u) for i, u in zip(members, out)})

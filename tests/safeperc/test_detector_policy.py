@@ -88,3 +88,22 @@ def test_detections_carry_class_token_scores():
     for i, det in enumerate(policy.detections(out)):
         assert np.allclose(det.scores, out.scores[i, det.token_start + 4].numpy())
         assert det.boxes.shape == (len(det.classes), 4)
+
+
+def test_grammar_tables_are_the_instances_own_and_not_part_of_its_value():
+    """The tables are built once per (allow_noise, device) and held by the instance that built them
+    (a declared field, not a memo slipped into __dict__); two equal rules stay equal and hash alike
+    whatever either has built, and a copy made with replace() starts with no tables of its own."""
+    import dataclasses
+
+    a, b = DecodingRules(TOK, 3), DecodingRules(TOK, 3)
+    prev, pos, done = torch.zeros(2, dtype=torch.long), torch.tensor([0, 4]), torch.zeros(2, dtype=torch.bool)
+    first = a.allowed(prev, pos, done)
+    tables = a._tables(False, prev.device)
+    assert a._tables(False, prev.device)[0] is tables[0]  # built once
+    assert set(a._tables_by_key) == {(False, "cpu")} and not b._tables_by_key
+    assert a == b and hash(a) == hash(b) and "_tables" not in repr(a)
+    a.allowed(prev, pos, done, allow_noise=True)
+    assert set(a._tables_by_key) == {(False, "cpu"), (True, "cpu")}
+    c = dataclasses.replace(a, allow_noise=True)
+    assert not c._tables_by_key and torch.equal(b.allowed(prev, pos, done), first)
