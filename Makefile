@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	# The CPU build of torch lies on disk; pinning it first keeps pip from pulling a CUDA build.
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[dev,fast,logs,ray]'
+	$(PY) -m pip install -q -e '.[dev,sim,check,fast,logs,ray]'
 	touch $(STAMP)
 
 install: $(STAMP)
