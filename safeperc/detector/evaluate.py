@@ -25,6 +25,7 @@ import torch
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
+from safeperc.detector import matching
 from safeperc.detector.dataset import FrameSet
 from safeperc.detector.policy import Detections, DetectorPolicy
 
@@ -94,31 +95,9 @@ def coco_ap(frames: FrameSet, detections: list[Detections], n_classes: int,
     return float(evaluator.stats[0]), float(evaluator.stats[1])
 
 
-def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of (P, 4) against (Q, 4) boxes `[x_min, x_max, y_min, y_max]` -> (P, Q)."""
-    a, b = np.asarray(a, np.float64)[:, None], np.asarray(b, np.float64)[None]
-    w = np.clip(np.minimum(a[..., 1], b[..., 1]) - np.maximum(a[..., 0], b[..., 0]), 0, None)
-    h = np.clip(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 2], b[..., 2]), 0, None)
-    inter = w * h
-    area = lambda x: (x[..., 1] - x[..., 0]) * (x[..., 3] - x[..., 2])  # noqa: E731
-    union = area(a) + area(b) - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
-
-
 def matched_truth(truth: np.ndarray, boxes: np.ndarray, iou_threshold: float = MATCH_IOU) -> np.ndarray:
-    """(K,) bool: which ground-truth boxes get a box of their own, matching greedily by IoU."""
-    found = np.zeros(len(truth), dtype=bool)
-    if len(truth) == 0 or len(boxes) == 0:
-        return found
-    iou = iou_matrix(truth, boxes)
-    used = np.zeros(len(boxes), dtype=bool)
-    for flat in np.argsort(-iou, axis=None):
-        t, d = np.unravel_index(flat, iou.shape)
-        if iou[t, d] < iou_threshold:
-            break
-        if not found[t] and not used[d]:
-            found[t], used[d] = True, True
-    return found
+    """(K,) bool: which ground-truth boxes get a box of their own, any class (detector/matching.py)."""
+    return matching.matched_truth(truth, boxes, iou_threshold)
 
 
 def evaluate(policy: DetectorPolicy, frames: FrameSet, batch_size: int = 32,

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from safeperc.detector.matching import match_boxes
 from safeperc.world.schema import Box3D, LaneFrame, slot_order, stack_states, world_state
 
 
@@ -74,37 +75,6 @@ class BoxBlame:
     missed: np.ndarray  # (G,) bool: no used predicted box (score >= threshold) matched this visible object
     pred_rb: np.ndarray  # (P, K) violation charged to each predicted box (0 unless a triggering false positive)
     missed_rb: np.ndarray  # (G, K) violation charged to each visible object (0 unless missed and triggering)
-
-
-def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of boxes [x_min, x_max, y_min, y_max]: a (P, 4), b (G, 4) -> (P, G)."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)[:, None, :]
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)[None, :, :]
-    w = np.clip(np.minimum(a[..., 1], b[..., 1]) - np.maximum(a[..., 0], b[..., 0]), 0, None)
-    h = np.clip(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 2], b[..., 2]), 0, None)
-    inter = w * h
-    area = lambda x: np.clip(x[..., 1] - x[..., 0], 0, None) * np.clip(x[..., 3] - x[..., 2], 0, None)  # noqa: E731
-    union = area(a) + area(b) - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
-
-
-def match_boxes(pred_boxes: np.ndarray, pred_classes: np.ndarray, gt_boxes: np.ndarray, gt_classes: np.ndarray,
-                iou_threshold: float) -> np.ndarray:
-    """Greedy one-to-one matching by decreasing IoU among same-class pairs: (P,) gt index or -1."""
-    P, G = len(pred_classes), len(gt_classes)
-    match = np.full(P, -1, dtype=np.int64)
-    if P == 0 or G == 0:
-        return match
-    iou = iou_matrix(pred_boxes, gt_boxes)
-    iou[np.asarray(pred_classes)[:, None] != np.asarray(gt_classes)[None, :]] = -1.0
-    taken = np.zeros(G, dtype=bool)
-    for flat in np.argsort(-iou, axis=None, kind="stable"):
-        p, g = divmod(int(flat), G)
-        if iou[p, g] < iou_threshold:
-            break
-        if match[p] < 0 and not taken[g]:
-            match[p], taken[g] = g, True
-    return match
 
 
 def match_used_first(pred_boxes: np.ndarray, pred_classes: np.ndarray, used: np.ndarray, gt_boxes: np.ndarray,

@@ -8,16 +8,10 @@ from rulebook.api import Rulebook, resolve_params
 from rulebook.check.falsify import run_trajectory
 from rulebook.check.models import model
 from rulebook.check.program import step_program
+from tests.rulebook.test_check import HEAD
 
-NO_OBJECT_BRAKE_FIELD = """
-param a_brake = 3.0 m/s^2 where a_brake > 0
-param dt = 0.1 s where dt > 0
-world { ego { v: float m/s  a: float m/s^2 } object { d: float m  v: float m/s  in_path: bool } }
-set O = objects where o.in_path
-rule too_fast = max(0, ego.v - 20 [m/s])
-controller brake = if any(o.d < 30 [m] for o in O) then -a_brake else 0
-lemma always_brakes expect counterexample { show ego.a <= -1 [m/s^2] }
-"""
+# test_check's one-object world has no obj.a_brake field
+NO_OBJECT_BRAKE_FIELD = HEAD + "lemma always_brakes expect counterexample { show ego.a <= -1 [m/s^2] }\n"
 
 
 @pytest.mark.parametrize("a_brake_i", [3.0, 7.0])

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from safeperc.detector.dataset import synthetic_frames
-from safeperc.detector.evaluate import coco_ap, iou_matrix, matched_truth
+from safeperc.detector.evaluate import coco_ap, matched_truth
+from safeperc.detector.matching import iou_matrix
 from safeperc.detector.policy import Detections
 
 FRAMES = synthetic_frames(20, seed=1, n_classes=3, resolution=32)

@@ -2,8 +2,9 @@
 
 import numpy as np
 
+from safeperc.detector.matching import match_boxes
 from safeperc.detector.tokenizer import Tokenizer
-from safeperc.rl.attribution import BoxBlame, match_boxes
+from safeperc.rl.attribution import BoxBlame
 from safeperc.rl.rewards import corrected_sequence, loo_advantages, mix_weights, returns_to_go
 from safeperc.world.actors import CLASSES
 
