@@ -138,8 +138,10 @@ def test_reinforce_with_a_leave_one_out_baseline_trains(tiny_detector, tmp_path)
     train(config, tmp_path / "loo", progress=False)
     row = read_metrics(tmp_path / "loo")[0]
     assert len(set(row["families"])) == 1, "rollouts of a leave-one-out epoch share one start state"
-    # a random detector often earns every rollout the same return: then every advantage is 0
-    assert row["grad_norm"] >= 0 and torch.isfinite(torch.tensor(row["loss_total"]))
+    # a random detector often earns every rollout the same return: then every advantage is 0, there is
+    # no gradient and (Adam, no weight decay) the weights stay; else they move
+    assert torch.isfinite(torch.tensor(row["grad_norm"])) and torch.isfinite(torch.tensor(row["loss_total"]))
+    assert (row["grad_norm"] > 0) == (row["update_norm"] > 0)
     assert (tmp_path / "loo" / "detector.pt").is_file()
 
 

@@ -117,9 +117,22 @@ def test_same_seed_same_images_and_realization(book):
 
 
 def test_per_step_scores_equal_scoring_the_realization(book):
-    r = run_episode(book, "lead_brake", seed=1, steps=60, perception=blind)
-    assert np.allclose(r.violations, book.score(r.realization))
-    assert r.violations[:, 0].sum() > 0 or r.violations[:, 1].sum() > 0
+    """Each state scored alone as it is stepped (`step(score=True)`, one state per call) equals the
+    whole realization scored in one call (`violations()`, what run_episode returns), and run_episode
+    drives the same episode."""
+    sc = make_scenario("lead_brake", "train", 1, book.params)
+    with Episode(book, sc) as ep:
+        per_step = []
+        for _ in range(60):
+            if ep.done:
+                break
+            per_step.append(ep.step([], score=True).violations)  # blind
+        whole = ep.violations()
+    assert whole.shape == (len(per_step), len(book.rule_names))
+    np.testing.assert_allclose(np.stack(per_step), whole, rtol=0, atol=1e-12)
+    assert whole[:, 0].sum() > 0 or whole[:, 1].sum() > 0
+    r = run_episode(book, sc, perception=blind, steps=60)
+    assert np.array_equal(r.violations, whole)
     if r.collision is not None:
         assert len(r.commands) == r.collision.step + 1 < 60
 
