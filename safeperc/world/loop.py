@@ -29,7 +29,6 @@ file decides both the command and the violations.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -108,7 +107,6 @@ def first_collision(realization: Mapping[str, np.ndarray], classes: Sequence[int
     return Collision(t, v, v - float(realization["obj.v"][t][k]), cls)
 
 
-@functools.lru_cache(maxsize=64)
 def _with_speed_limit(book: RuleBook, v_lim: float) -> RuleBook:
     if hasattr(book, "with_params"):
         return book.with_params({"v_lim": v_lim})  # type: ignore[attr-defined]
@@ -126,14 +124,22 @@ def _reparameterizable(book: RuleBook) -> bool:
         and any(hasattr(getattr(book, f.name), "with_params") for f in dataclasses.fields(book)))
 
 
-def scenario_book(book: RuleBook, scenario: Scenario) -> RuleBook:
-    """The rule book an episode of `scenario` runs: `book`, or `book` at the scenario's own v_lim."""
+def scenario_book(book: RuleBook, scenario: Scenario, books: dict[float, RuleBook] | None = None) -> RuleBook:
+    """The rule book an episode of `scenario` runs: `book`, or `book` at the scenario's own v_lim.
+
+    `books`: the caller's cache of `book`'s re-parameterized copies by v_lim (an `Episode` owns one, so
+    resets reuse a compiled copy); without it a fresh copy is made (about 6 ms: compiled on first use)."""
     if scenario.v_lim is None or float(book.params.get("v_lim", np.nan)) == scenario.v_lim:
         return book
     if not _reparameterizable(book):
         raise ValueError(f"scenario {scenario.family!r} drives at v_lim = {scenario.v_lim:g} m/s, but this rule "
                          f"book ({type(book).__name__}) has no with_params() to set its v_lim")
-    return _with_speed_limit(book, float(scenario.v_lim))
+    v_lim = float(scenario.v_lim)
+    if books is None:
+        return _with_speed_limit(book, v_lim)
+    if v_lim not in books:
+        books[v_lim] = _with_speed_limit(book, v_lim)
+    return books[v_lim]
 
 
 @dataclass(frozen=True)
@@ -158,7 +164,8 @@ class Episode:
                  fog: float = 0.0, max_objects: int = DEFAULT_MAX_OBJECTS, radar: RadarSpec | None = None,
                  end_on_collision: bool = True) -> None:
         self.base_book = book
-        self.book = scenario_book(book, scenario)
+        self._books: dict[float, RuleBook] = {}  # base_book at each scenario speed limit met (scenario_book)
+        self.book = scenario_book(book, scenario, self._books)
         self.radar = radar or RadarSpec()
         self.end_on_collision = end_on_collision
         self.camera = camera or CameraSpec()
@@ -189,7 +196,7 @@ class Episode:
             for body in self._traffic.body_ids:
                 self.scene.remove(body)
         self.scenario = scenario
-        self.book = scenario_book(self.base_book, scenario)
+        self.book = scenario_book(self.base_book, scenario, self._books)
         self._traffic = Traffic(scenario.spawns, self.scene)
         # the radar's noise: its own stream, seeded by the scenario (the same episode, the same noise)
         self._radar_rng = np.random.default_rng([int(scenario.seed), zlib.crc32(scenario.family.encode()),

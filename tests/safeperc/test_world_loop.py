@@ -298,3 +298,23 @@ def test_episode_totals_respect_over_max(tmp_path):
     assert r.totals["peak"] < r.totals["speed"]
     assert list(r.totals.values()) == pytest.approx(list(book.total(r.realization)))
     assert r.overs == ("sum", "max")
+
+
+def test_an_episode_owns_its_re_parameterized_books(book):
+    """Resets of one Episode reuse its copy of the book at a speed limit (compiled once), other speed
+    limits get their own, and the base book is never changed; nothing is shared through a global."""
+    highway = [make_scenario("highway_lead_brake", "eval", s, book.params) for s in range(12)]
+    limits = sorted({sc.v_lim for sc in highway})
+    assert len(limits) >= 2
+    with Episode(book, highway[0], max_objects=4) as ep:
+        seen = {}
+        for sc in highway:
+            ep.reset(sc)
+            assert ep.book.params["v_lim"] == sc.v_lim
+            assert seen.setdefault(sc.v_lim, ep.book) is ep.book
+        ep.reset(make_scenario("lead_brake", "eval", 0, book.params))
+        assert ep.book is book and book.params["v_lim"] == 15.0
+        assert sorted(ep._books) == limits
+    with Episode(book, highway[0], max_objects=4) as other:
+        assert other.book is not seen[highway[0].v_lim]  # another episode, its own copy
+        assert other.book.params == seen[highway[0].v_lim].params
