@@ -5,18 +5,14 @@ import numpy as np
 import pytest
 import torch
 
-from safeperc.detector.augment import sequence_length
-from safeperc.detector.checkpoint import export_detector, load_policy
-from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
+from safeperc.detector.checkpoint import load_policy
 from safeperc.detector.policy import Detections
-from safeperc.detector.tokenizer import Tokenizer
 from safeperc.rl.attribution import attribute
 from safeperc.rl.books import closed_loop_book
 from safeperc.rl.config import TrainConfig
 from safeperc.rl.evaluate import Model, drive
 from safeperc.rl.outcomes import distance_travelled, episode_outcome, impact_speed
 from safeperc.rl.train import loo_targets, paper_targets, sample_rollouts
-from safeperc.world.actors import CLASSES
 from safeperc.world.loop import Episode, contact_states
 from safeperc.world.rules import DEFAULT_RULES
 from safeperc.world.scenarios import make_scenario
@@ -46,14 +42,8 @@ class BlindPolicy:
 
 
 @pytest.fixture(scope="module")
-def blind(tmp_path_factory):
-    torch.manual_seed(0)
-    tok = Tokenizer(CLASSES)
-    model = Pix2SeqDetector(DetectorConfig(vocab_size=tok.vocab_size, max_len=sequence_length(4), d_model=32,
-                                           n_heads=2, n_decoder_layers=1, stem_channels=(8, 16)))
-    path = tmp_path_factory.mktemp("init") / "detector.pt"
-    export_detector(model, tok, 4, {"note": "random"}, path)
-    return BlindPolicy(load_policy(path))
+def blind(tiny_detector):
+    return BlindPolicy(load_policy(tiny_detector))
 
 
 @pytest.fixture(scope="module")

@@ -5,37 +5,19 @@ import time
 from pathlib import Path
 
 import pytest
-import torch
 
 from rulebook.cli import main
-from safeperc.detector.augment import sequence_length
-from safeperc.detector.checkpoint import export_detector
-from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
-from safeperc.detector.tokenizer import Tokenizer
 from safeperc.rl import evaluate as evaluate_module
 from safeperc.rl.runs import sha256_file
 from safeperc.rl.study import StudySpec, run_study
-from safeperc.world.actors import CLASSES
 
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
-def toy_study(tmp_path_factory):
-    torch.manual_seed(0)
-    tok = Tokenizer(CLASSES)
-    model = Pix2SeqDetector(DetectorConfig(vocab_size=tok.vocab_size, max_len=sequence_length(4), d_model=32,
-                                           n_heads=2, n_decoder_layers=1, stem_channels=(8, 16)))
+def toy_study(tmp_path_factory, tiny_detector):
     root = tmp_path_factory.mktemp("study")
-    init = root / "init.pt"
-    export_detector(model, tok, 4, {"note": "random"}, init)
-    spec = StudySpec(name="TOY", seeds=(0, 1), epochs=2, rollouts=2, steps=6, init=str(init), fogs=(40.0,),
+    spec = StudySpec(name="TOY", seeds=(0, 1), epochs=2, rollouts=2, steps=6, init=str(tiny_detector), fogs=(40.0,),
                      episodes=3, eval_steps=4, families=("lead_brake", "empty_road"),
                      results=str(root / "results"), work=str(root / "work"))
     t0 = time.perf_counter()
