@@ -29,7 +29,6 @@ file decides both the command and the violations.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -37,13 +36,14 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from rulebook.api import aggregate_realization
 from safeperc.perception.radar import RadarSpec, scan
 from safeperc.world.camera import CameraSpec, Frame, VisibleTruth, make_frame
 from safeperc.world.kinematics import advance
 from safeperc.world.maps import get_map, lane_center
 from safeperc.world.scenarios import EGO_LENGTH, Scenario, make_scenario
 from safeperc.world.scene import Scene
-from safeperc.world.schema import Box3D, LaneFrame, in_path, stack_states, world_state
+from safeperc.world.schema import Box3D, LaneFrame, in_path, slot_order, stack_states, world_state
 from safeperc.world.traffic import Traffic
 
 DEFAULT_MAX_OBJECTS = 16
@@ -55,6 +55,7 @@ class RuleBook(Protocol):
     """What the loop needs of a `rulebook.Rulebook`."""
 
     rule_names: tuple[str, ...]
+    rules: tuple[Any, ...]  # the rules' IR (each with `.over`: "sum" | "max"), in rule_names' order
     params: dict[str, float]
 
     def score(self, world: Mapping[str, Any]) -> np.ndarray: ...
@@ -106,7 +107,6 @@ def first_collision(realization: Mapping[str, np.ndarray], classes: Sequence[int
     return Collision(t, v, v - float(realization["obj.v"][t][k]), cls)
 
 
-@functools.lru_cache(maxsize=64)
 def _with_speed_limit(book: RuleBook, v_lim: float) -> RuleBook:
     if hasattr(book, "with_params"):
         return book.with_params({"v_lim": v_lim})  # type: ignore[attr-defined]
@@ -124,14 +124,22 @@ def _reparameterizable(book: RuleBook) -> bool:
         and any(hasattr(getattr(book, f.name), "with_params") for f in dataclasses.fields(book)))
 
 
-def scenario_book(book: RuleBook, scenario: Scenario) -> RuleBook:
-    """The rule book an episode of `scenario` runs: `book`, or `book` at the scenario's own v_lim."""
+def scenario_book(book: RuleBook, scenario: Scenario, books: dict[float, RuleBook] | None = None) -> RuleBook:
+    """The rule book an episode of `scenario` runs: `book`, or `book` at the scenario's own v_lim.
+
+    `books`: the caller's cache of `book`'s re-parameterized copies by v_lim (an `Episode` owns one, so
+    resets reuse a compiled copy); without it a fresh copy is made (about 6 ms: compiled on first use)."""
     if scenario.v_lim is None or float(book.params.get("v_lim", np.nan)) == scenario.v_lim:
         return book
     if not _reparameterizable(book):
         raise ValueError(f"scenario {scenario.family!r} drives at v_lim = {scenario.v_lim:g} m/s, but this rule "
                          f"book ({type(book).__name__}) has no with_params() to set its v_lim")
-    return _with_speed_limit(book, float(scenario.v_lim))
+    v_lim = float(scenario.v_lim)
+    if books is None:
+        return _with_speed_limit(book, v_lim)
+    if v_lim not in books:
+        books[v_lim] = _with_speed_limit(book, v_lim)
+    return books[v_lim]
 
 
 @dataclass(frozen=True)
@@ -156,7 +164,8 @@ class Episode:
                  fog: float = 0.0, max_objects: int = DEFAULT_MAX_OBJECTS, radar: RadarSpec | None = None,
                  end_on_collision: bool = True) -> None:
         self.base_book = book
-        self.book = scenario_book(book, scenario)
+        self._books: dict[float, RuleBook] = {}  # base_book at each scenario speed limit met (scenario_book)
+        self.book = scenario_book(book, scenario, self._books)
         self.radar = radar or RadarSpec()
         self.end_on_collision = end_on_collision
         self.camera = camera or CameraSpec()
@@ -187,7 +196,7 @@ class Episode:
             for body in self._traffic.body_ids:
                 self.scene.remove(body)
         self.scenario = scenario
-        self.book = scenario_book(self.base_book, scenario)
+        self.book = scenario_book(self.base_book, scenario, self._books)
         self._traffic = Traffic(scenario.spawns, self.scene)
         # the radar's noise: its own stream, seeded by the scenario (the same episode, the same noise)
         self._radar_rng = np.random.default_rng([int(scenario.seed), zlib.crc32(scenario.family.encode()),
@@ -260,9 +269,8 @@ class Episode:
         record = StepRecord(state, perceived_state, seen, command, violations)
         self.records.append(record)
         if self.end_on_collision and contact_states(state):
-            # slot order of boxes_to_state: in-path first, then by gap
-            ordered = sorted(truth, key=lambda b: (not in_path(b, self.lane), b.gap))[:self.max_objects]
-            hit = first_collision(stack_states([state]), [b.cls for b in ordered])
+            slots = slot_order(truth, self.lane, self.max_objects)  # the boxes of `state`'s slots
+            hit = first_collision(stack_states([state]), [truth[i].cls for i in slots])
             assert hit is not None
             self.collision = dataclasses.replace(hit, step=self.t)
         distance, v_next = advance(self.ego_v, command, self.dt)
@@ -304,9 +312,9 @@ def step_lockstep(episodes: Sequence[Episode], perceived: Sequence[Sequence[Box3
     live = [i for i, ep in enumerate(episodes) if not ep.done]
     views = {i: episodes[i].perceive(perceived[i]) for i in live}
     commands: dict[int, float] = {}
-    groups: dict[int, list[int]] = {}
-    for i in live:  # episodes at another speed limit run another (re-parameterized) book
-        groups.setdefault(id(episodes[i].book), []).append(i)
+    groups: dict[float | None, list[int]] = {}
+    for i in live:  # one base book: the episodes of one scenario speed limit run one book (scenario_book)
+        groups.setdefault(episodes[i].scenario.v_lim, []).append(i)
     for members in groups.values():
         out = episodes[members[0]].book.control(stack_states([views[i][1] for i in members]))
         commands.update({i: float(u) for i, u in zip(members, out)})
@@ -322,6 +330,7 @@ class EpisodeResult:
 
     scenario: Scenario
     rule_names: tuple[str, ...]
+    overs: tuple[str, ...]  # each rule's aggregation over the realization ("sum" | "max"), as the file says
     images: np.ndarray  # (N, H, W, 3) uint8 camera frames s_t (fogged); (0, H, W, 3) when not rendered
     frames: tuple[Frame, ...]  # the full sensor records (empty when not rendered or not kept)
     perceived: tuple[tuple[Box3D, ...], ...]  # e_t per step
@@ -333,8 +342,10 @@ class EpisodeResult:
 
     @property
     def totals(self) -> dict[str, float]:
-        """Violation of each rule summed over the realization."""
-        return {name: float(self.violations[:, k].sum()) for k, name in enumerate(self.rule_names)}
+        """Each rule's realization score, aggregated as the rule says (sum, or max for `over max`):
+        rulebook's own aggregation, so it equals `book.total(realization)`."""
+        totals = aggregate_realization(np.asarray(self.violations, dtype=np.float64), self.overs)
+        return {name: float(totals[k]) for k, name in enumerate(self.rule_names)}
 
 
 def ground_truth(frame: Frame) -> None:
@@ -392,6 +403,7 @@ def run_episode(book: RuleBook, scenario: Scenario | str, perception: Perception
     return EpisodeResult(
         scenario=scenario,
         rule_names=tuple(used_book.rule_names),
+        overs=tuple(r.over for r in used_book.rules),
         images=np.stack(images) if images else np.zeros((0, n, n, 3), dtype=np.uint8),
         frames=tuple(frames),
         perceived=tuple(r.perceived for r in records),

@@ -6,10 +6,6 @@ import pytest
 import torch
 
 from rulebook.cli import main
-from safeperc.detector.augment import sequence_length
-from safeperc.detector.checkpoint import export_detector
-from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
-from safeperc.detector.tokenizer import Tokenizer
 from safeperc.rl.config import TrainConfig
 from safeperc.rl.report import EvalRequest, evaluate
 from safeperc.rl.train import LAST, read_metrics, train
@@ -18,25 +14,7 @@ from safeperc.world.actors import CLASSES
 TOY = dict(epochs=2, rollouts=2, steps=10, families=("lead_brake", "ped_crossing"), minibatch=10)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One torch thread, as the entry points set it: 2 threads on 2 shared cores oversubscribe them."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
-@pytest.fixture(scope="module")
-def tiny_detector(tmp_path_factory):
-    """A randomly initialised small detector (tests never depend on a long pretraining run)."""
-    torch.manual_seed(0)
-    tok = Tokenizer(CLASSES)
-    model = Pix2SeqDetector(DetectorConfig(vocab_size=tok.vocab_size, max_len=sequence_length(4), d_model=32,
-                                           n_heads=2, n_decoder_layers=1, stem_channels=(8, 16)))
-    path = tmp_path_factory.mktemp("init") / "detector.pt"
-    export_detector(model, tok, 4, {"note": "random"}, path)
-    return path
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
@@ -138,8 +116,10 @@ def test_reinforce_with_a_leave_one_out_baseline_trains(tiny_detector, tmp_path)
     train(config, tmp_path / "loo", progress=False)
     row = read_metrics(tmp_path / "loo")[0]
     assert len(set(row["families"])) == 1, "rollouts of a leave-one-out epoch share one start state"
-    # a random detector often earns every rollout the same return: then every advantage is 0
-    assert row["grad_norm"] >= 0 and torch.isfinite(torch.tensor(row["loss_total"]))
+    # a random detector often earns every rollout the same return: then every advantage is 0, there is
+    # no gradient and (Adam, no weight decay) the weights stay; else they move
+    assert torch.isfinite(torch.tensor(row["grad_norm"])) and torch.isfinite(torch.tensor(row["loss_total"]))
+    assert (row["grad_norm"] > 0) == (row["update_norm"] > 0)
     assert (tmp_path / "loo" / "detector.pt").is_file()
 
 

@@ -117,9 +117,22 @@ def test_same_seed_same_images_and_realization(book):
 
 
 def test_per_step_scores_equal_scoring_the_realization(book):
-    r = run_episode(book, "lead_brake", seed=1, steps=60, perception=blind)
-    assert np.allclose(r.violations, book.score(r.realization))
-    assert r.violations[:, 0].sum() > 0 or r.violations[:, 1].sum() > 0
+    """Each state scored alone as it is stepped (`step(score=True)`, one state per call) equals the
+    whole realization scored in one call (`violations()`, what run_episode returns), and run_episode
+    drives the same episode."""
+    sc = make_scenario("lead_brake", "train", 1, book.params)
+    with Episode(book, sc) as ep:
+        per_step = []
+        for _ in range(60):
+            if ep.done:
+                break
+            per_step.append(ep.step([], score=True).violations)  # blind
+        whole = ep.violations()
+    assert whole.shape == (len(per_step), len(book.rule_names))
+    np.testing.assert_allclose(np.stack(per_step), whole, rtol=0, atol=1e-12)
+    assert whole[:, 0].sum() > 0 or whole[:, 1].sum() > 0
+    r = run_episode(book, sc, perception=blind, steps=60)
+    assert np.array_equal(r.violations, whole)
     if r.collision is not None:
         assert len(r.commands) == r.collision.step + 1 < 60
 
@@ -249,3 +262,59 @@ def test_a_dataclass_of_rule_books_is_reparameterized_member_by_member(book):
     sc = make_scenario("highway_lead_brake", "eval", 1, book.params)
     pair = scenario_book(Pair(book, book), sc)
     assert pair.reward.params["v_lim"] == pair.controller.params["v_lim"] == sc.v_lim
+
+
+PEAK_RULES = """
+param a_brake "ego braking" = 3.0 m/s^2 where a_brake > 0
+param a_max "ego acceleration" = 2.0 m/s^2 where a_max > 0
+param v_lim "speed limit" = 15.0 m/s where v_lim > 0
+param dt "control period" = 0.1 s where dt > 0
+
+world {
+  ego { v: float m/s  a: float m/s^2 }
+  object { d: float m  v: float m/s  a_brake: float m/s^2  vehicle: bool  in_path: bool }
+}
+
+rule speed "the ego's speed, summed over states" = max(0, ego.v)
+rule peak "the ego's top speed in the realization" over max = max(0, ego.v)
+
+controller cruise "towards v_lim, ignoring every object" = clip((v_lim - ego.v) / dt, -a_brake, a_max)
+
+rulebook peaks { speed > peak }
+"""
+
+
+def test_episode_totals_respect_over_max(tmp_path):
+    """EpisodeResult.totals is rulebook's realization aggregate: an `over max` rule totals the largest
+    per-state score, not their sum (the bug: totals summed every rule, 173.0 for an 8.22 peak)."""
+    path = tmp_path / "peaks.rb"
+    path.write_text(PEAK_RULES)
+    book = rulebook.load(path)
+    r = run_episode(book, "empty_road", render=False, steps=30)
+    v = r.realization["ego.v"]
+    assert len(v) == 30 and v.max() > 0 and np.count_nonzero(v) > 1  # so a sum and a max differ
+    assert r.totals["peak"] == pytest.approx(float(v.max()))
+    assert r.totals["speed"] == pytest.approx(float(v.sum()))
+    assert r.totals["peak"] < r.totals["speed"]
+    assert list(r.totals.values()) == pytest.approx(list(book.total(r.realization)))
+    assert r.overs == ("sum", "max")
+
+
+def test_an_episode_owns_its_re_parameterized_books(book):
+    """Resets of one Episode reuse its copy of the book at a speed limit (compiled once), other speed
+    limits get their own, and the base book is never changed; nothing is shared through a global."""
+    highway = [make_scenario("highway_lead_brake", "eval", s, book.params) for s in range(12)]
+    limits = sorted({sc.v_lim for sc in highway})
+    assert len(limits) >= 2
+    with Episode(book, highway[0], max_objects=4) as ep:
+        seen = {}
+        for sc in highway:
+            ep.reset(sc)
+            assert ep.book.params["v_lim"] == sc.v_lim
+            assert seen.setdefault(sc.v_lim, ep.book) is ep.book
+        ep.reset(make_scenario("lead_brake", "eval", 0, book.params))
+        assert ep.book is book and book.params["v_lim"] == 15.0
+        assert sorted(ep._books) == limits
+    with Episode(book, highway[0], max_objects=4) as other:
+        assert other.book is not seen[highway[0].v_lim]  # another episode, its own copy
+        assert other.book.params == seen[highway[0].v_lim].params
