@@ -126,8 +126,18 @@ def _sqrt(x):
     return np.sqrt(np.maximum(x, 0.0))
 
 
+# Two-argument min/max as the reference's (Python's min/max): the first of equal values, so min(0, -0) is
+# 0 and min(-0, 0) is -0 (np.minimum returns the last; the sign shows through 1/x), and NaN wins.
+def _min2(a, b):
+    return np.where((a <= b) | np.isnan(a), a, b)
+
+
+def _max2(a, b):
+    return np.where((a >= b) | np.isnan(a), a, b)
+
+
 def _clip(x, lo, hi):
-    return np.minimum(np.maximum(x, lo), hi)
+    return _min2(_max2(x, lo), hi)
 
 
 NUMPY_OPS = ArrayOps(
@@ -138,8 +148,8 @@ NUMPY_OPS = ArrayOps(
         "lt": np.less, "le": np.less_equal, "gt": np.greater, "ge": np.greater_equal,
         "eq": np.equal, "ne": np.not_equal, "and": np.logical_and, "or": np.logical_or,
     },
-    call={"sqrt": _sqrt, "abs": np.abs, "min": lambda *xs: _fold(np.minimum, xs),
-          "max": lambda *xs: _fold(np.maximum, xs), "clip": _clip},
+    call={"sqrt": _sqrt, "abs": np.abs, "min": lambda *xs: _fold(_min2, xs),
+          "max": lambda *xs: _fold(_max2, xs), "clip": _clip},
     where=np.where,
     reduce={op: functools.partial(_reduce, op) for op in REDUCTIONS},
     reshape=lambda x, shape: np.reshape(x, shape),

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import rulebook
+from rulebook.backends import registry
 
 SCHEMA = """
 param k = 2.0
@@ -123,3 +124,19 @@ def test_reference_sum_overflows_like_ieee_instead_of_raising():
     assert total([-1e308, -1e308]) == -math.inf
     assert math.isnan(total([math.inf, -math.inf]))
     assert total([0.1] * 10) == 1.0  # still the correctly rounded sum (plain addition gives 0.9999999999999999)
+
+
+SIGNED_ZERO = [  # ties between 0 and -0 keep the first argument (Python's min/max); the sign shows through 1/x
+    ("1 / min(ego.x * 0, -ego.x * 0)", math.inf), ("1 / min(-ego.x * 0, ego.x * 0)", -math.inf),
+    ("1 / max(ego.x * 0, -ego.x * 0)", math.inf), ("1 / max(-ego.x * 0, ego.x * 0)", -math.inf),
+    ("1 / min(-ego.x * 0, ego.x * 0, 1)", -math.inf), ("1 / clip(-ego.x * 0, 0, 1)", -math.inf),
+    ("1 / clip(ego.x * 0, -ego.x * 0, 1)", math.inf),
+]
+
+
+@pytest.mark.parametrize("backend", registry.names("scorer"))
+@pytest.mark.parametrize("expr, expected", SIGNED_ZERO)
+def test_two_argument_min_max_keep_the_first_of_equal_zeros_in_every_backend(expr, expected, backend):
+    if backend == "fused":
+        pytest.importorskip("numba")
+    assert _value(expr, WORLD, backend) == expected
