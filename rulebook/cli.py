@@ -328,7 +328,8 @@ def cmd_check(args: argparse.Namespace) -> int:
         raise RulebookError(f"--timeout must be a positive finite number of seconds, not {args.timeout:g}")
     rows = []
     for m in models:
-        rows += check_file(args.file, m, args.timeout, _parse_params(args.param), args.falsify, args.save)
+        rows += check_file(args.file, m, args.timeout, _parse_params(args.param), args.falsify, args.save,
+                           include_paths=args.include_path)
     ok = all(verdict_ok(r) for r in rows)
     if args.json:
         for r in rows:  # strict JSON: inf and nan as the strings "inf", "-inf", "nan" (as `score --json`)
@@ -420,7 +421,7 @@ def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="one JSON object per lemma and model")
     p.set_defaults(func=cmd_check)
 
-    for name in ("lint", "show", "score"):  # `check` reads its file through check/run.py (issue 11)
+    for name in ("lint", "show", "score", "check"):
         sub.choices[name].add_argument(
             "--include-path", action="append", default=[], metavar="DIR",
             help="a directory includes may resolve into (besides the working directory and the file's own)")

@@ -369,3 +369,18 @@ def test_parameters_are_symbolic_unless_fixed_and_the_record_says_which(tmp_path
     fixed = check_file(path, "exact", timeout_s=3.0, params={"tau": 1.0, "dt": 0.1})[0]
     assert fixed["status"] == "proved"
     assert "parameter tau = 1 (fixed)" in fixed["assumptions"] and fixed["params"]["fixed"] == {"tau": 1.0, "dt": 0.1}
+
+
+def test_check_takes_include_path_like_lint(tmp_path, capsys, monkeypatch):
+    """`check --include-path DIR` lets an include resolve into DIR; without it the include is refused (exit 2)."""
+    monkeypatch.chdir(tmp_path)
+    shared = tmp_path.parent / f"{tmp_path.name}-rules"
+    shared.mkdir(exist_ok=True)
+    (shared / "paper.rb").write_text(PAPER.read_text())
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "l.rb").write_text(f'include "../../{shared.name}/paper.rb"\nlemma v_nonneg {{ show ego.v >= 0 [m/s] }}\n')
+    assert main(["check", str(work / "l.rb"), "--model", "exact"]) == 2
+    assert "outside the include roots" in capsys.readouterr().err
+    assert main(["check", "--include-path", str(shared), str(work / "l.rb"), "--model", "exact", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[0])["status"] == "proved"
