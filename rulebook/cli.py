@@ -18,8 +18,10 @@ from typing import Literal
 
 import numpy as np
 
+from rulebook import strict_json
 from rulebook.backends import registry
 from rulebook.errors import RulebookError
+from rulebook.strict_json import json_number
 
 
 def _parse_params(pairs: Sequence[str]) -> dict[str, float]:
@@ -187,16 +189,6 @@ def load_world_npz(path: str) -> dict[str, np.ndarray]:
         raise RulebookError(f"cannot read world file {path}: {e or type(e).__name__}") from None
 
 
-def json_number(x: float) -> float | str:
-    """A float as strict JSON: finite values as numbers, +-inf and NaN as the strings "inf", "-inf", "nan"."""
-    x = float(x)
-    if x != x:
-        return "nan"
-    if x in (float("inf"), float("-inf")):
-        return "inf" if x > 0 else "-inf"
-    return x
-
-
 def _check_threads(args: argparse.Namespace) -> None:
     if args.threads is not None and not registry.get(args.backend).threads:
         raise RulebookError(f"--threads is for --backend {' or '.join(registry.names_with_threads())}")
@@ -306,19 +298,6 @@ def cmd_fleet(args: argparse.Namespace) -> int:
     return 0
 
 
-def _strict_json(value: object) -> object:
-    """A check row with every float through json_number (numpy scalars included)."""
-    if isinstance(value, dict):
-        return {str(k): _strict_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_strict_json(v) for v in value]
-    if hasattr(value, "item") and not isinstance(value, dict | list | tuple):  # a numpy scalar
-        value = value.item()
-    if isinstance(value, bool | int | str) or value is None:
-        return value
-    return json_number(value)  # type: ignore[arg-type]
-
-
 def cmd_check(args: argparse.Namespace) -> int:
     from rulebook.check.models import MODELS
     from rulebook.check.run import check_file, verdict_ok
@@ -333,7 +312,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     ok = all(verdict_ok(r) for r in rows)
     if args.json:
         for r in rows:  # strict JSON: inf and nan as the strings "inf", "-inf", "nan" (as `score --json`)
-            print(json.dumps(_strict_json(r), allow_nan=False))
+            print(strict_json.dumps(r))
         return 0 if ok else 1
     from rich.console import Console
     from rich.table import Table
