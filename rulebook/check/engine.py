@@ -53,7 +53,7 @@ MOVED_FIELDS = (ir.NEXT + "d", ir.NEXT + "v", "travel")  # an object's fields th
 # under semi-implicit Euler needs a lead vehicle and a standing object closer than it (proofs/repaired.rb):
 # no 1- or 2-object search found it within its time, the abstraction in 0.3 s.
 BMC_OBJECTS: tuple[int | None, ...] = (1, 2, None)
-BMC_TIMEOUT_S = 1.0  # per case of the trace search: a trace z3 finds at all, it finds fast
+BMC_TIMEOUT_S = 2.0  # per case of the trace search: a trace z3 finds at all, it finds fast (2 s: a margin for load)
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
 _SPEED = LENGTH / TIME
 NEEDED_DIMS = {("ego", "v"): (_SPEED, "a speed (m/s)"), ("ego", "a"): (_SPEED / TIME, "an acceleration (m/s^2)"),

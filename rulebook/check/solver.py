@@ -50,9 +50,15 @@ STRATEGIES: tuple[str, ...] = ("smt", "nlsat")
 # left it unknown, the same check after others proved it). So the query runs a portfolio: every
 # (strategy, seed) pair gets a short slice, then every pair a slice twice as long, and so on until the
 # query's time is spent; the first `sat` or `unsat` answers. A slice is a restart, not a resume: the
-# work repeated is at most the sum of the shorter slices, i.e. less than the last one.
+# work repeated is at most the sum of the shorter slices, i.e. less than the last one. Before the
+# portfolio, each strategy's seed 0 gets one long slice (LEAD_SHARES of the query's time, at most
+# LEAD_CAP_MS): most queries end there, and a short query limit on a loaded machine (an invariant's 2 s
+# trace search, shared with many processes) must not be cut only into slices too short for any of
+# them (the paper's corollary came out unknown in a test run at load 9 with 0.1 s slices only).
 SEEDS: tuple[int, ...] = (0, 1, 2, 3)
 FIRST_SLICE_MS = 100
+LEAD_SHARES: tuple[tuple[str, float], ...] = (("smt", 0.3), ("nlsat", 0.2))
+LEAD_CAP_MS = 1000  # a lead slice is at most this long: a long query limit goes to the portfolio
 
 
 def _solver(name: str, seed: int) -> z3.Solver:
@@ -66,29 +72,38 @@ def _solver(name: str, seed: int) -> z3.Solver:
                    z3.With("nlsat", seed=seed)).solver()
 
 
-def _answer(assertions: list, timeout_ms: int) -> Answer:
-    deadline = time.perf_counter() + timeout_ms / 1000
-    slice_ms, last = FIRST_SLICE_MS, ""
+def _schedule(timeout_ms: int):
+    """(strategy, seed, slice in ms): the lead slices, then the portfolio's rounds of doubling slices."""
+    for name, share in LEAD_SHARES:
+        yield name, SEEDS[0], max(1, min(LEAD_CAP_MS, int(timeout_ms * share)))
+    slice_ms = FIRST_SLICE_MS
     while True:
         for name in STRATEGIES:
             for seed in SEEDS:
-                left_ms = int((deadline - time.perf_counter()) * 1000)
-                if left_ms < 1:
-                    return Answer("unknown", reason=(
-                        f"z3: no answer in {timeout_ms / 1000:g} s from {' and '.join(STRATEGIES)} under seeds "
-                        f"{SEEDS[0]}-{SEEDS[-1]} (slices up to {slice_ms / 1000:g} s)"
-                        + (f"; last: {last}" if last else "")))
-                s = _solver(name, seed)
-                s.set("timeout", min(slice_ms, left_ms))
-                s.add(*assertions)
-                r = s.check()
-                if r == z3.sat:
-                    m = s.model()
-                    return Answer("sat", {d.name(): _read(m[d]) for d in m.decls() if d.arity() == 0})
-                if r == z3.unsat:
-                    return Answer("unsat")
-                last = f"{name} seed {seed}: {s.reason_unknown()}"
+                yield name, seed, slice_ms
         slice_ms *= 2
+
+
+def _answer(assertions: list, timeout_ms: int) -> Answer:
+    deadline = time.perf_counter() + timeout_ms / 1000
+    last, longest = "", 0
+    for name, seed, slice_ms in _schedule(timeout_ms):
+        left_ms = int((deadline - time.perf_counter()) * 1000)
+        if left_ms < 1:
+            break
+        s = _solver(name, seed)
+        s.set("timeout", min(slice_ms, left_ms))
+        s.add(*assertions)
+        r = s.check()
+        if r == z3.sat:
+            m = s.model()
+            return Answer("sat", {d.name(): _read(m[d]) for d in m.decls() if d.arity() == 0})
+        if r == z3.unsat:
+            return Answer("unsat")
+        last, longest = f"{name} seed {seed}: {s.reason_unknown()}", max(longest, min(slice_ms, left_ms))
+    return Answer("unknown", reason=(
+        f"z3: no answer in {timeout_ms / 1000:g} s from {' and '.join(STRATEGIES)} under seeds {SEEDS[0]}-{SEEDS[-1]} "
+        f"(slices up to {longest / 1000:g} s)" + (f"; last: {last}" if last else "")))
 
 
 def _serve(conn, make: Callable[[Hashable], list]) -> None:
