@@ -19,6 +19,7 @@ from typing import Literal
 import numpy as np
 
 from rulebook import strict_json
+from rulebook.atomic import atomic_path
 from rulebook.backends import registry
 from rulebook.errors import RulebookError
 from rulebook.strict_json import json_number
@@ -271,17 +272,17 @@ def _score_world(book, args: argparse.Namespace) -> int:
 def _write_per_state(path: str, scores: np.ndarray, rules: Sequence[str]) -> None:
     """The (N, K) matrix: .npz (`scores`, `rules`) or .parquet (one float64 column per rule)."""
     out = Path(path)
-    tmp = out.with_name(out.name + ".tmp" + out.suffix)
-    if out.suffix == ".npz":
-        np.savez(tmp, scores=scores, rules=np.array(list(rules)))
-    elif out.suffix == ".parquet":
-        from rulebook.logs import _pa
-
-        pa, pq = _pa()
-        pq.write_table(pa.table({name: scores[:, k] for k, name in enumerate(rules)}), tmp)
-    else:
+    if out.suffix not in (".npz", ".parquet"):
         raise RulebookError(f"--per-state writes .npz or .parquet, got {path}")
-    tmp.replace(out)
+    with atomic_path(out) as tmp:
+        if out.suffix == ".npz":
+            with open(tmp, "wb") as f:  # a file handle: savez would append `.npz` to a path
+                np.savez(f, scores=scores, rules=np.array(list(rules)))
+        else:
+            from rulebook.logs import _pa
+
+            pa, pq = _pa()
+            pq.write_table(pa.table({name: scores[:, k] for k, name in enumerate(rules)}), tmp)
 
 
 def cmd_fleet(args: argparse.Namespace) -> int:

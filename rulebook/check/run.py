@@ -9,6 +9,7 @@ from pathlib import Path
 
 from rulebook import ir, strict_json
 from rulebook.api import compile_file, resolve_params
+from rulebook.atomic import write_text_atomic
 from rulebook.check.engine import SEARCH_OBJECTS, check_cites, check_schema, prove
 from rulebook.check.models import model as step_model
 from rulebook.check.program import step_program
@@ -44,6 +45,12 @@ def check_file(path: str, model_name: str = "exact", timeout_s: float = 10.0,
             raise RulebookError(f"--param {name}={value:g}: `rulebook check` models parameters as finite reals "
                                 "(z3's reals have no inf or nan); give a finite value")
     values = resolve_params(program, fixed)  # checks the fixed values; defaults for what a model leaves out
+    if falsify_n:
+        try:
+            import hypothesis  # noqa: F401  (--falsify draws its trajectories with hypothesis)
+        except ImportError:
+            raise RulebookError("--falsify needs hypothesis: install the checker's extra, "
+                                "`pip install 'rulebook-av[check]'`") from None
     step = step_model(model_name)
     sp = step_program(program)
     lemmas = {lemma.name: lemma for lemma in sp.lemmas}
@@ -139,7 +146,5 @@ def save_fixture(folder: str, source: str, lemma: str, model_name: str, row: dic
     path = out / f"{Path(source).stem}.{lemma}.{model_name}.json"
     data = {"file": source, "lemma": lemma, "model": model_name, "params": dict(params),
             "counterexample": row["counterexample"], "exact": row["exact"], "replay": row["replay"]}
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(strict_json.dumps(data, indent=1, sort_keys=True))
-    tmp.replace(path)
+    write_text_atomic(path, strict_json.dumps(data, indent=1, sort_keys=True))
     return path

@@ -384,3 +384,13 @@ def test_check_takes_include_path_like_lint(tmp_path, capsys, monkeypatch):
     assert "outside the include roots" in capsys.readouterr().err
     assert main(["check", "--include-path", str(shared), str(work / "l.rb"), "--model", "exact", "--json"]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[0])["status"] == "proved"
+
+
+def test_falsify_without_hypothesis_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    """hypothesis is the [check] extra: without it `--falsify` says what to install (exit 2), not a traceback."""
+    import sys
+
+    path = _paper_lemmas(tmp_path, "lemma v_nonneg { show ego.v >= 0 [m/s] }")
+    monkeypatch.setitem(sys.modules, "hypothesis", None)  # `import hypothesis` raises ImportError
+    assert main(["check", path, "--model", "exact", "--falsify", "3"]) == 2
+    assert "rulebook-av[check]" in capsys.readouterr().err
