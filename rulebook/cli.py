@@ -1,5 +1,8 @@
-"""The `rulebook` command: lint, show and score rule files; simulation and learning commands are
-registered by safeperc (imported lazily, so the language never depends on it).
+"""The `rulebook` command: lint, show, score and check rule files; other commands come from plugins.
+
+A plugin is an entry point of the group `rulebook.commands` (pyproject.toml: safeperc's simulation and
+learning commands), a function `register(subparsers)`; the language never names its consumers. A plugin
+that fails to load is reported by name with its error (exit 2), not as an "invalid choice".
 
 Exit codes: 0 success, 1 a failed check, 2 usage or input errors. No traceback reaches the user.
 """
@@ -8,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import importlib.metadata
 import json
 import os
 import sys
@@ -19,7 +23,7 @@ from typing import Literal
 import numpy as np
 
 from rulebook.backends import registry
-from rulebook.errors import RulebookError
+from rulebook.errors import RulebookError, did_you_mean
 
 
 def _parse_params(pairs: Sequence[str]) -> dict[str, float]:
@@ -44,6 +48,10 @@ def cmd_lint(args: argparse.Namespace) -> int:
     for path in args.files:
         try:
             program = compile_file(path, args.include_path)
+            if program.lemmas:  # the models a lemma expects are the checker's names
+                from rulebook.check.program import check_expected_models
+
+                check_expected_models(program)
             book = Rulebook(program)  # defaults must satisfy the constraints
             results = run_deep(functools.partial(require_nonnegative, program), book.depth)
         except RulebookError as e:
@@ -366,7 +374,27 @@ def cmd_check(args: argparse.Namespace) -> int:
 LANGUAGE_COMMANDS = ("lint", "show", "score", "check", "fleet")
 
 
-def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
+COMMAND_PLUGINS = "rulebook.commands"  # the entry-point group: NAME = "module:register"
+
+
+def register_plugins(subparsers: argparse._SubParsersAction) -> list[str]:
+    """Each `rulebook.commands` entry point's `register(subparsers)`, in name order; returns one line per
+    plugin that failed to load or register (its name, where it points, the error)."""
+    broken = []
+    for ep in sorted(importlib.metadata.entry_points(group=COMMAND_PLUGINS), key=lambda e: e.name):
+        try:
+            ep.load()(subparsers)
+        except Exception as e:  # any failure of third-party code: reported by name, never a traceback
+            broken.append(f"the command plugin `{ep.name}` ({ep.value}, entry point group {COMMAND_PLUGINS}) "
+                          f"failed to load: {type(e).__name__}: {e}")
+    return broken
+
+
+def build_parser(with_plugins: bool = True) -> argparse.ArgumentParser:
+    return _build_parser(with_plugins)[0]
+
+
+def _build_parser(with_plugins: bool) -> tuple[argparse.ArgumentParser, argparse._SubParsersAction, list[str]]:
     parser = argparse.ArgumentParser(prog="rulebook", description="AV safety rules: lint, score, prove, train.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -423,20 +451,23 @@ def build_parser(with_safeperc: bool = True) -> argparse.ArgumentParser:
             "--include-path", action="append", default=[], metavar="DIR",
             help="a directory includes may resolve into (besides the working directory and the file's own)")
 
-    if with_safeperc:  # simulation and learning subcommands live in safeperc (PyBullet, torch models)
-        try:
-            from safeperc.cli import register
-        except ImportError:
-            pass
-        else:
-            register(sub)
-    return parser
+    broken = register_plugins(sub) if with_plugins else []  # the simulator's and learners' commands
+    return parser, sub, broken
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    # the language's own commands never load the simulator (it prints on import and takes a second)
-    parser = build_parser(with_safeperc=not (argv and argv[0] in LANGUAGE_COMMANDS))
+    # the language's own commands never load plugins (the simulator prints on import and takes a second)
+    parser, sub, broken = _build_parser(with_plugins=not (argv and argv[0] in LANGUAGE_COMMANDS))
+    for line in broken:
+        print(f"rulebook: {line}", file=sys.stderr)
+    if argv and not argv[0].startswith("-") and argv[0] not in sub.choices:
+        why = ("it may be a command of the broken plugin above" if broken else
+               f"no installed `{COMMAND_PLUGINS}` entry point registers it (after editing pyproject.toml, "
+               "`pip install -e .` refreshes them)")
+        print(f"rulebook: no command `{argv[0]}`{did_you_mean(argv[0], sub.choices)}: {why}; commands: "
+              f"{', '.join(sub.choices)}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -20,12 +20,11 @@ from rulebook.errors import (
     UnitError,
     did_you_mean,
 )
-from rulebook.units import DIMENSIONLESS, LENGTH, TIME, Dim, resolve_unit
+from rulebook.units import ACCELERATION, DIMENSIONLESS, LENGTH, Dim, resolve_unit
 
 BUILTIN_FUNCTIONS = {"sqrt": 1, "abs": 1, "clip": 3, "min": None, "max": None, "count": 1, "empty": 1}
 AGGREGATES = set(ir.AGGREGATE_OPS)
 RESERVED = {"ego", "objects", "true", "false", "inf"} | set(BUILTIN_FUNCTIONS) | AGGREGATES
-ACCELERATION = LENGTH / TIME**2
 
 F = ir.FloatT
 BOOL = ir.BoolT()
@@ -564,12 +563,6 @@ class _Checker:
             for name in self.rules:  # every invariant's last step speaks of every rule
                 self.rule_ref(name)
             self.controller_ref(using)
-            if d.expect is not None:
-                from rulebook.check.models import MODELS
-
-                for m in d.expect[1]:
-                    if m not in MODELS:
-                        raise RuleNameError(f"unknown model `{m}`{did_you_mean(m, MODELS)}", d.span)
             out.append(ir.LemmaIR(d.kind, d.name, d.doc, d.expect or ("proved", ()), d.for_var, d.for_set, member,
                                   tuple(n for n, _ in d.cites), tuple(assumptions), show, init, using, d.span,
                                   tuple(s for _, s in d.cites)))

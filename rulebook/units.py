@@ -62,6 +62,7 @@ LENGTH = Dim((Fraction(1), Fraction(0), Fraction(0), Fraction(0)))
 TIME = Dim((Fraction(0), Fraction(1), Fraction(0), Fraction(0)))
 MASS = Dim((Fraction(0), Fraction(0), Fraction(1), Fraction(0)))
 ANGLE = Dim((Fraction(0), Fraction(0), Fraction(0), Fraction(1)))
+ACCELERATION = LENGTH / TIME**2  # what a controller commands (and a lemma's `o.acc`)
 
 # name -> (SI scale, dimension)
 UNITS: dict[str, tuple[float, Dim]] = {

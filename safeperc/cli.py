@@ -1,7 +1,8 @@
 """Subcommands of the `rulebook` command that need the simulator or the detector.
 
-rulebook/cli.py imports this module lazily (the language never depends on safeperc at import time)
-and calls `register`, which hands the argparse sub-parsers to each safeperc sub-package in turn.
+Registered as the entry point `safeperc` of the group `rulebook.commands` (pyproject.toml): rulebook/cli.py
+loads it for any command that is not the language's own, and calls `register`, which hands the argparse
+sub-parsers to each safeperc sub-package in turn. The language never names safeperc.
 """
 
 from __future__ import annotations

@@ -14,13 +14,25 @@ from collections.abc import Mapping
 from dataclasses import fields, replace
 
 from rulebook import ir
-from rulebook.typecheck import ACCELERATION
-from rulebook.units import LENGTH
+from rulebook.check.models import MODELS
+from rulebook.errors import RuleNameError, did_you_mean
+from rulebook.units import ACCELERATION, LENGTH
 
 STEP_FIELDS = ("d", "v")  # the object fields a one-step model changes; the others are carried over
 
 
+def check_expected_models(program: ir.Program) -> None:
+    """Every model a lemma's `expect ... "MODEL"` names is one of the checker's (check/models.py): the
+    language reads the names, the checker owns them."""
+    for lemma in program.lemmas:
+        for m in lemma.expect[1]:
+            if m not in MODELS:
+                raise RuleNameError(f"unknown model `{m}`{did_you_mean(m, MODELS)}", lemma.span)
+
+
 def step_program(program: ir.Program) -> ir.Program:
+    """The program over a step x_t -> x_{t+dt} (fields at `next:`), its lemmas' expected models checked."""
+    check_expected_models(program)
     span = program.ego[0].span
     ego = tuple(program.ego) + tuple(replace(f, name=ir.NEXT + f.name) for f in program.ego)
     if not any(f.name == "travel" for f in program.ego):
