@@ -261,25 +261,31 @@ class Visitor(Generic[Result]):
 
     backend: str = "a backend"
     semantics: tuple[str, ...] = ("visit",)
+    # (prefix, node class) -> the unbound method, per visitor class: found once, then one dict lookup
+    _methods: dict[tuple[str, type], Callable[..., Any]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._methods = {}
 
     def visit(self, node: Node, *args: Any) -> Result:
-        return self.dispatch("visit", node, *args)
+        method = self._methods.get(("visit", type(node)))
+        if method is None:
+            method = self._resolve("visit", type(node))
+        return method(self, node, *args)
 
     def dispatch(self, prefix: str, node: Node, *args: Any) -> Any:
-        table = self.__dict__.get("_visit_table")
-        if table is None:
-            table = self.__dict__["_visit_table"] = {}
-        key = (prefix, type(node))
-        method = table.get(key)
+        """`<prefix>_<Kind>(node, *args)`: the semantics `prefix` of this backend (see `semantics`)."""
+        method = self._methods.get((prefix, type(node)))
         if method is None:
-            method = table[key] = self.method_for(type(node), prefix)
-        return method(node, *args)
+            method = self._resolve(prefix, type(node))
+        return method(self, node, *args)
 
-    def method_for(self, kind: type[Node], prefix: str = "visit") -> Callable[..., Any]:
-        """The bound `<prefix>_<Kind>` method, or BackendError naming the kind and this backend."""
-        method = getattr(self, f"{prefix}_{kind.__name__}", None)
+    def _resolve(self, prefix: str, kind: type[Node]) -> Callable[..., Any]:
+        method = getattr(type(self), f"{prefix}_{kind.__name__}", None)
         if method is None:
             raise unsupported(self.backend, kind)
+        self._methods[(prefix, kind)] = method
         return method
 
 
