@@ -368,33 +368,35 @@ _TEXT_BINARY = {"add": "+", "sub": "-", "mul": "*", "div": "/", "pow": "^", "lt"
                 "ge": ">=", "eq": "==", "ne": "!=", "and": "and", "or": "or"}
 
 
+def _text_piecewise(node: ir.Piecewise, depth: int) -> str:
+    parts = " ".join(f"{'if' if i == 0 else 'elif'} {text(c, depth + 1)} then {text(v, depth + 1)}"
+                     for i, (c, v) in enumerate(node.cases))
+    return f"({parts} else {text(node.otherwise, depth + 1)})"
+
+
+# node class -> (node, depth) -> the node as rule-language text
+TEXT: dict[type, Callable[[Any, int], str]] = {
+    ir.Const: lambda node, depth: str(node.value).lower() if isinstance(node.value, bool) else f"{node.value:g}",
+    ir.Param: lambda node, depth: node.name,
+    ir.EgoField: lambda node, depth: _next_text(f"ego.{node.name}"),
+    ir.ObjField: lambda node, depth: _next_text(f"{node.var}.{node.name}"),
+    ir.DefRef: lambda node, depth: _next_text(node.name.replace("rule:", "").replace("ctrl:", "")),
+    ir.Unary: lambda node, depth: f"{'not ' if node.op == 'not' else '-'}{text(node.operand, depth + 1)}",
+    ir.Binary: lambda node, depth: (f"({text(node.left, depth + 1)} {_TEXT_BINARY.get(node.op, node.op)} "
+                                    f"{text(node.right, depth + 1)})"),
+    ir.Call: lambda node, depth: f"{node.fn}({', '.join(text(a, depth + 1) for a in node.args)})",
+    ir.Piecewise: _text_piecewise,
+    ir.Aggregate: lambda node, depth: f"{node.op}({text(node.body, depth + 1)} for {node.var} in {node.set_name})",
+}
+
+
 def text(node: ir.Node, depth: int = 0) -> str:
-    """An IR node as rule-language text (for messages; deep subtrees are elided)."""
+    """An IR node as rule-language text (for messages; deep subtrees are elided). A kind without a TEXT
+    entry shows as its class name: a message never fails for want of a spelling."""
     if depth > 6:
         return "..."
-    if isinstance(node, ir.Const):
-        return str(node.value).lower() if isinstance(node.value, bool) else f"{node.value:g}"
-    if isinstance(node, ir.Param):
-        return node.name
-    if isinstance(node, ir.EgoField):
-        return _next_text(f"ego.{node.name}")
-    if isinstance(node, ir.ObjField):
-        return _next_text(f"{node.var}.{node.name}")
-    if isinstance(node, ir.DefRef):
-        return _next_text(node.name.replace("rule:", "").replace("ctrl:", ""))
-    if isinstance(node, ir.Unary):
-        return f"{'not ' if node.op == 'not' else '-'}{text(node.operand, depth + 1)}"
-    if isinstance(node, ir.Binary):
-        return f"({text(node.left, depth + 1)} {_TEXT_BINARY[node.op]} {text(node.right, depth + 1)})"
-    if isinstance(node, ir.Call):
-        return f"{node.fn}({', '.join(text(a, depth + 1) for a in node.args)})"
-    if isinstance(node, ir.Piecewise):
-        parts = " ".join(f"{'if' if i == 0 else 'elif'} {text(c, depth + 1)} then {text(v, depth + 1)}"
-                         for i, (c, v) in enumerate(node.cases))
-        return f"({parts} else {text(node.otherwise, depth + 1)})"
-    if isinstance(node, ir.Aggregate):
-        return f"{node.op}({text(node.body, depth + 1)} for {node.var} in {node.set_name})"
-    return type(node).__name__
+    spell = TEXT.get(type(node))
+    return spell(node, depth) if spell is not None else type(node).__name__
 
 
 def _next_text(name: str) -> str:

@@ -11,7 +11,7 @@ falsification, z3 for proofs.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import fields, replace
+from dataclasses import replace
 
 from rulebook import ir
 from rulebook.check.models import MODELS
@@ -82,18 +82,9 @@ def _outer(node: ir.Node, memo: dict[int, ir.Node]) -> ir.Node:
     number is its aggregate's depth in the vectorized backends)."""
     if id(node) in memo:
         return memo[id(node)]
-    changes: dict[str, object] = {}
-    for f in fields(node):
-        value = getattr(node, f.name)
-        if isinstance(value, ir.Node):
-            changes[f.name] = _outer(value, memo)
-        elif isinstance(value, tuple) and value and isinstance(value[0], ir.Node):
-            changes[f.name] = tuple(_outer(v, memo) for v in value)
-        elif isinstance(value, tuple) and value and isinstance(value[0], tuple):
-            changes[f.name] = tuple(tuple(_outer(v, memo) for v in pair) for pair in value)
-    if isinstance(node, ir.ObjField | ir.Aggregate) and node.var.startswith("o") and node.var[1:].isdigit():
-        changes["var"] = f"o{int(node.var[1:]) - 1}"
-    out = replace(node, **changes) if changes else node  # type: ignore[arg-type]  # fields of node's own class
+    out = ir.map_children(node, lambda child: _outer(child, memo))
+    if isinstance(out, ir.ObjField | ir.Aggregate) and out.var.startswith("o") and out.var[1:].isdigit():
+        out = replace(out, var=f"o{int(out.var[1:]) - 1}")
     memo[id(node)] = out
     return out
 

@@ -68,6 +68,16 @@ def test_every_op_table_covers_the_irs_ops(name):
             assert set(table) == set(OPS[kind]), f"{name}: a {kind} table covers {sorted(table)}"
 
 
+def test_the_message_spelling_of_ir_covers_every_kind_and_binary_op():
+    """z3_backend.text spells nodes in counterexamples and hazards: every kind and binary op by name."""
+    from rulebook.backends import z3_backend
+
+    assert set(z3_backend.TEXT) == set(ir.NODE_KINDS)
+    assert set(z3_backend._TEXT_BINARY) == set(ir.BINARY_OPS)
+    x = ir.EgoField(FLOAT, "v")
+    assert z3_backend.text(ir.Binary(FLOAT, "div", x, ir.Const(FLOAT, 2.0))) == "(ego.v / 2)"
+
+
 # ---------------------------------------------------------------- made-up kinds and ops, refused by name
 
 SOURCE = """
