@@ -148,9 +148,6 @@ class Backend:
     threads: bool = False  # takes `threads`
     coverage: Callable[[], Coverage] = field(default=lambda: Coverage(), compare=False)
 
-    def load(self) -> Any:
-        return importlib.import_module(self.module)
-
 
 def _reference_coverage() -> Coverage:
     from rulebook.backends import reference as m
