@@ -1,7 +1,7 @@
 """The backend registry: every backend by name, and how a `Rulebook` drives each one that scores.
 
 api.py (`Rulebook.score(backend=...)`), cli.py (`--backend`'s choices) and the tests read this table;
-nothing else names backends. Two roles:
+neither api.py nor cli.py names a backend. Three roles:
 
 - a *scorer* compiles a program and evaluates its rules and controllers on a validated world:
   (N, roots) float64. `Scorer` is what a `Rulebook` needs of one; each entry below adapts a backend
