@@ -11,16 +11,28 @@ falsification, z3 for proofs.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import fields, replace
+from dataclasses import replace
 
 from rulebook import ir
-from rulebook.typecheck import ACCELERATION
-from rulebook.units import LENGTH
+from rulebook.check.models import MODELS
+from rulebook.errors import RuleNameError, did_you_mean
+from rulebook.units import ACCELERATION, LENGTH
 
 STEP_FIELDS = ("d", "v")  # the object fields a one-step model changes; the others are carried over
 
 
+def check_expected_models(program: ir.Program) -> None:
+    """Every model a lemma's `expect ... "MODEL"` names is one of the checker's (check/models.py): the
+    language reads the names, the checker owns them."""
+    for lemma in program.lemmas:
+        for m in lemma.expect[1]:
+            if m not in MODELS:
+                raise RuleNameError(f"unknown model `{m}`{did_you_mean(m, MODELS)}", lemma.span)
+
+
 def step_program(program: ir.Program) -> ir.Program:
+    """The program over a step x_t -> x_{t+dt} (fields at `next:`), its lemmas' expected models checked."""
+    check_expected_models(program)
     span = program.ego[0].span
     ego = tuple(program.ego) + tuple(replace(f, name=ir.NEXT + f.name) for f in program.ego)
     if not any(f.name == "travel" for f in program.ego):
@@ -70,18 +82,9 @@ def _outer(node: ir.Node, memo: dict[int, ir.Node]) -> ir.Node:
     number is its aggregate's depth in the vectorized backends)."""
     if id(node) in memo:
         return memo[id(node)]
-    changes: dict[str, object] = {}
-    for f in fields(node):
-        value = getattr(node, f.name)
-        if isinstance(value, ir.Node):
-            changes[f.name] = _outer(value, memo)
-        elif isinstance(value, tuple) and value and isinstance(value[0], ir.Node):
-            changes[f.name] = tuple(_outer(v, memo) for v in value)
-        elif isinstance(value, tuple) and value and isinstance(value[0], tuple):
-            changes[f.name] = tuple(tuple(_outer(v, memo) for v in pair) for pair in value)
-    if isinstance(node, ir.ObjField | ir.Aggregate) and node.var.startswith("o") and node.var[1:].isdigit():
-        changes["var"] = f"o{int(node.var[1:]) - 1}"
-    out = replace(node, **changes) if changes else node  # type: ignore[arg-type]  # fields of node's own class
+    out = ir.map_children(node, lambda child: _outer(child, memo))
+    if isinstance(out, ir.ObjField | ir.Aggregate) and out.var.startswith("o") and out.var[1:].isdigit():
+        out = replace(out, var=f"o{int(out.var[1:]) - 1}")
     memo[id(node)] = out
     return out
 
