@@ -10,13 +10,11 @@ import rulebook
 from rulebook import ir
 from tests.rulebook.programs import rule_files
 
-EXPECTED = {
-    "add", "sub", "mul", "div", "pow", "neg",  # arithmetic
-    "lt", "le", "gt", "ge", "eq", "ne", "and", "or", "not",  # comparisons and logic
-    "sqrt", "abs", "min", "max", "clip",  # functions
-    "sum", "count", "all", "any",  # aggregates (min/max also as aggregates)
-    "Const", "Param", "EgoField", "ObjField", "DefRef", "Piecewise",  # node kinds
-}
+# every op, function and aggregate of the IR, and every node kind that has no op (read from ir.py: a new one
+# that the generator does not reach fails here)
+_WITH_OP = (ir.Unary, ir.Binary, ir.Call, ir.Aggregate)
+EXPECTED = {*ir.UNARY_OPS, *ir.BINARY_OPS, *ir.CALL_OPS, *ir.AGGREGATE_OPS,
+            *(k.__name__ for k in ir.NODE_KINDS if k not in _WITH_OP)}
 
 
 def test_the_generator_reaches_every_construct():
