@@ -48,6 +48,8 @@ from rulebook.errors import BackendError, RulebookError
 MISSING_NUMBA = ("backend `fused` needs numba, which is not installed: pip install 'rulebook-av[fast]' "
                  "(or pip install numba)")
 
+STATES_PER_CHUNK = 1024  # the unit of work of a thread (prange) and of the slot lists' allocation
+
 # ---------------------------------------------------------------- op tables (one entry per IR op)
 # Each entry formats Python source from the source of its operands (temporaries or literals).
 UNARY: dict[str, str] = {"neg": "(-{0})", "not": "(not {0})"}
@@ -77,6 +79,7 @@ AGGREGATE: dict[str, tuple[str, str]] = {
 HELPERS_SOURCE = """
 import math
 
+import numpy as np
 from numba import njit, prange
 
 inf = math.inf
@@ -149,13 +152,14 @@ class _Generator:
         self.defs = defs
         self.roots = list(roots)
         self.lines: list[str] = []
-        self.indent = 2  # inside `def` and `for i in prange`
+        self.indent = 3  # inside `def`, `for c in prange` (chunks of states) and `for i in range`
         self.counter = 0
         self.fields: dict[str, str] = {}  # world key -> argument name
         self.params: dict[str, str] = {}  # parameter -> argument name
         self.memo: dict[int, str] = {}  # id(node) -> the temporary holding it in the current scope
         self.keep: list[ir.Node] = []  # holds nodes whose ids key `memo`
         self.defs_done: dict[str, str] = {}  # definition -> its temporary (state level)
+        self.scratch: list[str] = []  # the slot lists (`m` integers, one per chunk of states)
 
     # ------------------------------------------------------------ plumbing
     def emit(self, line: str) -> None:
@@ -202,12 +206,17 @@ class _Generator:
             self.emit(f"out[i, {k}] = {value}")
         body = self.lines[body_start:]
         args = [*self.fields.values(), *self.params.values(), "out"]
+        # States go in chunks so that the slot lists of the compacted loops (`m` integers each) are
+        # allocated once per chunk, not once per state.
+        scratch = [f"        {name} = np.empty(m, np.int64)" for name in self.scratch]
         text = ""
         for name, loop in (("kernel_parallel", "prange"), ("kernel_serial", "range")):
             head = [f"def {name}({', '.join(args)}):",
                     f"    n = {valid}.shape[0]",
                     f"    m = {valid}.shape[1]",
-                    f"    for i in {loop}(n):"]
+                    f"    for c in {loop}((n + {STATES_PER_CHUNK - 1}) // {STATES_PER_CHUNK}):",
+                    *scratch,
+                    f"        for i in range(c * {STATES_PER_CHUNK}, min(n, (c + 1) * {STATES_PER_CHUNK})):"]
             text += "\n\n" + "\n".join(head + body) + "\n"
         return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
 
@@ -319,15 +328,24 @@ class _Generator:
             groups.setdefault(tuple(id(c) for c in agg.conds), []).append(k)
         j = f"j{depth}"
         valid = self.field("obj.valid")
-        self.emit(f"for {j} in range(m):")
-        with self.scoped():
-            for members in groups.values():
+        for members in groups.values():
+            # Compacted: first the members' slots, listed without a branch (a membership test on random
+            # data is a branch mispredicted about once per member), then a loop over the members only.
+            # The members are visited in slot order, as the reference does.
+            slots, count, q = self.tmp("slots"), self.tmp("k"), self.tmp("q")
+            self.scratch.append(slots)
+            self.emit(f"{count} = 0")
+            self.emit(f"for {j} in range(m):")
+            with self.scoped():
                 member = self.conjunction(f"{valid}[i, {j}]", aggregates[members[0]].conds)
-                self.emit(f"if {member}:")  # one branch per slot and set: non-members cost nothing more
-                with self.scoped():
-                    for k in members:
-                        b = self.expr(aggregates[k].body)
-                        self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b, member="True"))
+                self.emit(f"{slots}[{count}] = {j}")
+                self.emit(f"{count} += {member}")
+            self.emit(f"for {q} in range({count}):")
+            with self.scoped():
+                self.emit(f"{j} = {slots}[{q}]")
+                for k in members:
+                    b = self.expr(aggregates[k].body)
+                    self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b, member="True"))
         for agg, acc in zip(aggregates, accs):
             self.memo[id(agg)] = acc
             self.keep.append(agg)

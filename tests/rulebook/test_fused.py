@@ -228,7 +228,8 @@ def test_no_temporaries_of_size_n_by_m():
     tracemalloc.stop()
     assert out.shape == (n, 4)
     assert peak < 0.25 * n * m * 8, f"peak {peak / 2**20:.1f} MiB"
-    assert "np." not in book._fused.source(book._fused.rules).text
+    allocations = [line.strip() for line in book._fused.source(book._fused.rules).text.splitlines() if "np." in line]
+    assert allocations and all(a.endswith("= np.empty(m, np.int64)") for a in allocations), allocations  # slot lists
 
 
 def test_an_empty_world_and_no_objects():
