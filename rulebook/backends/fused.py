@@ -48,7 +48,10 @@ from rulebook.errors import BackendError, RulebookError
 MISSING_NUMBA = ("backend `fused` needs numba, which is not installed: pip install 'rulebook-av[fast]' "
                  "(or pip install numba)")
 
-STATES_PER_CHUNK = 1024  # the unit of work of a thread (prange) and of the slot lists' allocation
+# An index masked with this is unchanged and known to LLVM to be >= 0, which removes numba's
+# negative-index wraparound from every array access (about 10% of the paper's kernel).
+NONNEGATIVE = "0x7FFFFFFFFFFFFFFF"
+CHUNK = 1024  # states per unit of work of the parallel kernel (and per allocation of its slot lists)
 
 # ---------------------------------------------------------------- op tables (one entry per IR op)
 # Each entry formats Python source from the source of its operands (temporaries or literals).
@@ -152,14 +155,14 @@ class _Generator:
         self.defs = defs
         self.roots = list(roots)
         self.lines: list[str] = []
-        self.indent = 3  # inside `def`, `for c in prange` (chunks of states) and `for i in range`
+        self.indent = 2  # inside `def` and `for i in prange`
         self.counter = 0
         self.fields: dict[str, str] = {}  # world key -> argument name
         self.params: dict[str, str] = {}  # parameter -> argument name
         self.memo: dict[int, str] = {}  # id(node) -> the temporary holding it in the current scope
         self.keep: list[ir.Node] = []  # holds nodes whose ids key `memo`
         self.defs_done: dict[str, str] = {}  # definition -> its temporary (state level)
-        self.scratch: list[str] = []  # the slot lists (`m` integers, one per chunk of states)
+        self.scratch: list[str] = []  # the slot lists of the compacted loops (`m` integers each)
 
     # ------------------------------------------------------------ plumbing
     def emit(self, line: str) -> None:
@@ -206,18 +209,18 @@ class _Generator:
             self.emit(f"out[i, {k}] = {value}")
         body = self.lines[body_start:]
         args = [*self.fields.values(), *self.params.values(), "out"]
-        # States go in chunks so that the slot lists of the compacted loops (`m` integers each) are
-        # allocated once per chunk, not once per state.
-        scratch = [f"        {name} = np.empty(m, np.int64)" for name in self.scratch]
+        # The slot lists of the compacted loops (`m` integers each) are allocated once per call in the
+        # serial kernel, once per chunk of states in the parallel one (each thread its own); the loop
+        # body is the same code, so that threads change no result.
+        alloc = [f"{slots} = np.empty(m, np.int64)" for slots in self.scratch]
+        shape = [f"def {{name}}({', '.join(args)}):", f"    n = {valid}.shape[0]", f"    m = {valid}.shape[1]"]
+        serial = [*shape, *("    " + a for a in alloc), "    for i in range(n):", *body]
+        parallel = [*shape, f"    for c in prange((n + {CHUNK - 1}) // {CHUNK}):", *("        " + a for a in alloc),
+                    f"        for i in range((c * {CHUNK}) & {NONNEGATIVE}, min(n, (c + 1) * {CHUNK})):",
+                    *("    " + line for line in body)]
         text = ""
-        for name, loop in (("kernel_parallel", "prange"), ("kernel_serial", "range")):
-            head = [f"def {name}({', '.join(args)}):",
-                    f"    n = {valid}.shape[0]",
-                    f"    m = {valid}.shape[1]",
-                    f"    for c in {loop}((n + {STATES_PER_CHUNK - 1}) // {STATES_PER_CHUNK}):",
-                    *scratch,
-                    f"        for i in range(c * {STATES_PER_CHUNK}, min(n, (c + 1) * {STATES_PER_CHUNK})):"]
-            text += "\n\n" + "\n".join(head + body) + "\n"
+        for name, lines in (("kernel_parallel", parallel), ("kernel_serial", serial)):
+            text += "\n\n" + "\n".join([lines[0].format(name=name), *lines[1:]]) + "\n"
         return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
 
     def schedule_state_level(self) -> None:
@@ -342,7 +345,7 @@ class _Generator:
                 self.emit(f"{count} += {member}")
             self.emit(f"for {q} in range({count}):")
             with self.scoped():
-                self.emit(f"{j} = {slots}[{q}]")
+                self.emit(f"{j} = {slots}[{q}] & {NONNEGATIVE}")
                 for k in members:
                     b = self.expr(aggregates[k].body)
                     self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b, member="True"))
