@@ -20,7 +20,7 @@ without a copy; fixed_size_list<T>[M] columns (other writers) are read too, ~10x
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -734,24 +734,26 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
     bar = _Progress(sum(logs_meta[i].num_rows for i in todo), enabled=progress)
     with bar:
         if engine == "ray":
-            if per_state is not None:
-                raise LogError("--per-state is written by the local engine only (use --engine local)")
             from rulebook.ray_engine import score_files_ray
 
-            for i, totals in score_files_ray(book, [files[i] for i in todo], todo, batch_size, backend, address,
-                                             bar.advance, threads):
+            for i, totals, states in score_files_ray(book, [files[i] for i in todo], todo, batch_size, backend,
+                                                     address, bar.advance, threads, per_state is not None):
+                if states is not None:  # the worker's batches, written as the local engine writes its own
+                    states_tmp = work / f"{part_name(i)}.states.parquet.tmp"
+                    with pq.ParquetWriter(states_tmp, states_schema(rules)) as writer:
+                        for table in states:
+                            writer.write_table(table)
+                    states_tmp.replace(work / f"{part_name(i)}.states.parquet")
                 finish(i, totals)
         elif engine == "local":
             for i in todo:
                 writer = None
                 if per_state is not None:  # streamed: memory stays bounded by the batch size
                     states_tmp = work / f"{part_name(i)}.states.parquet.tmp"
-                    writer = pq.ParquetWriter(states_tmp, _empty_states(rules).schema)
+                    writer = pq.ParquetWriter(states_tmp, states_schema(rules))
 
                 def keep(batch, scores, writer=writer):
-                    cols = {LOG_ID: pa.array(batch.log_ids.tolist(), pa.string()), TIME: pa.array(batch.t)}
-                    cols.update({name: pa.array(scores[:, k]) for k, name in enumerate(rules)})
-                    writer.write_table(pa.table(cols))
+                    writer.write_table(states_table(batch, scores, rules))
 
                 totals = score_file(book, files[i], batch_size, backend, threads, bar.advance,
                                     keep if writer is not None else None)
@@ -776,7 +778,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
     if per_state is not None:
         per_state = Path(per_state)
         tmp = per_state.with_name(per_state.name + ".tmp")
-        writer = pq.ParquetWriter(tmp, _empty_states(rules).schema)
+        writer = pq.ParquetWriter(tmp, states_schema(rules))
         for i in range(len(files)):
             for rg in pq.ParquetFile(work / f"{part_name(i)}.states.parquet").iter_batches():
                 writer.write_batch(rg)
@@ -789,10 +791,18 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
                         time.perf_counter() - start, str(out), ranking)
 
 
-def _empty_states(rules):
+def states_schema(rules: Sequence[str]):
+    """The --per-state file's columns: `log_id`, `t`, one float64 per rule."""
     pa, _ = _pa()
-    return pa.table({LOG_ID: pa.array([], pa.string()), TIME: pa.array([], pa.float64()),
-                     **{name: pa.array([], pa.float64()) for name in rules}})
+    return pa.schema([(LOG_ID, pa.string()), (TIME, pa.float64()), *((name, pa.float64()) for name in rules)])
+
+
+def states_table(batch: Batch, scores: np.ndarray, rules: Sequence[str]):
+    """One decoded batch's per-state rows (both engines write these, batch by batch)."""
+    pa, _ = _pa()
+    cols = [pa.array(batch.log_ids.tolist(), pa.string()), pa.array(batch.t, pa.float64()),
+            *(pa.array(scores[:, k], pa.float64()) for k in range(len(rules)))]
+    return pa.Table.from_arrays(cols, schema=states_schema(rules))
 
 
 class _Progress:

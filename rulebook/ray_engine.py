@@ -1,79 +1,100 @@
 """The distributed engine of `rulebook score --engine ray`: Ray Data over the same scorer as the local one.
 
-Data flow: `ray.data.read_parquet(files)` -> `map_batches(_BatchScorer)` (a callable class: each worker
-builds the Rulebook and compiles its backend once, then decodes each Arrow batch with the local
-engine's decoder and scores it) -> per (log, batch) exact partial totals -> merged on the driver ->
-the local engine's writer. Because a log's total is an exact sum rounded once (`logs.exact_sums`),
-how Ray cuts files into blocks and batches changes nothing: the output file equals the local
-engine's bit for bit. Batches are Arrow ("pyarrow" format) rather than numpy: Ray's numpy format turns
-a fixed-size-list column into an object array of per-row arrays (a copy per row); Arrow keeps it one
-buffer, decoded zero-copy as in the local engine.
+Data flow: a Ray Dataset of log files (`ray.data.from_items`: index and path) -> `map_batches(_FileScorer,
+batch_size=1, batch_format="numpy")` (a callable class: each worker builds the Rulebook and compiles its
+backend once, then scores each file it is given with the local engine's `logs.score_file`, row groups
+streamed in batches of `--batch-size` rows) -> per file, its exact per-log totals and, with --per-state,
+its per-state record batches (Arrow IPC bytes through Ray's object store) -> the driver writes the same
+partial files as the local engine -> the local engine's merge and writer.
 
-Checks within a batch are the local engine's (types, nulls, NaN, time order inside each log's rows of
-the batch); order across batch boundaries is checked by the local engine only.
+The unit of work is a whole file, not a block of rows (`ray.data.read_parquet` cuts files into blocks that
+carry no row numbers). A log lives in one file (`rulebook fleet` writes it so, and `score_logs` refuses a
+log found in two files), so:
+- a worker always holds whole logs: rules that need a log's whole history (temporal rules) can be
+  given it, and the order of `t` is checked across batches exactly as by the local engine;
+- per-state rows come back in file order, cut into the same batches: the --per-state file equals the
+  local engine's byte for byte, as does the totals file (each log's total is an exact sum rounded once,
+  `logs.exact_sums`).
+Parallelism is therefore over files (the fleet writer puts 50 logs in a file by default); one huge log is
+scored by one worker, in bounded memory (its per-state rows, when asked for, are held until sent).
 Ray is an optional extra: pip install 'rulebook-av[ray]'.
 """
 
 from __future__ import annotations
 
 import logging
+import pickle
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from rulebook.logs import LOG_ID, TIME, LogError, LogFile, LogTotals, check_batch, score_batch
-from rulebook.world import required_fields
+from rulebook.errors import RulebookError
+from rulebook.logs import LogError, LogFile, LogTotals, score_file, states_schema, states_table
 
 MISSING_RAY = "--engine ray needs Ray Data, which is not installed: pip install 'rulebook-av[ray]'"
-PATH = "path"  # the column read_parquet(include_paths=True) adds
+INDEX, PATH, TOTALS, STATES, ERROR = "index", "path", "totals", "states", "error"  # work items' and results' columns
 
 
-class _BatchScorer:
-    """One per Ray worker: the rulebook is built (and its backend compiled) once, batches scored many times."""
+def _ipc_bytes(tables: Sequence[Any], schema) -> bytes:
+    """Arrow tables as one IPC stream (record batch boundaries kept: the driver writes them as they were)."""
+    import pyarrow as pa
 
-    def __init__(self, program, params, backend: str, threads: int | None):
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, schema) as writer:
+        for table in tables:
+            writer.write_table(table)
+    return sink.getvalue().to_pybytes()
+
+
+def _ipc_tables(data: bytes) -> list:
+    import pyarrow as pa
+
+    return [pa.Table.from_batches([b]) for b in pa.ipc.open_stream(pa.py_buffer(data))]
+
+
+class _FileScorer:
+    """One per Ray worker: the rulebook is built (and its backend compiled) once, files scored many times."""
+
+    def __init__(self, program, params, backend: str, threads: int | None, batch_size: int, per_state: bool):
         from rulebook.api import Rulebook
 
         self.book = Rulebook(program, params)
-        self.backend, self.threads = backend, threads
-        self.decoders: dict[str, LogFile] = {}
+        self.backend, self.threads, self.batch_size, self.per_state = backend, threads, batch_size, per_state
 
-    def __call__(self, batch) -> dict[str, np.ndarray]:
+    def __call__(self, items: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         import pyarrow as pa
 
-        totals_by_file: dict[str, LogTotals] = {}
-        paths = np.asarray(batch.column(PATH).to_numpy(zero_copy_only=False), dtype=object)
-        starts = np.concatenate([[0], np.flatnonzero(paths[1:] != paths[:-1]) + 1, [len(paths)]]).astype(int)
-        columns = [c for c in batch.schema.names if c != PATH]
-        for a, b in zip(starts[:-1], starts[1:]):
-            path = str(paths[a])
-            part = batch.slice(a, b - a).select(columns)
-            if path not in self.decoders:
-                self.decoders[path] = LogFile.for_schema(path, self.book.program, part.schema)
-            decoder = self.decoders[path]
-            decoded = decoder.decode(part)
-            check_batch(decoder, decoded, {}, set())
-            scores = score_batch(self.book, decoded, self.backend, self.threads, path)
-            totals = totals_by_file.setdefault(path, LogTotals(self.book.rule_names,
-                                                               tuple(r.over for r in self.book.rules)))
-            totals.add(decoded.log_ids, scores, decoded.log_codes, decoded.log_names)
-        out: dict[str, list] = {}
-        for path, totals in totals_by_file.items():
-            cols = totals.to_columns()
-            cols[PATH] = np.full(len(cols[LOG_ID]), path, dtype=object)
-            for k, v in cols.items():
-                out.setdefault(k, []).append(v)
-        return pa.table({k: pa.array(np.concatenate(v).tolist()) for k, v in out.items()})
+        out: dict[str, list] = {INDEX: [], TOTALS: [], STATES: [], ERROR: []}
+        for index, path in zip(items[INDEX], items[PATH]):
+            states: list = []
+
+            def keep(batch, scores, states=states):
+                states.append(states_table(batch, scores, self.book.rule_names))
+
+            try:
+                totals = pa.table(score_file(self.book, str(path), self.batch_size, self.backend, self.threads,
+                                             per_state=keep if self.per_state else None).to_columns())
+            except RulebookError as e:  # sent back as data: Ray's own wrapping would keep only its text
+                out[INDEX].append(int(index))
+                out[TOTALS].append(b"")
+                out[STATES].append(b"")
+                out[ERROR].append(pickle.dumps(e))
+                continue
+            out[INDEX].append(int(index))
+            out[TOTALS].append(_ipc_bytes([totals], totals.schema))
+            out[STATES].append(_ipc_bytes(states, states_schema(self.book.rule_names)) if self.per_state else b"")
+            out[ERROR].append(b"")
+        return {k: np.array(v, dtype=np.int64 if k == INDEX else object) for k, v in out.items()}
 
 
 def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_size: int, backend: str,
-                    address: str | None, advance: Callable[[int], None], threads: int | None = None
-                    ) -> Iterator[tuple[int, LogTotals]]:
-    """(index, exact per-log totals) of each file, computed by Ray Data."""
+                    address: str | None, advance: Callable[[int], None], threads: int | None = None,
+                    per_state: bool = False) -> Iterator[tuple[int, LogTotals, list | None]]:
+    """(index, exact per-log totals, per-state tables or None) of each file, computed on Ray workers, in the
+    order the files finish."""
     try:
-        import pyarrow.fs
         import ray
         import ray.data
     except ImportError:
@@ -83,26 +104,29 @@ def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_s
     for f in files:  # schemas are checked on the driver first: a bad file fails before any work is sent
         LogFile(f, book.program)
     if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
+        try:
+            # address None starts a local Ray; an address is a running cluster's ("HOST:PORT", "auto",
+            # "ray://HOST:PORT"): Ray connects to it or fails, it never starts one of its own instead
+            ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
+        except (ConnectionError, RuntimeError, ValueError) as e:
+            if address is None:
+                raise
+            raise LogError(f"--address {address}: no Ray cluster reached there ({type(e).__name__}: "
+                           f"{str(e).strip().splitlines()[0] if str(e).strip() else ''})") from None
     logging.getLogger("ray.data").setLevel(logging.ERROR)  # its per-operator INFO lines would bury ours
     ctx = ray.data.DataContext.get_current()
     ctx.enable_progress_bars = False
-    columns = [LOG_ID, TIME, *required_fields(book.program)]
-    ds = ray.data.read_parquet([str(Path(f).resolve()) for f in files], include_paths=True,
-                               filesystem=pyarrow.fs.LocalFileSystem()).select_columns([*columns, PATH])
-    scored = ds.map_batches(_BatchScorer, batch_format="pyarrow", batch_size=batch_size,
-                            fn_constructor_args=(book.program, book.params, backend, threads),
-                            concurrency=(1, max(1, int(ray.available_resources().get("CPU", 1)))))
+    items = [{INDEX: int(i), PATH: str(Path(f).resolve())} for f, i in zip(files, indices)]
+    workers = max(1, min(len(items), int(ray.available_resources().get("CPU", 1))))
+    ds = ray.data.from_items(items, override_num_blocks=len(items))  # one block per file: any worker takes any
+    scored = ds.map_batches(_FileScorer, batch_size=1, batch_format="numpy", concurrency=(1, workers),
+                            fn_constructor_args=(book.program, book.params, backend, threads, batch_size, per_state))
     rules, overs = book.rule_names, tuple(r.over for r in book.rules)
-    by_path = {str(Path(f).resolve()): i for f, i in zip(files, indices)}
-    merged = {i: LogTotals(rules, overs) for i in indices}
-    part: Any  # batch_format="pyarrow": a pyarrow Table (ray types the batch as any of its formats)
-    for part in scored.iter_batches(batch_format="pyarrow", batch_size=None):
-        cols = part.to_pydict()
-        for path in set(cols[PATH]):
-            rows = [r for r, p in enumerate(cols[PATH]) if p == path]
-            sub = {k: [v[r] for r in rows] for k, v in cols.items() if k != PATH}
-            piece = LogTotals.from_columns(rules, overs, sub)
-            merged[by_path[path]].merge(piece)
-            advance(sum(e["states"] for e in piece.logs.values()))
-    yield from merged.items()
+    for part in scored.iter_batches(batch_format="numpy", batch_size=None):
+        for index, totals_bytes, states_bytes, error in zip(part[INDEX], part[TOTALS], part[STATES], part[ERROR]):
+            if error:
+                raise pickle.loads(error)  # the worker's LogError / EvaluationError, naming file, log and row
+            (table,) = _ipc_tables(totals_bytes)
+            totals = LogTotals.from_columns(rules, overs, table.to_pydict())
+            advance(sum(e["states"] for e in totals.logs.values()))
+            yield int(index), totals, (_ipc_tables(states_bytes) if per_state else None)

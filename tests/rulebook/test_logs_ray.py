@@ -1,5 +1,6 @@
-"""The Ray Data engine gives the local engine's output file bit for bit, on a local Ray with 2 CPUs
-(one ray.init for the module), with batches small enough that logs are cut across batches and workers."""
+"""The Ray Data engine gives the local engine's output files bit for bit (totals and --per-state), on a local
+Ray with 2 CPUs (one ray.init for the module), with batches small enough that logs are cut across batches;
+a worker always holds whole files (so whole logs), and checks order across batches as the local engine."""
 
 from __future__ import annotations
 
@@ -49,9 +50,54 @@ def test_ray_engine_reports_bad_logs_by_name(local_ray, tmp_path):
         logs.score_logs(BOOK, [tmp_path / "bad.parquet"], tmp_path / "o.parquet", engine="ray")
 
 
-def test_per_state_with_ray_is_refused_by_name(fleet, tmp_path):
-    with pytest.raises(logs.LogError, match="local engine only"):
-        logs.score_logs(BOOK, [fleet], tmp_path / "o.parquet", engine="ray", per_state=tmp_path / "s.parquet")
+def test_per_state_with_ray_equals_local_byte_for_byte(local_ray, fleet, tmp_path):
+    local, local_states = tmp_path / "local.parquet", tmp_path / "local_states.parquet"
+    logs.score_logs(BOOK, [fleet], local, per_state=local_states, batch_size=333)
+    distributed, ray_states = tmp_path / "ray.parquet", tmp_path / "ray_states.parquet"
+    logs.score_logs(BOOK, [fleet], distributed, engine="ray", per_state=ray_states, batch_size=333)
+    assert ray_states.read_bytes() == local_states.read_bytes()
+    assert distributed.read_bytes() == local.read_bytes()
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(ray_states)
+    assert rows.num_rows == 24 * 150 and rows.column_names == ["log_id", "t", *BOOK.rule_names]
+
+
+def test_a_worker_checks_time_order_across_batches(local_ray, tmp_path):
+    """t falls back between two batches of one log (batch_size 3): the worker scores the whole file and
+    refuses it naming the row, as the local engine does (Ray's wrapping is taken off the error)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = logs.table_from_world(BOOK.program, _world(), "a")  # (the writer itself refuses unsorted t)
+    t = pa.array([0.0, 0.1, 0.2, 0.15, 0.3, 0.4, 0.5, 0.6])
+    table = table.set_column(table.schema.get_field_index("t"), "t", t)
+    pq.write_table(table, tmp_path / "unsorted.parquet")
+    with pytest.raises(logs.LogError) as local:
+        logs.score_logs(BOOK, [tmp_path / "unsorted.parquet"], tmp_path / "o.parquet", batch_size=3)
+    with pytest.raises(logs.LogError) as distributed:
+        logs.score_logs(BOOK, [tmp_path / "unsorted.parquet"], tmp_path / "o.parquet", engine="ray", batch_size=3)
+    assert type(distributed.value) is logs.LogError
+    assert "row 3, log `a`" in str(local.value) and "does not increase" in str(local.value)
+    assert str(distributed.value).endswith(str(local.value).split(": column")[1])
+
+
+def test_a_worker_gets_whole_files(local_ray, fleet, tmp_path, monkeypatch):
+    """Each work item is one file and each file is scored by one call: its logs are never split."""
+    from rulebook import ray_engine
+
+    seen = []
+    real = ray_engine.score_files_ray
+
+    def spy(book, files, indices, *args, **kwargs):
+        for item in real(book, files, indices, *args, **kwargs):
+            seen.append(item[0])
+            yield item
+
+    monkeypatch.setattr(ray_engine, "score_files_ray", spy)
+    summary = logs.score_logs(BOOK, [fleet], tmp_path / "o.parquet", engine="ray", batch_size=50)
+    assert sorted(seen) == [0, 1, 2]  # 3 files of 8 logs: one result per file, with all of its logs
+    assert summary.logs == 24
 
 
 def test_missing_ray_names_the_extra(fleet, tmp_path, monkeypatch):
@@ -79,3 +125,53 @@ def test_the_cli_contract_local_and_ray_give_equal_files(local_ray, fleet, tmp_p
     assert main(["score", "rules/paper.rb", str(fleet), "--out", str(tmp_path / "B.parquet"), "--engine", "ray",
                  "--backend", "fused"]) == 0
     assert (tmp_path / "A.parquet").read_bytes() == (tmp_path / "B.parquet").read_bytes()
+
+
+def test_address_connects_to_a_running_cluster(fleet, tmp_path):
+    """`--address HOST:PORT` scores on a cluster started beforehand (`ray start --head`, 2 CPUs, here),
+    in a fresh process; the output equals the local engine's. An address only connects (Ray never starts
+    a cluster of its own for one), so success means the head was used."""
+    import os
+    import shutil
+    import signal
+    import socket
+    import subprocess
+    import tempfile
+    import time
+    from pathlib import Path
+
+    from rulebook.cli import main
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(root), "RAY_USAGE_STATS_ENABLED": "0"}
+    ray_bin = Path(sys.executable).with_name("ray")
+    temp = tempfile.mkdtemp(prefix="rbray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    head = subprocess.Popen([str(ray_bin), "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+                             "--include-dashboard=false", f"--temp-dir={temp}", "--node-ip-address=127.0.0.1"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline:  # the head's GCS listens once it is up
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.5)
+        else:
+            pytest.fail("ray start --head did not come up within 60 s")
+        out = tmp_path / "B.parquet"
+        run = subprocess.run([sys.executable, "-m", "rulebook.cli", "score", "rules/paper.rb", str(fleet), "--out",
+                              str(out), "--engine", "ray", "--address", f"127.0.0.1:{port}"], cwd=root, env=env,
+                             capture_output=True, text=True, timeout=240)
+        assert run.returncode == 0, run.stderr[-2000:]
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)  # the head and the processes it started (its own session)
+        try:
+            head.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+        shutil.rmtree(temp, ignore_errors=True)
+    assert main(["score", "rules/paper.rb", str(fleet), "--out", str(tmp_path / "A.parquet")]) == 0
+    assert out.read_bytes() == (tmp_path / "A.parquet").read_bytes()
