@@ -6,8 +6,17 @@ subsample; and the time it takes only to read the world's arrays once (the floor
 
 Prints time, ratio to the hand-written baseline, and peak traced memory (numpy; tracemalloc); with
 --json, one object: {"hand_s", "numpy_s", "torch_s", "fused_s", "read_s", "fused_threads_2_s"} (seconds,
-best of several runs; fused_s with one thread). The load average of the machine is printed (stderr
-with --json): on a shared machine, ratios are meaningful only when it is low.
+best of several runs; fused_s with one thread). Without --json it also splits `fused_s` into the world
+checks every backend runs in `Rulebook.score` (shapes, types, one NaN/inf pass over the floats) and
+the compiled kernel alone, each against the read time, and does the same for rules/repaired.rb.
+
+How times are taken (so that a run on a shared machine can be judged): every time is wall clock
+(time.perf_counter), the best of 7 rounds, the scorers interleaved within each round so that a load
+spike hits all alike. One-thread times are also taken as process CPU time (time.process_time, best of
+7) where the table says so: CPU time is what another job on the same core cannot inflate much. The
+2-thread speed-up is wall(1 thread) / wall(2 threads) and means something only when a second core is
+free: the load average over the last minute is printed (stderr with --json) with the number of cores,
+and the 2-thread line says "not shown" when the load leaves less than one core idle (load > cores - 1).
 """
 
 from __future__ import annotations
@@ -139,8 +148,35 @@ def main() -> None:
         print(f"{name:<28}{t:>10.3f}{t / t_hand:>16.3f}{t / t_read:>8.2f}{'' if mem is None else f'{mem:.1f}':>10}")
     print(f"{'reference (extrapolated)':<28}{t_ref_full:>10.1f}{t_ref_full / t_hand:>16.0f}{'':>8}{'':>10}"
           f"   measured on {args.reference_states} states")
-    print(f"fused is {t_hand / t_fused:.1f}x faster than hand-written numpy (1 thread); "
-          f"2 threads: {t_fused / t_fused2:.2f}x the 1-thread speed")
+    print(f"fused is {t_hand / t_fused:.1f}x faster than hand-written numpy (1 thread); {t_fused / t_read:.2f}x "
+          "the read time")
+    idle = (os.cpu_count() or 1) - load[0]
+    scaling = f"2 threads: {t_fused / t_fused2:.2f}x the 1-thread speed (wall clock)"
+    print(scaling if idle >= 1 else f"{scaling}: not shown, the load average {load[0]:.2f} leaves less than one of "
+          f"{os.cpu_count()} cores idle")
+    for path in ("rules/paper.rb", "rules/repaired.rb"):
+        breakdown(rulebook.load(path), w, t_read)
+
+
+def breakdown(book, w: dict[str, np.ndarray], t_read: float) -> None:
+    """`Rulebook.score(backend="fused", threads=1)` = the world checks + the kernel: CPU times, best of 7."""
+    from rulebook.world import validate_world
+
+    fused = book._fused
+    book.score({k: v[:100] for k, v in w.items()}, backend="fused", threads=1)  # compile first
+    checked = validate_world(book.program, w)
+    parts = {"score (checks + kernel)": lambda: book.score(w, backend="fused", threads=1),
+             "world checks": lambda: validate_world(book.program, w),
+             "kernel alone": lambda: fused.evaluate(fused.rules, checked, book.params, threads=1),
+             "read the arrays once": lambda: read_once(w)}
+    best = dict.fromkeys(parts, float("inf"))
+    for _ in range(7):
+        for name, fn in parts.items():
+            t = time.process_time()
+            fn()
+            best[name] = min(best[name], time.process_time() - t)
+    print(f"{book.program.source}, fused, 1 thread, CPU time: " + "; ".join(
+        f"{name} {t:.3f} s ({t / best['read the arrays once']:.2f}x read)" for name, t in best.items()))
 
 
 if __name__ == "__main__":
