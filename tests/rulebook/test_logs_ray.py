@@ -125,6 +125,11 @@ def test_the_cli_contract_local_and_ray_give_equal_files(local_ray, fleet, tmp_p
     assert main(["score", "rules/paper.rb", str(fleet), "--out", str(tmp_path / "B.parquet"), "--engine", "ray",
                  "--backend", "fused"]) == 0
     assert (tmp_path / "A.parquet").read_bytes() == (tmp_path / "B.parquet").read_bytes()
+    for name, engine in (("C", "local"), ("D", "ray")):  # --per-state through the CLI, both engines
+        assert main(["score", "rules/paper.rb", str(fleet), "--out", str(tmp_path / f"{name}.parquet"), "--engine",
+                     engine, "--backend", "fused", "--per-state", str(tmp_path / f"{name}_states.parquet")]) == 0
+    assert (tmp_path / "C_states.parquet").read_bytes() == (tmp_path / "D_states.parquet").read_bytes()
+    assert (tmp_path / "D.parquet").read_bytes() == (tmp_path / "B.parquet").read_bytes()
 
 
 def test_address_connects_to_a_running_cluster(fleet, tmp_path):
