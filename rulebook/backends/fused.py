@@ -4,8 +4,12 @@ Where the vectorized backends (numpy, torch) evaluate one IR node at a time over
 backend generates the Python source of one kernel per set of roots (all the rules, or one controller)
 and lets numba compile it:
 
-    for i in prange(n):                       # states, in parallel (numba threads)
-        <aggregates over objects, fused: one loop over j for every aggregate of the same stage>
+    for c in prange(chunks):                  # chunks of 1,024 states, in parallel (numba threads)
+      for i in range(c's states):
+        for j in range(m):                    # per set: its members' slots, listed without a branch
+            slots[k] = j; k += <j is a member>
+        for q in range(k): j = slots[q]       # the bodies of every aggregate of the stage over that set
+            acc = <fold acc with body(j)>
         <definitions, in dependency order>
         out[i, k] = <rule k>                  # scalars only: no temporary of size N x M
 
@@ -13,6 +17,7 @@ Every state-level aggregate whose inputs are ready is computed in the same pass 
 (`sum(... for o in O)` of r1 and r2, `all(far(o) for o in O)`, `empty(O)` and `v_max` of the paper
 share one loop, and one membership test per set); aggregates nested inside an aggregate's body run
 as an inner loop. Equal subtrees are computed once per scope (the IR is hash-consed as for numpy).
+The serial kernel (one thread) is the same body in one `for i in range(n)`.
 
 Semantics are the reference interpreter's (backends/reference.py): IEEE division (x/0 = +-inf,
 0/0 = nan; numba's error model "numpy"), sqrt of a negative is 0, min/max of a NaN is NaN, empty
