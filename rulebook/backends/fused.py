@@ -4,8 +4,12 @@ Where the vectorized backends (numpy, torch) evaluate one IR node at a time over
 backend generates the Python source of one kernel per set of roots (all the rules, or one controller)
 and lets numba compile it:
 
-    for i in prange(n):                       # states, in parallel (numba threads)
-        <aggregates over objects, fused: one loop over j for every aggregate of the same stage>
+    for c in prange(chunks):                  # chunks of 1,024 states, in parallel (numba threads)
+      for i in range(c's states):
+        for j in range(m):                    # per set: its members' slots, listed without a branch
+            slots[k] = j; k += <j is a member>
+        for q in range(k): j = slots[q]       # the bodies of every aggregate of the stage over that set
+            acc = <fold acc with body(j)>
         <definitions, in dependency order>
         out[i, k] = <rule k>                  # scalars only: no temporary of size N x M
 
@@ -13,6 +17,7 @@ Every state-level aggregate whose inputs are ready is computed in the same pass 
 (`sum(... for o in O)` of r1 and r2, `all(far(o) for o in O)`, `empty(O)` and `v_max` of the paper
 share one loop, and one membership test per set); aggregates nested inside an aggregate's body run
 as an inner loop. Equal subtrees are computed once per scope (the IR is hash-consed as for numpy).
+The serial kernel (one thread) is the same body in one `for i in range(n)`.
 
 Semantics are the reference interpreter's (backends/reference.py): IEEE division (x/0 = +-inf,
 0/0 = nan; numba's error model "numpy"), sqrt of a negative is 0, min/max of a NaN is NaN, empty
@@ -48,6 +53,11 @@ from rulebook.errors import BackendError, RulebookError
 MISSING_NUMBA = ("backend `fused` needs numba, which is not installed: pip install 'rulebook-av[fast]' "
                  "(or pip install numba)")
 
+# An index masked with this is unchanged and known to LLVM to be >= 0, which removes numba's
+# negative-index wraparound from every array access (about 10% of the paper's kernel).
+NONNEGATIVE = "0x7FFFFFFFFFFFFFFF"
+CHUNK = 1024  # states per unit of work of the parallel kernel (and per allocation of its slot lists)
+
 # ---------------------------------------------------------------- op tables (one entry per IR op)
 # Each entry formats Python source from the source of its operands (temporaries or literals).
 UNARY: dict[str, str] = {"neg": "(-{0})", "not": "(not {0})"}
@@ -77,6 +87,7 @@ AGGREGATE: dict[str, tuple[str, str]] = {
 HELPERS_SOURCE = """
 import math
 
+import numpy as np
 from numba import njit, prange
 
 inf = math.inf
@@ -156,6 +167,7 @@ class _Generator:
         self.memo: dict[int, str] = {}  # id(node) -> the temporary holding it in the current scope
         self.keep: list[ir.Node] = []  # holds nodes whose ids key `memo`
         self.defs_done: dict[str, str] = {}  # definition -> its temporary (state level)
+        self.scratch: list[str] = []  # the slot lists of the compacted loops (`m` integers each)
 
     # ------------------------------------------------------------ plumbing
     def emit(self, line: str) -> None:
@@ -202,13 +214,18 @@ class _Generator:
             self.emit(f"out[i, {k}] = {value}")
         body = self.lines[body_start:]
         args = [*self.fields.values(), *self.params.values(), "out"]
+        # The slot lists of the compacted loops (`m` integers each) are allocated once per call in the
+        # serial kernel, once per chunk of states in the parallel one (each thread its own); the loop
+        # body is the same code, so that threads change no result.
+        alloc = [f"{slots} = np.empty(m, np.int64)" for slots in self.scratch]
+        shape = [f"def {{name}}({', '.join(args)}):", f"    n = {valid}.shape[0]", f"    m = {valid}.shape[1]"]
+        serial = [*shape, *("    " + a for a in alloc), "    for i in range(n):", *body]
+        parallel = [*shape, f"    for c in prange((n + {CHUNK - 1}) // {CHUNK}):", *("        " + a for a in alloc),
+                    f"        for i in range((c * {CHUNK}) & {NONNEGATIVE}, min(n, (c + 1) * {CHUNK})):",
+                    *("    " + line for line in body)]
         text = ""
-        for name, loop in (("kernel_parallel", "prange"), ("kernel_serial", "range")):
-            head = [f"def {name}({', '.join(args)}):",
-                    f"    n = {valid}.shape[0]",
-                    f"    m = {valid}.shape[1]",
-                    f"    for i in {loop}(n):"]
-            text += "\n\n" + "\n".join(head + body) + "\n"
+        for name, lines in (("kernel_parallel", parallel), ("kernel_serial", serial)):
+            text += "\n\n" + "\n".join([lines[0].format(name=name), *lines[1:]]) + "\n"
         return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
 
     def schedule_state_level(self) -> None:
@@ -319,15 +336,24 @@ class _Generator:
             groups.setdefault(tuple(id(c) for c in agg.conds), []).append(k)
         j = f"j{depth}"
         valid = self.field("obj.valid")
-        self.emit(f"for {j} in range(m):")
-        with self.scoped():
-            for members in groups.values():
+        for members in groups.values():
+            # Compacted: first the members' slots, listed without a branch (a membership test on random
+            # data is a branch mispredicted about once per member), then a loop over the members only.
+            # The members are visited in slot order, as the reference does.
+            slots, count, q = self.tmp("slots"), self.tmp("k"), self.tmp("q")
+            self.scratch.append(slots)
+            self.emit(f"{count} = 0")
+            self.emit(f"for {j} in range(m):")
+            with self.scoped():
                 member = self.conjunction(f"{valid}[i, {j}]", aggregates[members[0]].conds)
-                self.emit(f"if {member}:")  # one branch per slot and set: non-members cost nothing more
-                with self.scoped():
-                    for k in members:
-                        b = self.expr(aggregates[k].body)
-                        self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b, member="True"))
+                self.emit(f"{slots}[{count}] = {j}")
+                self.emit(f"{count} += {member}")
+            self.emit(f"for {q} in range({count}):")
+            with self.scoped():
+                self.emit(f"{j} = {slots}[{q}] & {NONNEGATIVE}")
+                for k in members:
+                    b = self.expr(aggregates[k].body)
+                    self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b, member="True"))
         for agg, acc in zip(aggregates, accs):
             self.memo[id(agg)] = acc
             self.keep.append(agg)
