@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from rulebook import ir
+from rulebook.backends import registry
 from rulebook.errors import RulebookError
 from rulebook.world import required_fields
 
@@ -601,7 +602,7 @@ def score_batch(book, batch: Batch, backend: str, threads: int | None, path: str
     """(n, K) per-state scores of a decoded batch; a NaN rule names the file, the log and the row."""
     from rulebook.errors import EvaluationError
 
-    kwargs = {"threads": threads} if backend == "fused" else {}
+    kwargs = {"threads": threads} if backend in registry.names_with_threads() else {}
     try:
         return np.asarray(book.score(batch.world, backend=backend, **kwargs), dtype=np.float64)
     except EvaluationError as e:
