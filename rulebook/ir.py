@@ -140,10 +140,65 @@ class Aggregate(Node):
     set_conds: int = field(default=0, compare=False)
 
 
+# ---------------------------------------------------------------- temporal nodes (docs/language.md "Time")
+# Interval bounds are children (a Const or a Param of dimension time, in seconds) so that a parameter
+# override moves the window; each backend turns them into sample offsets on the world's time axis
+# (rulebook/temporal/timeline.py) and evaluates the operator with rulebook/temporal/stl.py's semantics.
+
+TEMPORAL_OPS = ("prev", "next", "once", "historically", "since", "eventually", "always", "until")
+PAST_TEMPORAL_OPS = ("prev", "once", "historically", "since")
+WINDOW_OPS = ("max", "min", "sum")
+
+
+@dataclass(frozen=True)
+class Temporal(Node):
+    """A temporal operator on conditions: `op(args)` over [lo, hi] seconds (bool).
+
+    `prev`/`next` (one arg, weak: true where there is no previous/next sample; lo = hi = 0, unused),
+    `once`/`historically`/`eventually`/`always` (one arg), `since`/`until` (left, right). hi may be
+    inf for the past operators only (the typechecker refuses an unbounded future)."""
+
+    op: str
+    args: tuple[Node, ...]
+    lo: Node
+    hi: Node
+
+
+@dataclass(frozen=True)
+class PrevValue(Node):
+    """`prev(x)` (hold: x itself at the first sample) or `prev(x, initial)`: x at the previous sample."""
+
+    operand: Node
+    initial: Node  # a Const or Param; unused when `hold`
+    hold: bool
+
+
+@dataclass(frozen=True)
+class WindowAggregate(Node):
+    """`op(x over last [lo, hi])` (past) or `op(x over next [lo, hi])` (future, `future`): max/min/sum
+    over the window's samples that exist (-inf / +inf / 0 when none does)."""
+
+    op: str
+    operand: Node
+    lo: Node
+    hi: Node
+    future: bool
+
+
+@dataclass(frozen=True)
+class Robustness(Node):
+    """`robustness(phi)`: the signed STL robustness of a condition built from comparisons `< <= > >=`,
+    and/or/not and temporal operators (float, the comparisons' dimension)."""
+
+    formula: Node
+
+
+TEMPORAL_KINDS: tuple[type[Node], ...] = (Temporal, PrevValue, WindowAggregate, Robustness)
+
 # Every node kind. A backend covers each one (a `visit_<Node>` method) or refuses it by name;
 # tests/rulebook/test_backends_cover.py checks this list against Node's subclasses and every backend.
 NODE_KINDS: tuple[type[Node], ...] = (Const, Param, EgoField, ObjField, DefRef, Unary, Binary, Call, Piecewise,
-                                      Aggregate)
+                                      Aggregate, *TEMPORAL_KINDS)
 _HASHED: dict[type[Node], tuple[str, ...]] = {
     cls: tuple(f.name for f in fields(cls) if f.compare) for cls in NODE_KINDS}
 for _cls in NODE_KINDS:
@@ -366,6 +421,33 @@ def _cached_hash(self: Node) -> int:
         h = hash((type(self).__name__, *(getattr(self, name) for name in _HASHED[type(self)])))
         object.__setattr__(self, "_hash", h)
     return h
+
+
+def is_temporal(node: Node) -> bool:
+    """Does the expression read any state other than the current one?"""
+    return any(isinstance(n, TEMPORAL_KINDS) for n in walk(node))
+
+
+def free_object_vars(node: Node) -> set[str]:
+    """The object variables an expression reads that no aggregate inside it binds."""
+    out: set[str] = set()
+    bound_below: dict[int, set[str]] = {}
+
+    def visit(n: Node) -> set[str]:
+        hit = bound_below.get(id(n))
+        if hit is not None:
+            return hit
+        if isinstance(n, ObjField):
+            free = {n.var}
+        else:
+            free = set().union(*(visit(c) for c in n.children())) if n.children() else set()
+            if isinstance(n, Aggregate):
+                free = free - {n.var}
+        bound_below[id(n)] = free
+        return free
+
+    out |= visit(node)
+    return out
 
 
 def fields_read(nodes: Iterable[Node], defs: Mapping[str, Node]) -> set[str]:

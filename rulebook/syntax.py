@@ -99,6 +99,43 @@ class IfExpr(Expr):
     otherwise: Expr
 
 
+@dataclass(frozen=True)
+class Interval(Expr):
+    """`[lo, hi]` of a temporal operator, as written (durations; checked by typecheck.py)."""
+
+    lo: Expr
+    hi: Expr
+
+
+@dataclass(frozen=True)
+class Windowed(Expr):
+    """`once[a, b](phi)`, `historically[...]`, `eventually[...]`, `always[...]` (the op as written)."""
+
+    op: str
+    interval: Interval
+    operand: Expr
+
+
+@dataclass(frozen=True)
+class TemporalBinary(Expr):
+    """`p since[a, b] q`, `p until[a, b] q`; `interval` None where none is written."""
+
+    op: str  # "since" | "until"
+    left: Expr
+    interval: Interval | None
+    right: Expr
+
+
+@dataclass(frozen=True)
+class WindowAggregate(Expr):
+    """`max(x over last 3 [s])`, `sum(x over next [a, b])`: `direction` "last" or "next"."""
+
+    op: str
+    body: Expr
+    direction: str
+    interval: Interval
+
+
 # ---------------------------------------------------------------- declarations
 
 
@@ -272,6 +309,37 @@ class _ToSyntax(Transformer):
     def aggregate(self, meta, children):
         op, body, var, set_name, cond = (list(children) + [None])[:5]
         return Aggregate(self._span(meta), str(op), body, str(var), str(set_name), cond)
+
+    def interval(self, meta, children):
+        return Interval(self._span(meta), children[0], children[1])
+
+    def window_upto(self, meta, children):  # `over last d` is [0, d]
+        span = self._span(meta)
+        return Interval(span, Number(span, 0.0), children[0])
+
+    def window(self, meta, children):
+        return children[0]
+
+    def windowed(self, meta, children):
+        return Windowed(self._span(meta), str(children[0]), children[1], children[2])
+
+    def window_aggregate(self, meta, children):
+        op, body, direction, interval = children
+        if str(direction) not in ("last", "next"):
+            raise RuleSyntaxError(f"expected `over last` or `over next` (a past or future window), got `over "
+                                  f"{direction}`", self._tok_span(direction))
+        return WindowAggregate(self._span(meta), str(op), body, str(direction), interval)
+
+    def since(self, meta, children):
+        return self._temporal_binary("since", meta, children)
+
+    def until(self, meta, children):
+        return self._temporal_binary("until", meta, children)
+
+    def _temporal_binary(self, op, meta, children):
+        left, *rest = children
+        interval = rest[0] if len(rest) == 2 else None
+        return TemporalBinary(self._span(meta), op, left, interval, rest[-1])
 
     def _binary(self, op, meta, children):
         return Binary(self._span(meta), op, children[0], children[1])

@@ -8,6 +8,7 @@ and builds the rulebook's priority order (rejecting cycles). The z3 non-negativi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -24,6 +25,8 @@ from rulebook.units import DIMENSIONLESS, LENGTH, TIME, Dim, resolve_unit
 
 BUILTIN_FUNCTIONS = {"sqrt": 1, "abs": 1, "clip": 3, "min": None, "max": None, "count": 1, "empty": 1}
 AGGREGATES = set(ir.AGGREGATE_OPS)
+TEMPORAL_CALLS = ("prev", "next", "once", "historically", "robustness")  # written as calls: `prev(x)`
+WINDOWED_OPS = ("once", "historically", "eventually", "always")  # written `op[a, b](phi)`
 RESERVED = {"ego", "objects", "true", "false", "inf"} | set(BUILTIN_FUNCTIONS) | AGGREGATES
 ACCELERATION = LENGTH / TIME**2
 
@@ -418,6 +421,8 @@ class _Checker:
                 return ir.to_next(inner)
             except ValueError as err:
                 raise RuleTypeError(str(err), e.span) from None
+        if fn in TEMPORAL_CALLS and fn not in self.state_defs and fn not in self.params:
+            return self.lower_temporal_call(e, scope)
         if fn in self.state_defs or fn in self.params:
             raise RuleTypeError(f"`{fn}` is a value, not a function; write `{fn}` without arguments", e.span)
         if fn in ("count", "empty"):
@@ -475,6 +480,155 @@ class _Checker:
         else:
             ty = self.expect_float(body, e.body.span, f"`{e.op}`")
         return ir.Aggregate(ty, e.op, unique, e.set_name, conds, body, e.var, set_conds)
+
+    # ------------------------------------------------------------ temporal operators (docs/language.md "Time")
+    def lower_temporal_call(self, e: syntax.Call, scope: _Scope) -> ir.Node:
+        """`prev(x)`, `prev(x, initial)`, `prev(phi)`, `next(phi)`, `once(phi)`, `historically(phi)`
+        (over the whole past), `robustness(phi)`."""
+        fn, args = e.fn, e.args
+        arity = (1, 2) if fn == "prev" else (1,)
+        if len(args) not in arity:
+            raise RuleTypeError(f"`{fn}` takes {' or '.join(map(str, arity))} argument(s), got {len(args)}", e.span)
+        operand = self.lower(args[0], scope)
+        if fn == "robustness":
+            self.expect_bool(operand, args[0].span, "`robustness`")
+            dim = self.robustness_dim(operand, args[0].span)
+            return ir.Robustness(F(dim), operand)
+        self.follows_one_object(operand, scope, e.span, fn)
+        zero = ir.Const(F(None), 0.0)
+        if fn == "prev" and not isinstance(operand.ty, ir.BoolT):
+            if isinstance(operand.ty, ir.EnumT) and len(args) == 2:
+                raise RuleTypeError("`prev` of an enum takes no initial value (it holds the first state's)",
+                                    args[1].span)
+            if len(args) == 1:
+                return ir.PrevValue(operand.ty, operand, zero, True)
+            ty = self.expect_float(operand, args[0].span, "`prev`")
+            initial = self.lower(args[1], scope)
+            it = self.expect_float(initial, args[1].span, "the initial value of `prev`")
+            self.unify_dims(ty.dim, it.dim, args[1].span, "`prev`'s value and its initial value have")
+            if not isinstance(initial, ir.Const | ir.Param):
+                raise RuleTypeError("the initial value of `prev` must be a number or a parameter (the value "
+                                    "before the first state)", args[1].span)
+            return ir.PrevValue(F(self.unify_dims(ty.dim, it.dim, args[1].span, "")), operand, initial, False)
+        self.expect_bool(operand, args[0].span, f"`{fn}`" if fn != "prev" else "`prev` of a condition")
+        if len(args) == 2:
+            raise RuleTypeError("`prev` of a condition takes no initial value (it is true at the first state: "
+                                "no previous state is no violation)", args[1].span)
+        if fn in ("prev", "next"):
+            return ir.Temporal(BOOL, fn, (operand,), zero, zero)
+        return ir.Temporal(BOOL, fn, (operand,), zero, ir.Const(F(None), math.inf))
+
+    def lower_windowed(self, e: syntax.Windowed, scope: _Scope) -> ir.Node:
+        if e.op not in WINDOWED_OPS:
+            raise RuleNameError(f"`{e.op}[...]` is not a temporal operator{did_you_mean(e.op, WINDOWED_OPS)}; "
+                                f"use one of {', '.join(WINDOWED_OPS)}", e.span)
+        operand = self.lower(e.operand, scope)
+        self.expect_bool(operand, e.operand.span, f"`{e.op}`")
+        self.follows_one_object(operand, scope, e.span, e.op)
+        lo, hi = self.interval(e.interval, scope, future=e.op in ("eventually", "always"), what=f"`{e.op}`")
+        return ir.Temporal(BOOL, e.op, (operand,), lo, hi)
+
+    def lower_temporalbinary(self, e: syntax.TemporalBinary, scope: _Scope) -> ir.Node:
+        left, right = self.lower(e.left, scope), self.lower(e.right, scope)
+        self.expect_bool(left, e.left.span, f"`{e.op}`")
+        self.expect_bool(right, e.right.span, f"`{e.op}`")
+        both = ir.Binary(BOOL, "and", left, right)  # only for the check of the objects both sides read
+        self.follows_one_object(both, scope, e.span, e.op)
+        future = e.op == "until"
+        if e.interval is None:
+            if future:
+                raise RuleTypeError("`until` needs a bounded interval, as in `p until[0, 2 [s]] q`: an unbounded "
+                                    "future is never decided by an online monitor", e.span)
+            lo, hi = ir.Const(F(None), 0.0), ir.Const(F(None), math.inf)
+        else:
+            lo, hi = self.interval(e.interval, scope, future, f"`{e.op}`")
+        return ir.Temporal(BOOL, e.op, (left, right), lo, hi)
+
+    def lower_windowaggregate(self, e: syntax.WindowAggregate, scope: _Scope) -> ir.Node:
+        if e.op not in ir.WINDOW_OPS:
+            raise RuleNameError(f"`{e.op}(... over {e.direction} ...)` is not a window aggregate; use one of "
+                                f"{', '.join(ir.WINDOW_OPS)}", e.span)
+        operand = self.lower(e.body, scope)
+        ty = self.expect_float(operand, e.body.span, f"`{e.op}` over a window")
+        self.follows_one_object(operand, scope, e.span, e.op)
+        future = e.direction == "next"
+        lo, hi = self.interval(e.interval, scope, future, f"`{e.op}(... over {e.direction} ...)`")
+        return ir.WindowAggregate(ty, e.op, operand, lo, hi, future)
+
+    def lower_interval(self, e: syntax.Interval, scope: _Scope) -> ir.Node:
+        raise RuleTypeError("an interval `[a, b]` belongs to a temporal operator, as in `once[0, 3 [s]](phi)`",
+                            e.span)
+
+    def interval(self, e: syntax.Interval, scope: _Scope, future: bool, what: str) -> tuple[ir.Node, ir.Node]:
+        """The bounds of `[lo, hi]`: durations (dimension time, or 0 / inf), constants or parameters, with
+        0 <= lo <= hi and (future) hi finite. Values are the parameters' defaults here; the backends
+        check them again with the parameters they run with."""
+        bounds, values = [], []
+        for side, bound in (("start", e.lo), ("end", e.hi)):
+            node = self.lower(bound, scope)
+            ty = self.expect_float(node, bound.span, f"the {side} of {what}'s interval")
+            if ty.dim is not None and ty.dim != TIME:
+                raise UnitError(f"the {side} of {what}'s interval must be a duration [s], got [{ty.dim}]"
+                                + (" (write `3 [s]`, not `3`)" if ty.dim.dimensionless else ""), bound.span)
+            if isinstance(node, ir.Const):
+                value = float(node.value)
+            elif isinstance(node, ir.Param):
+                value = float(self.param_default(node.name))
+            else:
+                raise RuleTypeError(f"the {side} of {what}'s interval must be a duration or a parameter, not an "
+                                    "expression of the state", bound.span)
+            if value < 0 or math.isnan(value):
+                raise RuleTypeError(f"the {side} of {what}'s interval is {value:g} s: a window looks back or "
+                                    "ahead by a non-negative duration", bound.span)
+            bounds.append(node)
+            values.append(value)
+        if values[0] > values[1]:
+            raise RuleTypeError(f"{what}'s interval [{values[0]:g} s, {values[1]:g} s] is empty (start > end)",
+                                e.span)
+        if math.isinf(values[0]):
+            raise RuleTypeError(f"{what}'s interval starts at inf", e.lo.span)
+        if future and math.isinf(values[1]):
+            raise RuleTypeError(f"{what} over an unbounded future [{values[0]:g} s, inf]: a future window must "
+                                "be bounded (an online monitor could never decide it)", e.hi.span)
+        return bounds[0], bounds[1]
+
+    def param_default(self, name: str) -> float:
+        p = self.params[name]
+        scale = resolve_unit(p.unit)[0] if p.unit is not None else 1.0
+        return p.default * scale
+
+    def follows_one_object(self, operand: ir.Node, scope: _Scope, span: Span, fn: str) -> None:
+        """A temporal operator follows at most one bound object through time (by `obj.id`)."""
+        free = sorted(ir.free_object_vars(operand))
+        if len(free) > 1:
+            written = {unique: name for name, unique in scope.vars.items()}
+            names = ", ".join(f"`{written.get(v, v)}`" for v in free)
+            raise RuleTypeError(f"`{fn}` reads the objects {names}: a temporal operator follows one object "
+                                "through time (by `obj.id`); compute the pair's condition per object first",
+                                span)
+
+    def robustness_dim(self, phi: ir.Node, span: Span) -> Dim:
+        """The dimension of robustness(phi): that of its comparisons, which must all agree."""
+        dim: Dim | None = None
+        stack = [phi]
+        while stack:
+            n = stack.pop()
+            if isinstance(n, ir.Binary) and n.op in ("and", "or"):
+                stack.extend((n.left, n.right))
+            elif isinstance(n, ir.Unary) and n.op == "not":
+                stack.append(n.operand)
+            elif isinstance(n, ir.Temporal):
+                stack.extend(n.args)
+            elif isinstance(n, ir.Binary) and n.op in ("lt", "le", "gt", "ge"):
+                for side in (n.left, n.right):
+                    d = side.ty.dim if isinstance(side.ty, ir.FloatT) else None
+                    dim = self.unify_dims(dim, d, span, "robustness(...) compares quantities with dimensions")
+            else:
+                what = f"`{_SYMBOL[n.op]}`" if isinstance(n, ir.Binary) and n.op in _SYMBOL else (
+                    "a condition that is not a comparison")
+                raise RuleTypeError(f"robustness(...) is defined for comparisons `<`, `<=`, `>`, `>=` combined by "
+                                    f"and/or/not and temporal operators; {what} has no signed distance", span)
+        return DIMENSIONLESS if dim is None else dim
 
     # ------------------------------------------------------------ declarations
     def program(self) -> ir.Program:
