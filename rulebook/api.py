@@ -172,7 +172,8 @@ class Rulebook:
         if backend == "reference":
             _, arrays = self._run(None, world, "reference", None, chunk_size)
             states = states_from_world(arrays, self.program)
-            out = np.array([self._reference.rule_scores(s) for s in states], dtype=np.float64)
+            out = np.array(_reference_values(self._reference, [r.body for r in self.program.rules], states,
+                                             arrays), dtype=np.float64)
             out = out.reshape(len(states), len(self.rule_names))
         else:
             out = self._run(lambda ev: ev.rules, world, backend, None, chunk_size, device, threads)
@@ -225,7 +226,9 @@ class Rulebook:
         if backend == "reference":
             _, arrays = self._run(None, world, "reference", needed, chunk_size)
             full = _fill_unread(arrays, self.program)
-            return np.array([self._reference.control(s, ctrl.name) for s in states_from_world(full, self.program)])
+            states = states_from_world(full, self.program)
+            return np.array(_reference_values(self._reference, [ctrl.body], states, full),
+                            dtype=np.float64).reshape(len(states))
         out = self._run(lambda ev: [ev.controllers[ctrl.name]], world, backend, needed, chunk_size, device)
         return out[:, 0]
 
@@ -260,6 +263,15 @@ def _state_values(world: Mapping[str, Any], i: int, limit: int = 8) -> str:
         parts.append(f"{key} = {shown}")
     more = f" (first {limit} of {int(valid.sum())} objects)" if valid.sum() > limit else ""
     return ", ".join(parts) + more
+
+
+def _reference_values(interp: Interpreter, roots: list[ir.Node], states: list[State],
+                      world: Mapping[str, Any]) -> list[list[float]]:
+    """The reference interpreter's value of each root at each state; temporal nodes over the world's
+    time axis (rulebook/temporal: `time.t`, `time.episode`)."""
+    from rulebook.temporal.language import world_timeline
+
+    return interp.trace_values(roots, states, world_timeline(world, len(states)))
 
 
 def aggregate_realization(scores: np.ndarray, overs: Sequence[str]) -> np.ndarray:

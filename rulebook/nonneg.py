@@ -36,7 +36,7 @@ from rulebook import ir
 from rulebook.backends.reference import BINARY as REF_BINARY
 from rulebook.backends.reference import Interpreter, State
 from rulebook.backends.z3_backend import Z3Encoder, value_of
-from rulebook.errors import BackendError, NonNegativityError
+from rulebook.errors import BackendError, NonNegativityError, WorldError
 
 TIMEOUT_MS = 5000  # the proof for any number of objects
 SUB_TIMEOUT_MS = 2000  # a `sum`'s "body >= 0" sub-query
@@ -109,6 +109,21 @@ class _RealEncoder(Z3Encoder):
         if not isinstance(v, z3.ExprRef) and math.isinf(v):
             return self.infinity(v > 0)
         return super().visit_Param(node, env)
+
+    # A temporal condition (`once[0, 3 [s]](phi)`, `prev(phi)`, ...) reads other states, which this
+    # proof does not model: it stands for a fresh Boolean, one per object binding. Sound: the rule is
+    # proved >= 0 whatever the condition's value, so also for the value it has. A temporal *number*
+    # (prev(x), max(x over last ...), robustness) stays refused by name (the Z3Encoder's visit_): it may
+    # be an infinity or come from a state whose hazards this proof cannot see.
+    def visit_Temporal(self, node: ir.Temporal, env):
+        self._fresh += 1
+        return z3.Bool(f"{self.prefix}{node.op}!{self._fresh}")
+
+    def defined_Temporal(self, node: ir.Temporal, env):
+        return _T
+
+    def hazard_Temporal(self, node: ir.Temporal, env) -> Hazard:
+        return _F, _F, _F
 
     def infinity(self, positive: bool) -> z3.ArithRef:
         v = self.fresh("inf" if positive else "neginf")
@@ -540,7 +555,13 @@ def _probe(program: ir.Program, rule: ir.RuleIR) -> tuple[dict, float] | None:
         world = {f"ego.{f.name}": column(f.ty, (PROBE_STATES,)) for f in program.ego}
         world.update({f"obj.{f.name}": column(f.ty, (PROBE_STATES, n)) for f in program.objects})
         world["obj.valid"] = np.ones((PROBE_STATES, n), dtype=bool)
-        scores = numpy_backend.evaluate(ev, [root], world)[:, 0]
+        if ev.temporal:  # one realization sampled every 0.1 s, each slot one object throughout
+            world["time.t"] = np.arange(PROBE_STATES) * 0.1
+            world["obj.id"] = np.broadcast_to(np.arange(n), (PROBE_STATES, n))
+        try:
+            scores = numpy_backend.evaluate(ev, [root], world)[:, 0]
+        except WorldError:  # a window this probe's step cannot sample: no refutation from here
+            return None
         bad = np.flatnonzero(~(scores >= 0))
         if len(bad):
             i = int(bad[0])

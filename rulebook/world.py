@@ -48,6 +48,11 @@ def validate_world(program: ir.Program, world: Mapping[str, Any], needed: set[st
         raise WorldError(f"a world is a dict of arrays, got {type(world).__name__}")
     schema = required_fields(program)
     for key in world:
+        if key.startswith("time.") and key not in TIME_FIELDS:
+            raise WorldError(f"world field `{key}` is not a time field{did_you_mean(key, TIME_FIELDS)} "
+                             f"(the time axis is {', '.join(f'`{k}`' for k in TIME_FIELDS)})")
+        if key == "obj.id" and key not in schema:
+            continue  # the objects' identities, read by temporal operators (checked below)
         if (key.startswith("ego.") or key.startswith("obj.")) and key not in schema:
             raise WorldError(f"world field `{key}` is not in the schema{did_you_mean(key, schema)}")
     wanted = {k: t for k, t in schema.items() if needed is None or k in needed or k == "obj.valid"}
@@ -79,7 +84,38 @@ def validate_world(program: ir.Program, world: Mapping[str, Any], needed: set[st
                                 use_torch, check_finite)
         if key in scales:  # declared unit -> SI (a new array: the caller's stays as it was)
             out[key] = out[key] * scales[key]
+    _time_axis(world, out, n, m, use_torch)
     return out
+
+
+TIME_FIELDS = ("time.t", "time.episode")
+
+
+def _time_axis(world: Mapping[str, Any], out: dict, n: int, m: int, use_torch: bool) -> None:
+    """Copy and check the time axis (`time.t`, `time.episode`: temporal/timeline.py's layout, errors
+    naming the field and the first bad row) and the objects' `obj.id` (N, M) ints, where the world has them."""
+    if any(k in world for k in TIME_FIELDS):
+        from rulebook.temporal.timeline import timeline_of
+
+        timeline_of(world, n)
+        for key in TIME_FIELDS:
+            if key in world:
+                out[key] = world[key]
+    if "obj.id" in world and "obj.id" not in out:
+        ids = world["obj.id"]
+        if use_torch:
+            import torch
+
+            ids = torch.as_tensor(ids, device=out["obj.valid"].device)
+            integral = not ids.dtype.is_floating_point and ids.dtype != torch.bool
+        else:
+            ids = np.asarray(ids)
+            integral = ids.dtype.kind in "iu"
+        if tuple(ids.shape) != (n, m):
+            raise WorldError(f"`obj.id` must have shape {(n, m)}, got {tuple(ids.shape)}")
+        if not integral:
+            raise WorldError(f"`obj.id` must hold ints (one id per object), got {ids.dtype}")
+        out["obj.id"] = ids
 
 
 def _check_field(key: str, ty: ir.Type, value: Any, shape: tuple[int, ...], valid: Any, use_torch: bool,

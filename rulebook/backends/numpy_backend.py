@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rulebook import ir
-from rulebook.backends.vectorized import ArrayOps, VectorizedEvaluator
+from rulebook.backends.vectorized import ArrayOps, VectorizedEvaluator, chunks
 
 _INF_BITS = {"min": np.uint64(0x7FF0000000000000), "max": np.uint64(0xFFF0000000000000)}  # +inf, -inf
 # A member's penalty is -0.0, not +0.0: x + -0.0 is x bit for bit (also for x = -0.0, which + 0.0 would
@@ -171,11 +171,10 @@ def evaluate(ev: VectorizedEvaluator, roots: list[ir.Node], world: Mapping[str, 
     n = len(world["obj.valid"])
     out = np.empty((n, len(roots)), dtype=np.float64)
     with np.errstate(all="ignore"):
-        for start in range(0, n, chunk_size):
-            stop = min(n, start + chunk_size)
+        for start, stop, timeline in chunks(ev, world, n, chunk_size):
             chunk = {k: v[start:stop] for k, v in world.items()}
             if check_chunk is not None:
                 check_chunk(chunk)
-            for j, value in enumerate(ev.evaluate(roots, chunk, stop - start)):
+            for j, value in enumerate(ev.evaluate(roots, chunk, stop - start, timeline)):
                 out[start:stop, j] = value
     return out

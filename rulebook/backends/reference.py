@@ -9,10 +9,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from rulebook import ir
+from rulebook.errors import WorldError
+from rulebook.temporal import language, stl
+from rulebook.temporal.timeline import Timeline
 
 Value = float | bool | int
 
@@ -23,6 +28,7 @@ class State:
 
     ego: Mapping[str, Value]
     objects: Sequence[Mapping[str, Value]]
+    row: int = 0  # the state's row in the trace it belongs to (Interpreter.bind_trace)
 
 
 def _div(a: float, b: float) -> float:
@@ -195,6 +201,96 @@ class Interpreter(ir.Visitor[Value]):
                 values.append(self.eval(node.body, state, inner, cache))
         return combine(values) if values else identity
 
+    # ------------------------------------------------------------ temporal nodes: the oracle
+    # A temporal node at state i reads the other states of i's episode: its atoms (language.lower) are
+    # evaluated here at every state j of the episode, each with that state's cache, following a bound
+    # object by its `id` (present at j where a valid object of j has that id), and stl.py's pure-Python
+    # `_Reference` applies the definitions sample by sample. Without a bound trace a state is its own
+    # one-state realization (like an untimed world).
+    trace: Sequence[State] | None = None
+    timeline: Timeline | None = None
+
+    def bind_trace(self, states: Sequence[State], timeline: Timeline) -> None:
+        """Evaluate temporal nodes over `states` (state i has row i), whose time axis is `timeline`."""
+        if len(states) != timeline.n_states:
+            raise ValueError("the trace and its timeline differ in length")
+        self.trace, self.timeline = list(states), timeline
+        episode = timeline.episode_of_row()
+        self._episode = [int(e) for e in episode]
+        self._row_caches: list[dict[Any, Value]] = [{} for _ in states]
+        self._oracles: dict[tuple, Any] = {}
+
+    def unbind_trace(self) -> None:
+        self.trace = self.timeline = None
+
+    def trace_values(self, roots: Sequence[ir.Node], states: Sequence[State], timeline: Timeline) -> list[list[float]]:
+        """Each root at every state of a trace (rules or controllers), temporal nodes over the trace."""
+        self.bind_trace(states, timeline)
+        try:
+            return [[float(self.eval(r, s, {}, self._row_caches[s.row])) for r in roots] for s in self.trace or ()]
+        finally:
+            self.unbind_trace()
+
+    def visit_Temporal(self, node: ir.Temporal, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        return self._temporal(node, state, env)
+
+    def visit_PrevValue(self, node: ir.PrevValue, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        return self._temporal(node, state, env)
+
+    def visit_WindowAggregate(self, node: ir.WindowAggregate, state: State, env: Env,
+                              cache: dict[Any, Value]) -> Value:
+        return self._temporal(node, state, env)
+
+    def visit_Robustness(self, node: ir.Robustness, state: State, env: Env, cache: dict[Any, Value]) -> Value:
+        return self._temporal(node, state, env)
+
+    def _temporal(self, node: ir.Node, state: State, env: Env) -> Value:
+        if self.trace is None:  # a lone state: its own one-state realization
+            trace, timeline, row, caches = [replace(state, row=0)], Timeline.untimed(1), 0, [{}]
+            episode, oracles = [0], {}
+        else:
+            trace, timeline, row, caches = self.trace, self.timeline, state.row, self._row_caches
+            episode, oracles = self._episode, self._oracles
+        assert timeline is not None
+        lowered = language.lower(node, self.params)
+        free = sorted(ir.free_object_vars(node))
+        if len(free) > 1:
+            raise ir.unsupported(NAME, f"a temporal operator over two objects ({', '.join(free)})")
+        var = free[0] if free else None
+        ident = None
+        if var is not None:
+            if "id" not in env[var]:
+                raise WorldError(f"{language.reads_what(node)} reads a field of an object: following an object "
+                                 "through time needs `obj.id` (N, M), which the world does not have")
+            ident = env[var]["id"]
+        e = episode[row]
+        start, stop = int(timeline.offsets[e]), int(timeline.offsets[e + 1])
+        key = (id(node), e, ident)
+        oracle = oracles.get(key)
+        if oracle is None:
+            signals: dict[str, list[float]] = {name: [] for name, _, _ in lowered.atoms}
+            present = []
+            for j in range(start, stop):
+                here: Env = {}
+                if var is not None:
+                    found = [o for o in trace[j].objects if o["valid"] and o["id"] == ident]
+                    if not found:
+                        present.append(False)
+                        for name in signals:
+                            signals[name].append(0.0)  # never read: the object is absent here
+                        continue
+                    here = {var: found[0]}
+                present.append(True)
+                for name, atom, kind in lowered.atoms:
+                    v = self.eval(atom, trace[j], here, caches[j])
+                    signals[name].append((1.0 if v else -1.0) if kind == "bool" else float(v))
+            t = None if timeline.t is None else timeline.t[start:stop]
+            one = Timeline(np.array([0, stop - start], dtype=np.int64), timeline.dt, t)
+            oracle = oracles[key] = (stl._Reference(signals, one, present, lowered.sign), lowered)
+        ref, lowered = oracle
+        value = ref.at(lowered.formula, row - start)
+        return value > 0 if lowered.is_condition else value
+
     def rule_scores(self, state: State) -> list[float]:
         cache: dict[Any, Value] = {}
         return [float(self.eval(r.body, state, {}, cache)) for r in self.program.rules]
@@ -206,10 +302,9 @@ class Interpreter(ir.Visitor[Value]):
 
 def states_from_world(world: Mapping[str, Any], program: ir.Program) -> list[State]:
     """Split a validated world dict into per-state `State`s (slow; for the oracle and for tests)."""
-    import numpy as np
-
     n = len(np.asarray(world[f"ego.{program.ego[0].name}"])) if program.ego else len(world["obj.valid"])
     valid = np.asarray(world["obj.valid"])
+    ids = np.asarray(world["obj.id"]) if "obj.id" in world and "id" not in {f.name for f in program.objects} else None
     states = []
     for i in range(n):
         ego = {f.name: _py(world[f"ego.{f.name}"][i]) for f in program.ego}
@@ -217,8 +312,10 @@ def states_from_world(world: Mapping[str, Any], program: ir.Program) -> list[Sta
         for j in range(valid.shape[1]):
             obj = {f.name: _py(world[f"obj.{f.name}"][i][j]) for f in program.objects}
             obj["valid"] = bool(valid[i][j])
+            if ids is not None:
+                obj["id"] = int(ids[i][j])
             objects.append(obj)
-        states.append(State(ego, objects))
+        states.append(State(ego, objects, i))
     return states
 
 

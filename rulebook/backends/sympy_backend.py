@@ -344,6 +344,22 @@ class SympyTranslator(ir.Visitor[sp.Basic]):
         return combine(members, bodies)
 
 
+    # The expanded form is one state's formula (lambdify over a state's symbols): an operator that reads
+    # other states has none. Refused by name; `show` prints the display form (DisplayTranslator).
+    def visit_Temporal(self, node: ir.Temporal, env) -> sp.Basic:
+        raise ir.unsupported(self.backend, f"the temporal op `{node.op}` (it reads other states; "
+                                           "the display form shows it)")
+
+    def visit_PrevValue(self, node: ir.PrevValue, env) -> sp.Basic:
+        raise ir.unsupported(self.backend, "node kind `PrevValue` (it reads the previous state)")
+
+    def visit_WindowAggregate(self, node: ir.WindowAggregate, env) -> sp.Basic:
+        raise ir.unsupported(self.backend, "node kind `WindowAggregate` (it reads a window of states)")
+
+    def visit_Robustness(self, node: ir.Robustness, env) -> sp.Basic:
+        raise ir.unsupported(self.backend, "node kind `Robustness` (it reads other states)")
+
+
 class _NumpyPrinter(NumPyPrinter):
     """sympy's numpy printer, minus `simplify_logic` on conditions (it can fail on nested Max/oo)."""
 
@@ -446,6 +462,83 @@ class DisplayTranslator(ir.Visitor[sp.Basic]):
         return _aggregate_class(node.op, var, node.set_name, min(node.set_conds, len(conds)))(body, *conds)
 
 
+    # -- temporal nodes (docs/language.md "Time"): kept symbolic, printed as STL
+    def visit_Temporal(self, node: ir.Temporal, env) -> sp.Basic:
+        args = [self.translate(a, env) for a in node.args]
+        return _temporal_class(node.op, _interval_text(self, node, env, node.op))(*args)
+
+    def visit_PrevValue(self, node: ir.PrevValue, env) -> sp.Basic:
+        args = [self.translate(node.operand, env)] + ([] if node.hold else [self.translate(node.initial, env)])
+        return _temporal_class("prev_value", ("", ""))(*args)
+
+    def visit_WindowAggregate(self, node: ir.WindowAggregate, env) -> sp.Basic:
+        direction = "next" if node.future else "last"
+        cls = _temporal_class(f"{node.op}_{direction}", _interval_text(self, node, env, direction))
+        return cls(self.translate(node.operand, env))
+
+    def visit_Robustness(self, node: ir.Robustness, env) -> sp.Basic:
+        return _temporal_class("robustness", ("", ""))(self.translate(node.formula, env))
+
+
+# op -> (LaTeX, text) formats; {i}: the interval, {0}, {1}: the operands. STL's letters F (eventually),
+# G (always), O (once), H (historically), S, U: matplotlib's mathtext, which `show --latex` output must
+# parse (tests/rulebook/test_show.py), has neither \Diamond nor \Box.
+TEMPORAL_LATEX: dict[str, tuple[str, str]] = {
+    "prev": (r"\ominus\left({0}\right)", "prev({0})"),
+    "next": (r"\bigcirc\left({0}\right)", "next({0})"),
+    "once": (r"\mathbf{{O}}_{{{i}}}\left({0}\right)", "once{t}({0})"),
+    "historically": (r"\mathbf{{H}}_{{{i}}}\left({0}\right)", "historically{t}({0})"),
+    "eventually": (r"\mathbf{{F}}_{{{i}}}\left({0}\right)", "eventually{t}({0})"),
+    "always": (r"\mathbf{{G}}_{{{i}}}\left({0}\right)", "always{t}({0})"),
+    "since": (r"\left({0}\right) \mathcal{{S}}_{{{i}}} \left({1}\right)", "({0}) since{t} ({1})"),
+    "until": (r"\left({0}\right) \mathcal{{U}}_{{{i}}} \left({1}\right)", "({0}) until{t} ({1})"),
+    "prev_value": (r"\mathrm{{prev}}\left({args}\right)", "prev({args})"),
+    "robustness": (r"\rho\left({0}\right)", "robustness({0})"),
+}
+for _op in ir.WINDOW_OPS:
+    for _d in ("last", "next"):  # max over the last [a, b]: \max^{\mathrm{last}}_{[a, b]}
+        TEMPORAL_LATEX[f"{_op}_{_d}"] = (
+            "\\" + _op + r"^{{\mathrm{{" + _d + r"}}}}_{{{i}}}\left({0}\right)", _op + "({0} over " + _d + " {t})")
+
+
+def _interval_text(tr: DisplayTranslator, node: ir.Temporal | ir.WindowAggregate, env, what: str) -> tuple[str, str]:
+    """([a, b] in LaTeX, [a, b] as written) of an operator's interval."""
+    if isinstance(node, ir.Temporal) and node.op in ("prev", "next"):
+        return "", ""
+    def text(bound: ir.Node) -> str:
+        if isinstance(bound, ir.Const):
+            v = float(bound.value)
+            return "inf" if math.isinf(v) else ("0" if v == 0 else f"{v:g} [s]")
+        return str(tr.translate(bound, env))
+
+    def tex(bound: ir.Node) -> str:
+        if isinstance(bound, ir.Const):
+            v = float(bound.value)
+            return r"\infty" if math.isinf(v) else ("0" if v == 0 else rf"{v:g}\,\mathrm{{s}}")
+        return sp.latex(tr.translate(bound, env))
+
+    return rf"[{tex(node.lo)}, {tex(node.hi)}]", f"[{text(node.lo)}, {text(node.hi)}]"
+
+
+def _temporal_class(op: str, interval: tuple[str, str]) -> type:
+    latex_fmt, text_fmt = ir.rule_for(TEMPORAL_LATEX, op, "backend `sympy` (display)", "the temporal op")
+    base = BooleanFunction if op in ir.TEMPORAL_OPS else sp.Function
+
+    def _latex(self, printer):
+        args = [printer._print(a) for a in self.args]
+        return latex_fmt.format(*args, i=interval[0], args=", ".join(args))
+
+    def _sympystr(self, printer):
+        args = [printer._print(a) for a in self.args]
+        return text_fmt.format(*args, t=interval[1], args=", ".join(args))
+
+    attrs = {"eval": classmethod(lambda cls, *a: None), "_latex": _latex, "_sympystr": _sympystr,
+             "temporal_op": op}
+    if base is sp.Function:
+        attrs["is_extended_real"] = True
+    return type(f"Temporal_{op}_{abs(hash(interval))}", (base,), attrs)
+
+
 def _display_function(name: str, latex_fmt: str) -> type:
     """A function of the display form printed as written (sympy's Min/Max/Abs fold and reorder)."""
 
@@ -537,6 +630,10 @@ def evaluate_display(program: ir.Program, expr: sp.Basic, params: Mapping[str, f
     the check that what `show` prints is what is scored. Arithmetic in IEEE doubles, as the language's."""
     from rulebook.backends import reference as ref
 
+    if getattr(expr, "temporal_op", None) is not None or any(
+            getattr(a, "temporal_op", None) is not None for a in sp.preorder_traversal(expr)):
+        raise BackendError("evaluate_display: a temporal operator reads other states; the display form is "
+                           "evaluated on one state only")
     defs = {name: display(program, body) for name, body in program.defs}
     cache: dict[str, float | bool] = {}
 

@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping
 import torch
 
 from rulebook import ir
-from rulebook.backends.vectorized import ArrayOps, VectorizedEvaluator
+from rulebook.backends.vectorized import ArrayOps, VectorizedEvaluator, chunks
 
 # op -> (the empty set's value, the reduction of the masked values over the last axis)
 REDUCTIONS: dict[str, tuple[float | bool, Callable[[torch.Tensor], torch.Tensor]]] = {
@@ -110,6 +110,7 @@ TORCH_OPS = ArrayOps(
     broadcast_to=lambda x, shape: torch.broadcast_to(torch.as_tensor(x), shape),
     constant=_t,
     logical_and=torch.logical_and,
+    temporal="torch",
 )
 
 
@@ -133,9 +134,8 @@ def evaluate(ev: VectorizedEvaluator, roots: list[ir.Node], world: Mapping[str, 
     """Evaluate `roots` on every state: float64 tensor (N, len(roots)), on the world's device."""
     n = world["obj.valid"].shape[0]
     parts = []
-    for start in range(0, max(n, 1), chunk_size):
-        stop = min(n, start + chunk_size)
+    for start, stop, timeline in chunks(ev, world, n, chunk_size):
         chunk = {k: v[start:stop] for k, v in world.items()}
-        values = ev.evaluate(roots, chunk, stop - start)
+        values = ev.evaluate(roots, chunk, stop - start, timeline)
         parts.append(torch.stack([torch.as_tensor(v, dtype=torch.float64) for v in values], dim=-1))
     return torch.cat(parts, dim=0) if parts else torch.zeros((0, len(roots)), dtype=torch.float64)

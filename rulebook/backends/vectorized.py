@@ -7,6 +7,10 @@ axis per enclosing aggregate (length 1 where it does not depend on that object).
 last axis with `valid` and their conditions and reduce it. No Python loop runs over states or
 objects; the only loop is over chunks, which bounds memory for large N.
 
+Temporal nodes (ir.TEMPORAL_KINDS) read other states: the chunks are then whole episodes of the
+world's Timeline (`chunks`), axis 0 is time, and rulebook/temporal/language.py lowers each node onto
+the kernels of rulebook/temporal (van Herk / Gil-Werman windows: cost independent of the window).
+
 Identical subtrees (e.g. `all(far(o) for o in O)` used by three rules) are evaluated once per chunk:
 the IR names variables by nesting depth, so equal subtrees are equal dataclasses, and `intern`
 maps them to one instance.
@@ -19,6 +23,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from rulebook import ir
+from rulebook.temporal import language
+from rulebook.temporal.timeline import Timeline
 
 
 @dataclass(frozen=True)
@@ -36,6 +42,8 @@ class ArrayOps:
     broadcast_to: Callable[[Any, tuple[int, ...]], Any]
     constant: Callable[[float | bool | int, Any], Any]  # (value, like) -> array
     logical_and: Callable[[Any, Any], Any]
+    # the library of rulebook/temporal's kernels for the temporal nodes: "numpy" or "torch"
+    temporal: str = "numpy"
 
 
 def intern(node: ir.Node, table: dict[ir.Node, ir.Node] | None = None,
@@ -85,11 +93,16 @@ class VectorizedEvaluator(ir.Visitor[Closure]):
                 parents[id(child)] = parents.get(id(child), 0) + 1
                 stack.append(child)
         self.shared = {i for i, k in parents.items() if k > 1}
+        self.temporal = any(ir.is_temporal(root) for root in stack_roots(self))
         self._fns: dict[tuple[int, int], tuple[ir.Node, Callable[[_Context], Any]]] = {}
 
-    def evaluate(self, roots: list[ir.Node], world: Mapping[str, Any], n: int) -> list[Any]:
-        """Each root evaluated on the n states of `world` (arrays already on the right device)."""
-        ctx = _Context(self, world, n)
+    def evaluate(self, roots: list[ir.Node], world: Mapping[str, Any], n: int,
+                 timeline: Timeline | None = None) -> list[Any]:
+        """Each root evaluated on the n states of `world` (arrays already on the right device).
+
+        `timeline`: the chunk's time axis (whole episodes); None reads it from the chunk's `time.*`
+        fields when a temporal node needs it."""
+        ctx = _Context(self, world, n, timeline)
         return [self.ops.broadcast_to(self.compiled(root, 0)(ctx), (n,)) for root in roots]
 
     # ------------------------------------------------------------ IR -> closures, once per node and depth
@@ -186,6 +199,120 @@ class VectorizedEvaluator(ir.Visitor[Closure]):
         return lambda ctx: reduce(body(ctx), membership(ctx))
 
 
+    # ------------------------------------------------------------ temporal nodes (rulebook/temporal/language.py)
+    def visit_Temporal(self, node: ir.Temporal, depth: int) -> Closure:
+        return self._temporal(node, depth)
+
+    def visit_PrevValue(self, node: ir.PrevValue, depth: int) -> Closure:
+        return self._temporal(node, depth)
+
+    def visit_WindowAggregate(self, node: ir.WindowAggregate, depth: int) -> Closure:
+        return self._temporal(node, depth)
+
+    def visit_Robustness(self, node: ir.Robustness, depth: int) -> Closure:
+        return self._temporal(node, depth)
+
+    def _temporal(self, node: ir.Node, depth: int) -> Closure:
+        """The node lowered onto stl.py: its atoms computed at every state of the chunk (axis 0 is
+        time, whole episodes), followed by id when they read a bound object, one vectorized stl.py
+        evaluation over the chunk's Timeline."""
+        lowered = language.lower(node, self.params)
+        free = sorted(ir.free_object_vars(node))
+        if len(free) > 1:
+            raise ir.unsupported(self.backend, f"a temporal operator over two objects ({', '.join(free)})")
+        axis = int(free[0][1:]) if free else None
+        atoms = [(name, self.compiled(n, depth), kind) for name, n, kind in lowered.atoms]
+        ops, lib, what = self.ops, self.ops.temporal, language.reads_what(node)
+
+        def temporal(ctx):
+            shape = ctx.leaf_shape(depth, axis)
+            flat = (ctx.n,) if axis is None else (ctx.n, ctx.m)
+            columns = None if axis is None else ctx.slot_columns(what)
+            if columns is not None and columns.k == 0:  # no object at any state: nothing to follow
+                return ops.broadcast_to(ops.constant(False if lowered.is_condition else 0.0, ctx.like), shape)
+            signals = {}
+            for name, fn, kind in atoms:
+                v = _as_signal(ops.reshape(ops.broadcast_to(fn(ctx), shape), flat), kind, lib)
+                signals[name] = v if columns is None else columns.to_columns(v)
+            present = None if columns is None else columns.present
+            out = language.evaluate(lowered, signals, ctx.timeline, present, lib)
+            if columns is not None:
+                out = columns.to_slots(out)
+            if lowered.is_condition:
+                out = out > 0
+            return ops.reshape(out, shape)
+
+        return temporal
+
+
+def _as_signal(v: Any, kind: str, lib: str) -> Any:
+    """An atom's values as stl.py reads them: float64; a condition as +1 (true) / -1 (false)."""
+    if lib == "torch":
+        import torch
+
+        if kind == "bool":
+            one = torch.ones((), dtype=torch.float64, device=v.device)
+            return torch.where(torch.as_tensor(v, dtype=torch.bool), one, -one)
+        return torch.as_tensor(v, dtype=torch.float64)
+    import numpy as np
+
+    if kind == "bool":
+        return np.where(v, 1.0, -1.0)
+    return np.asarray(v, dtype=np.float64)
+
+
+class _Columns:
+    """A chunk's slots (N, M) <-> id columns (N, K) in one array library (differentiable in torch)."""
+
+    def __init__(self, sc: language.SlotColumns, lib: str, device: Any):
+        import numpy as np
+
+        self.lib, self.n, self.m, self.k = lib, sc.column.shape[0], sc.column.shape[1], sc.k
+        rows, slots = np.nonzero(sc.column >= 0)
+        cols = sc.column[rows, slots]
+        if lib == "torch":
+            import torch
+
+            def index(a):
+                return torch.as_tensor(a, dtype=torch.int64, device=device)
+
+            self.rows, self.slots, self.cols = index(rows), index(slots), index(cols)
+            self.present = torch.as_tensor(sc.valid, device=device)
+        else:
+            self.rows, self.slots, self.cols, self.present = rows, slots, cols, sc.valid
+
+    def to_columns(self, v: Any) -> Any:
+        if self.lib == "torch":
+            import torch
+
+            out = torch.zeros((self.n, self.k), dtype=v.dtype, device=v.device)
+            return out.index_put((self.rows, self.cols), v[self.rows, self.slots])
+        import numpy as np
+
+        out = np.zeros((self.n, self.k), dtype=v.dtype)
+        out[self.rows, self.cols] = v[self.rows, self.slots]
+        return out
+
+    def to_slots(self, v: Any) -> Any:
+        if self.lib == "torch":
+            import torch
+
+            v = torch.broadcast_to(v, (self.n, self.k))
+            out = torch.zeros((self.n, self.m), dtype=v.dtype, device=v.device)
+            return out.index_put((self.rows, self.slots), v[self.rows, self.cols])
+        import numpy as np
+
+        v = np.broadcast_to(v, (self.n, self.k))
+        out = np.zeros((self.n, self.m), dtype=v.dtype)
+        out[self.rows, self.slots] = v[self.rows, self.cols]
+        return out
+
+
+def stack_roots(ev: VectorizedEvaluator) -> list[ir.Node]:
+    """Every root the evaluator compiled: definitions, rules, controllers."""
+    return [*ev.defs.values(), *ev.rules, *ev.controllers.values()]
+
+
 def _memoized(fn: Callable[[_Context], Any], key: tuple[int, int]) -> Callable[[_Context], Any]:
     def memo(ctx):
         value = ctx.memo.get(key)
@@ -199,14 +326,42 @@ def _memoized(fn: Callable[[_Context], Any], key: tuple[int, int]) -> Callable[[
 class _Context:
     """One chunk's world and the values computed on it so far."""
 
-    def __init__(self, ev: VectorizedEvaluator, world: Mapping[str, Any], n: int):
+    def __init__(self, ev: VectorizedEvaluator, world: Mapping[str, Any], n: int,
+                 timeline: Timeline | None = None):
         self.world, self.n = world, n
+        self.lib = ev.ops.temporal
+        self._timeline = timeline
+        self._columns: _Columns | None = None
         self.m = world["obj.valid"].shape[1]
         self.like = world["obj.valid"]
         self.memo: dict[tuple[int, int], Any] = {}
         self.defs: dict[str, Any] = {}
         self.masks: dict[tuple, Any] = {}
 
+    @property
+    def timeline(self) -> Timeline:
+        """The chunk's time axis: given by the caller, or read from the chunk's `time.*` fields."""
+        if self._timeline is None:
+            self._timeline = language.world_timeline(self.world, self.n)
+        return self._timeline
+
+    def slot_columns(self, what: str) -> _Columns:
+        """The chunk's slots <-> id columns, computed once (errors name `obj.id` and `what`)."""
+        if self._columns is None:
+            sc = language.slot_columns(self.world, self.timeline, f"{what} reads a field of an object")
+            self._columns = _Columns(sc, self.lib, getattr(self.like, "device", None))
+        return self._columns
+
     def leaf_shape(self, depth: int, axis: int | None) -> tuple[int, ...]:
         m = self.m
         return (self.n, *(m if k == axis else 1 for k in range(1, depth + 1)))
+
+
+def chunks(ev: VectorizedEvaluator, world: Mapping[str, Any], n: int, chunk_size: int):
+    """(start, stop, Timeline or None) of each chunk: whole episodes of the world's Timeline when the
+    program has temporal nodes (an episode longer than chunk_size is one chunk), else fixed slices."""
+    if not ev.temporal:
+        for start in range(0, n, chunk_size):
+            yield start, min(n, start + chunk_size), None
+        return
+    yield from language.world_timeline(world, n).chunks(chunk_size)

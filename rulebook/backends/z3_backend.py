@@ -269,6 +269,32 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
             out = z3.And(self.defined(cond, env), z3.If(self.encode(cond, env), self.defined(value, env), out))
         return out
 
+    # Temporal nodes read other states; the encoder's world is one state (and, for lemmas, the next).
+    # Refused by name in both semantics: a lemma or a nonneg proof that meets one is "not proved".
+    def visit_Temporal(self, node: ir.Temporal, env: Env) -> z3.ExprRef:
+        raise ir.unsupported(self.backend, f"the temporal op `{node.op}` (it reads other states)")
+
+    def visit_PrevValue(self, node: ir.PrevValue, env: Env) -> z3.ExprRef:
+        raise ir.unsupported(self.backend, "node kind `PrevValue` (it reads the previous state)")
+
+    def visit_WindowAggregate(self, node: ir.WindowAggregate, env: Env) -> z3.ExprRef:
+        raise ir.unsupported(self.backend, "node kind `WindowAggregate` (it reads a window of states)")
+
+    def visit_Robustness(self, node: ir.Robustness, env: Env) -> z3.ExprRef:
+        raise ir.unsupported(self.backend, "node kind `Robustness` (it reads other states)")
+
+    def defined_Temporal(self, node: ir.Temporal, env: Env) -> z3.BoolRef:
+        return self.visit_Temporal(node, env)
+
+    def defined_PrevValue(self, node: ir.PrevValue, env: Env) -> z3.BoolRef:
+        return self.visit_PrevValue(node, env)
+
+    def defined_WindowAggregate(self, node: ir.WindowAggregate, env: Env) -> z3.BoolRef:
+        return self.visit_WindowAggregate(node, env)
+
+    def defined_Robustness(self, node: ir.Robustness, env: Env) -> z3.BoolRef:
+        return self.visit_Robustness(node, env)
+
     def defined_Aggregate(self, node: ir.Aggregate, env: Env) -> z3.BoolRef:
         return self._defined_aggregate(node, env)
 

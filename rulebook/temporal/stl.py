@@ -475,6 +475,23 @@ def _prepare(node: Any, signals: Mapping[str, Any], timeline: Timeline, present:
     return kernels, values, mask, two_d
 
 
+def evaluate_arrays(phi: Formula, signals: dict[str, Any], timeline: Timeline, present: Any, backend: str,
+                    sign: bool) -> Any:
+    """The vectorized evaluator on arrays the caller has already checked (the language's backends: an
+    atom may be an empty aggregate's +-inf, which `robustness` would refuse). Every signal is (N,) or
+    (N, K) float64 of the backend's library; `sign` selects the Boolean semantics (value > 0 holds)."""
+    if backend == "numpy":
+        kernels: Any = _NumpyKernels
+    elif backend == "torch":
+        from rulebook.temporal import windows_torch as kernels
+    else:
+        raise BackendError(f"temporal evaluation has no backend `{backend}` (numpy, torch)")
+    two_d = any(v.ndim == 2 for v in signals.values()) or (present is not None and present.ndim == 2)
+    if two_d:
+        signals = {k: (v[:, None] if v.ndim == 1 else v) for k, v in signals.items()}
+    return _Vectorized(kernels, signals, timeline, present, sign, two_d).eval(phi)
+
+
 def robustness(phi: Formula, signals: Mapping[str, Any], timeline: Timeline, present: Any = None,
                backend: str = "numpy") -> Any:
     """Signed STL robustness at every sample: (N,) or (N, M) float64 (torch: differentiable)."""
