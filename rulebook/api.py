@@ -206,9 +206,23 @@ class Rulebook:
 
     def total(self, world: Mapping[str, Any], backend: str = "numpy") -> np.ndarray:
         """Each rule aggregated over the realization (sum, or max where the rule says `over max`): (K,)."""
+        if "time.episode" in world and len(np.unique(np.asarray(world["time.episode"]))) > 1:
+            raise RulebookError("this world holds several realizations (`time.episode`): use "
+                                "`episode_totals(world)`, one row per realization")
         scores = self.score(world, backend=backend)
         s = scores.detach().cpu().numpy() if hasattr(scores, "detach") else np.asarray(scores)
         return aggregate_realization(s, [r.over for r in self.program.rules])
+
+    def episode_totals(self, world: Mapping[str, Any], backend: str = "numpy") -> np.ndarray:
+        """Each rule aggregated over each realization of a batch (`time.episode`, rulebook/temporal's
+        layout): (E, K), sum or max per rule as it says (`over sum` / `over max`), episodes in order."""
+        from rulebook.temporal.timeline import timeline_of
+
+        scores = self.score(world, backend=backend)
+        s = scores.detach().cpu().numpy() if hasattr(scores, "detach") else np.asarray(scores)
+        offsets = timeline_of(world, len(s)).offsets
+        return np.array([aggregate_realization(s[a:b], [r.over for r in self.program.rules])
+                         for a, b in zip(offsets[:-1], offsets[1:])]).reshape(len(offsets) - 1, len(self.rule_names))
 
     def control(self, world: Mapping[str, Any], controller: str | None = None, backend: str = "numpy",
                 chunk_size: int = 1 << 14, device: Any = None):

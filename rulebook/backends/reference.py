@@ -225,6 +225,7 @@ class Interpreter(ir.Visitor[Value]):
 
     def trace_values(self, roots: Sequence[ir.Node], states: Sequence[State], timeline: Timeline) -> list[list[float]]:
         """Each root at every state of a trace (rules or controllers), temporal nodes over the trace."""
+        language.check_windows(list(roots), self.defs, self.params, timeline)
         self.bind_trace(states, timeline)
         try:
             return [[float(self.eval(r, s, {}, self._row_caches[s.row])) for r in roots] for s in self.trace or ()]

@@ -102,7 +102,7 @@ class VectorizedEvaluator(ir.Visitor[Closure]):
 
         `timeline`: the chunk's time axis (whole episodes); None reads it from the chunk's `time.*`
         fields when a temporal node needs it."""
-        ctx = _Context(self, world, n, timeline)
+        ctx = _Context(self, world, n, timeline, roots)
         return [self.ops.broadcast_to(self.compiled(root, 0)(ctx), (n,)) for root in roots]
 
     # ------------------------------------------------------------ IR -> closures, once per node and depth
@@ -327,10 +327,12 @@ class _Context:
     """One chunk's world and the values computed on it so far."""
 
     def __init__(self, ev: VectorizedEvaluator, world: Mapping[str, Any], n: int,
-                 timeline: Timeline | None = None):
+                 timeline: Timeline | None = None, roots: list[ir.Node] | None = None):
         self.world, self.n = world, n
         self.lib = ev.ops.temporal
+        self.ev, self.roots = ev, roots
         self._timeline = timeline
+        self._windows_checked = False
         self._columns: _Columns | None = None
         self.m = world["obj.valid"].shape[1]
         self.like = world["obj.valid"]
@@ -343,6 +345,10 @@ class _Context:
         """The chunk's time axis: given by the caller, or read from the chunk's `time.*` fields."""
         if self._timeline is None:
             self._timeline = language.world_timeline(self.world, self.n)
+        if not self._windows_checked:
+            roots = stack_roots(self.ev) if self.roots is None else self.roots
+            language.check_windows(roots, self.ev.defs, self.ev.params, self._timeline)
+            self._windows_checked = True
         return self._timeline
 
     def slot_columns(self, what: str) -> _Columns:

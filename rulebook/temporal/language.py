@@ -156,6 +156,27 @@ def evaluate(lowered: Lowered, signals: Mapping[str, Any], timeline: Timeline, p
     return stl.evaluate_arrays(lowered.formula, dict(signals), timeline, present, backend, lowered.sign)
 
 
+def check_windows(roots: list[ir.Node], defs: Mapping[str, ir.Node], params: Mapping[str, float],
+                  timeline: Timeline) -> None:
+    """Every window of the roots (through definitions) holds samples on this time axis, else the
+    WorldError naming the operator: checked before evaluating, so that the answer does not depend on
+    which subexpressions a backend happens to evaluate (an aggregate over no object, an untaken branch)."""
+    seen: set[str] = set()
+    stack = list(roots)
+    while stack:
+        for n in ir.walk(stack.pop()):
+            if isinstance(n, ir.DefRef) and n.name not in seen:
+                seen.add(n.name)
+                stack.append(defs[n.name])
+            elif isinstance(n, ir.WindowAggregate) or isinstance(n, ir.Temporal) and n.op not in ("prev", "next"):
+                lo, hi = bound_seconds(n.lo, params), bound_seconds(n.hi, params)
+                if n.lo is not n.hi or lo or hi:
+                    timeline.samples(lo, hi, reads_what(n))
+                if isinstance(n, ir.WindowAggregate) and n.future and math.isinf(hi) or (
+                        isinstance(n, ir.Temporal) and n.op in ("eventually", "always", "until") and math.isinf(hi)):
+                    raise WorldError(f"{reads_what(n)}: a future window must be bounded (a parameter made it inf)")
+
+
 def reads_what(node: ir.Node) -> str:
     """A short name of a temporal node for errors: "`once`", "`max(... over last ...)`"."""
     if isinstance(node, ir.Temporal):
@@ -166,5 +187,3 @@ def reads_what(node: ir.Node) -> str:
         return "`prev`"
     return "`robustness`"
 
-
-INF = math.inf

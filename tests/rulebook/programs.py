@@ -57,6 +57,7 @@ class _Ctx:
     sets: list[str]
     bound: tuple[str, ...] = ()
     fresh: int = 0
+    temporal: bool = False  # draw temporal operators too (rule_files(temporal=True))
 
     def bind(self, var: str) -> _Ctx:
         return _Ctx(**{**self.__dict__, "bound": (*self.bound, var)})
@@ -65,8 +66,74 @@ class _Ctx:
 NUMBERS = st.sampled_from(["0", "1", "2", "0.5", "3", "10", "0.25", "7"])
 
 
+# Intervals on the grid of a world sampled every 0.5 s (tests/rulebook/test_temporal_language.py), one off
+# the grid, and a parameter-free unbounded past (`once(phi)`).
+PAST_INTERVALS = ["[0, 0]", "[0, 1 [s]]", "[0.5 [s], 1.5 [s]]", "[0.2 [s], 1.1 [s]]", "[1 [s], inf]", "[0, 2 [s]]"]
+FUTURE_INTERVALS = ["[0, 0]", "[0, 1 [s]]", "[0.5 [s], 1.5 [s]]", "[0.2 [s], 1.1 [s]]", "[0, 2 [s]]"]
+
+
+def _one_object(ctx: _Ctx, draw) -> _Ctx:
+    """The context of a temporal operand: it may read one bound object (followed by `obj.id`), not two."""
+    if not ctx.bound:
+        return ctx
+    keep = draw(st.sampled_from([(), (ctx.bound[-1],)]))
+    return _Ctx(**{**ctx.__dict__, "bound": keep})
+
+
+def _temporal_num(draw, ctx: _Ctx, depth: int) -> str:
+    inner = _one_object(ctx, draw)
+    kind = draw(st.sampled_from(["prev", "prev_init", "window", "robustness"]))
+    if kind == "prev":
+        return f"prev({_num(draw, inner, depth)})"
+    if kind == "prev_init":
+        return f"prev({_num(draw, inner, depth)}, {draw(NUMBERS)})"
+    if kind == "window":
+        direction = draw(st.sampled_from(["last", "next"]))
+        interval = draw(st.sampled_from(PAST_INTERVALS if direction == "last" else FUTURE_INTERVALS))
+        window = interval if draw(st.booleans()) or interval == "[0, 0]" else interval.split(",")[1][:-1].strip()
+        if window in ("0]", "inf"):
+            window = interval
+        op = draw(st.sampled_from(["max", "min", "sum"]))
+        return f"{op}({_num(draw, inner, depth)} over {direction} {window})"
+    return f"robustness({_robust(draw, inner, depth)})"
+
+
+def _robust(draw, ctx: _Ctx, depth: int) -> str:
+    """A condition robustness(...) accepts: comparisons < <= > >=, and/or/not, temporal operators."""
+    kind = draw(st.sampled_from(["cmp", "cmp", *(["and", "or", "not", "temporal"] if depth > 0 else [])]))
+    sub = max(depth - 1, 0)
+    if kind == "cmp":
+        op = draw(st.sampled_from(["<", "<=", ">", ">="]))
+        return f"({_num(draw, ctx, sub)} {op} {_num(draw, ctx, sub)})"
+    if kind in ("and", "or"):
+        return f"({_robust(draw, ctx, sub)} {kind} {_robust(draw, ctx, sub)})"
+    if kind == "not":
+        return f"(not {_robust(draw, ctx, sub)})"
+    return _temporal_bool(draw, ctx, sub, operand=_robust)
+
+
+def _temporal_bool(draw, ctx: _Ctx, depth: int, operand=None) -> str:
+    operand = operand or _bool
+    inner = _one_object(ctx, draw)
+    op = draw(st.sampled_from(["prev", "next", "once", "once_all", "historically", "eventually", "always",
+                               "since", "until", "since_all"]))
+    if op in ("prev", "next"):
+        return f"{op}({operand(draw, inner, depth)})"
+    if op == "once_all":
+        return f"once({operand(draw, inner, depth)})"
+    if op == "since_all":
+        return f"({operand(draw, inner, depth)} since {operand(draw, inner, depth)})"
+    intervals = PAST_INTERVALS if op in ("once", "historically", "since") else FUTURE_INTERVALS
+    interval = draw(st.sampled_from(intervals))
+    if op in ("since", "until"):
+        return f"({operand(draw, inner, depth)} {op}{interval} {operand(draw, inner, depth)})"
+    return f"{op}{interval}({operand(draw, inner, depth)})"
+
+
 def _num(draw, ctx: _Ctx, depth: int) -> str:
     """A dimensionless number expression."""
+    if ctx.temporal and depth > 0 and draw(st.integers(0, 4)) == 0:
+        return _temporal_num(draw, ctx, depth - 1)
     leaf = depth <= 0 or draw(st.integers(0, 3)) == 0
     if leaf:
         options = ["number", "ego"]
@@ -139,6 +206,8 @@ def _binder(draw, ctx: _Ctx) -> tuple[str, _Ctx]:
 
 
 def _bool(draw, ctx: _Ctx, depth: int) -> str:
+    if ctx.temporal and depth > 0 and draw(st.integers(0, 3)) == 0:
+        return _temporal_bool(draw, ctx, depth - 1)
     options = ["cmp", "cmp"]
     if ctx.ego_bools:
         options.append("ego")
@@ -173,8 +242,9 @@ def _bool(draw, ctx: _Ctx, depth: int) -> str:
 
 
 @st.composite
-def rule_files(draw, max_depth: int = 3) -> str:
-    """The text of a random well-typed rule file."""
+def rule_files(draw, max_depth: int = 3, temporal: bool = False) -> str:
+    """The text of a random well-typed rule file; `temporal`: with temporal operators (docs/language.md
+    "Time") in rules, controllers and per-object functions, each reading at most one bound object."""
     n_ego = draw(st.integers(1, 3))
     n_obj = draw(st.integers(1, 3))
     ego_floats = [(f"e{i}", draw(st.sampled_from(FLOAT_UNITS))) for i in range(n_ego)]
@@ -192,7 +262,7 @@ def rule_files(draw, max_depth: int = 3) -> str:
         lines.append(f"param c{i} = {value} {unit} where c{i} > 0 [{unit}]" if unit != "1" else
                      f"param c{i} = {value} where c{i} > 0")
         params.append((f"c{i}", unit))
-    ctx = _Ctx(ego_floats, ["flag"], obj_floats, ["b"], members, params, [], [], ["objects"])
+    ctx = _Ctx(ego_floats, ["flag"], obj_floats, ["b"], members, params, [], [], ["objects"], temporal=temporal)
     for i in range(draw(st.integers(0, 2))):  # sets, each on `objects` or on an earlier set
         source = draw(st.sampled_from(ctx.sets))
         var = draw(st.sampled_from(["o", "p"]))
