@@ -7,7 +7,7 @@ Data flow: a `.rb` file -> lark parse tree (grammar.lark) -> syntax tree (syntax
     scores = book.score(world)            # (N, K) float64
 """
 
-from rulebook.api import Rulebook, compile_file, load, loads
+from rulebook.api import Rulebook, compile_file, load, loads, monitor
 from rulebook.errors import (
     EvaluationError,
     NonNegativityError,
@@ -25,5 +25,5 @@ from rulebook.priority import Comparison
 __all__ = [
     "Comparison", "EvaluationError", "NonNegativityError", "ParamError", "PriorityError", "RuleNameError",
     "RuleSyntaxError", "RuleTypeError", "Rulebook", "RulebookError", "UnitError", "WorldError",
-    "compile_file", "load", "loads",
+    "compile_file", "load", "loads", "monitor",
 ]

@@ -288,6 +288,16 @@ def _reference_values(interp: Interpreter, roots: list[ir.Node], states: list[St
     return interp.trace_values(roots, states, world_timeline(world, len(states)))
 
 
+def monitor(book: Rulebook, dt: float, n_runs: int = 1):
+    """Online monitoring of every rule of `book` over `n_runs` runs sampled every `dt` seconds:
+    `m.step(state)` per time step returns each rule's scores as soon as they are decided (after the rule's
+    future horizon, `m.delay_s(rule)`), `m.finish()` the rest at the runs' end; memory bounded by the
+    longest window (rulebook/temporal/rule_monitor.py). Equal to `book.score` on the whole runs."""
+    from rulebook.temporal.rule_monitor import RuleMonitor
+
+    return RuleMonitor(book, dt, n_runs)
+
+
 def aggregate_realization(scores: np.ndarray, overs: Sequence[str]) -> np.ndarray:
     """(N, K) per-state scores -> (K,) realization scores; an empty realization scores 0."""
     if scores.shape[0] == 0:
