@@ -30,7 +30,8 @@ def trace(n: int, m: int, **fields) -> dict:
              "obj.cutting_in": np.zeros((n, m), bool), "obj.valid": np.ones((n, m), bool),
              "obj.id": np.tile(np.arange(m) + 10, (n, 1)), "time.t": np.arange(n) * DT}
     for key, value in fields.items():
-        world[key.replace("_", ".", 1)] = np.broadcast_to(np.asarray(value), world[key.replace("_", ".", 1)].shape).copy()
+        name = key.replace("_", ".", 1)  # ego_v -> ego.v, obj_cutting_in -> obj.cutting_in
+        world[name] = np.broadcast_to(np.asarray(value), world[name].shape).copy()
     return world
 
 
