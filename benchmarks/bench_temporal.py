@@ -135,6 +135,42 @@ def batch_report(seed: int, episodes: int = 1000, steps: int = 1000, objects: in
           f"{elapsed / steps_online * 1e3:.2f} ms CPU per step ({elapsed / steps_online / runs * 1e6:.1f} µs per run)")
 
 
+def interstate_world(rng: np.random.Generator, episodes: int, steps: int, objects: int) -> dict:
+    """Random traffic for rules/examples/interstate.rb: `episodes` realizations of `steps` states every 0.1 s,
+    `objects` vehicle slots whose ids move between slots every state (the rules follow them by id)."""
+    n = episodes * steps
+    ids = np.argsort(rng.random((n, objects)), axis=1)  # a permutation of 0..objects-1 per state
+    return {"ego.v": rng.uniform(15, 40, n), "ego.a": rng.normal(0, 2, n), "ego.v_lane": np.full(n, 36.0),
+            "ego.d_fov": rng.uniform(50, 300, n), "obj.d": rng.uniform(-50, 120, (n, objects)),
+            "obj.v": rng.uniform(10, 40, (n, objects)), "obj.a": rng.normal(0, 1, (n, objects)),
+            "obj.same_lane": rng.random((n, objects)) < 0.5, "obj.cutting_in": rng.random((n, objects)) < 0.02,
+            "obj.valid": rng.random((n, objects)) < 0.9, "obj.id": ids,
+            "time.t": np.tile(np.arange(steps) * 0.1, episodes), "time.episode": np.repeat(np.arange(episodes), steps)}
+
+
+def interstate_report(seed: int, episodes: int, steps: int, objects: int = 8) -> None:
+    """R_G1..R_G4 scored through the language over a batch: CPU time and peak memory per chunk size."""
+    import tracemalloc
+
+    import rulebook
+
+    book = rulebook.load("rules/examples/interstate.rb")
+    world = interstate_world(np.random.default_rng(seed), episodes, steps, objects)
+    n = episodes * steps
+    print(f"interstate.rb (R_G1..R_G4): {episodes} realizations x {steps} steps x {objects} objects, dt = 0.1 s")
+    for chunk in (10_000, 100_000):
+        tracemalloc.start()
+        start = time.process_time()
+        totals = book.episode_totals(world, chunk_size=chunk)
+        elapsed = time.process_time() - start
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        inputs = sum(v.nbytes for v in world.values()) / 2**20
+        print(f"  chunk {chunk:>9,d} states: {elapsed:7.2f} s CPU ({elapsed / (n * objects) * 1e9:6.1f} ns per "
+              f"state x object), peak {peak / 2**20:8.1f} MiB (inputs {inputs:.0f} MiB); "
+              f"mean totals {np.round(totals.mean(axis=0), 3).tolist()}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="print only the JSON summary")
@@ -144,7 +180,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=15)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--batch", action="store_true", help="also the 1,000 x 1,000 x 8 batch and the monitor")
+    parser.add_argument("--interstate", type=int, nargs=2, metavar=("EPISODES", "STEPS"),
+                        help="only: score rules/examples/interstate.rb on EPISODES x STEPS x 8 (e.g. 1000 1000)")
     args = parser.parse_args(argv)
+    if args.interstate:
+        interstate_report(args.seed, *args.interstate)
+        return 0
     x = np.random.default_rng(args.seed).normal(size=args.samples)
     formulas = []
     notes = []

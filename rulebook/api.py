@@ -213,12 +213,13 @@ class Rulebook:
         s = scores.detach().cpu().numpy() if hasattr(scores, "detach") else np.asarray(scores)
         return aggregate_realization(s, [r.over for r in self.program.rules])
 
-    def episode_totals(self, world: Mapping[str, Any], backend: str = "numpy") -> np.ndarray:
+    def episode_totals(self, world: Mapping[str, Any], backend: str = "numpy", chunk_size: int = 1 << 14
+                       ) -> np.ndarray:
         """Each rule aggregated over each realization of a batch (`time.episode`, rulebook/temporal's
         layout): (E, K), sum or max per rule as it says (`over sum` / `over max`), episodes in order."""
         from rulebook.temporal.timeline import timeline_of
 
-        scores = self.score(world, backend=backend)
+        scores = self.score(world, backend=backend, chunk_size=chunk_size)
         s = scores.detach().cpu().numpy() if hasattr(scores, "detach") else np.asarray(scores)
         offsets = timeline_of(world, len(s)).offsets
         return np.array([aggregate_realization(s[a:b], [r.over for r in self.program.rules])
