@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import rulebook
+from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.backends import sympy_backend, z3_backend
 from rulebook.backends.reference import states_from_world
@@ -24,6 +25,20 @@ EXAMPLES = {f: 1000 if f.endswith("paper.rb") else 150 for f in RULE_FILES}
 def _run(path, test):
     settings(max_examples=EXAMPLES[path])(given(data=st.data())(test))()
 PROGRAMS = {f: rulebook.compile_file(f) for f in RULE_FILES}
+# Files with temporal operators (rules/examples/interstate.rb) read other states: the symbolic backends
+# below refuse them by name (tests/rulebook/test_temporal_language.py checks that), so they take only
+# the one-state files; the array backends take every file, on worlds given a time axis and object ids.
+TEMPORAL_FILES = {f for f, p in PROGRAMS.items()
+                  if any(ir.is_temporal(n) for n in [*(r.body for r in p.rules), *(b for _, b in p.defs)])}
+ONE_STATE_FILES = [f for f in RULE_FILES if f not in TEMPORAL_FILES]
+
+
+def _timed(path, world):
+    """A temporal file's world as one realization sampled every 0.25 s, each slot one object throughout."""
+    if path not in TEMPORAL_FILES:
+        return world
+    n, m = world["obj.valid"].shape
+    return {**world, "time.t": np.arange(n) * 0.25, "obj.id": np.tile(np.arange(m), (n, 1))}
 TOL = dict(rtol=1e-9, atol=1e-9)
 
 
@@ -43,7 +58,7 @@ def test_array_backend_equals_reference(path, backend):
     def check(data):
         program = PROGRAMS[path]
         book = Rulebook(program, data.draw(params(program)))
-        _check_backend(book, data.draw(worlds(program)), backend)
+        _check_backend(book, _timed(path, data.draw(worlds(program))), backend)
 
     _run(path, check)
 
@@ -51,8 +66,8 @@ def test_array_backend_equals_reference(path, backend):
 def _check_backend(book, world, backend):
     try:
         expected = _reference(book, world)
-    except rulebook.EvaluationError:
-        with pytest.raises(rulebook.EvaluationError):
+    except (rulebook.EvaluationError, rulebook.WorldError) as e:  # WorldError: a window on a one-state world
+        with pytest.raises(type(e)):
             book.score(world, backend=backend)
         return
     got = book.score(world, backend=backend)
@@ -67,7 +82,7 @@ def _check_backend(book, world, backend):
 _LAMBDIFIED: dict = {}
 
 
-@pytest.mark.parametrize("path", RULE_FILES)
+@pytest.mark.parametrize("path", ONE_STATE_FILES)
 def test_lambdified_sympy_equals_reference(path):
     _run(path, lambda data: _test_lambdified_sympy_equals_reference(path, data))
 
@@ -97,7 +112,7 @@ def _finite_ok(book, world) -> bool:
         return False
 
 
-@pytest.mark.parametrize("path", RULE_FILES)
+@pytest.mark.parametrize("path", ONE_STATE_FILES)
 def test_z3_terms_equal_reference(path):
     _run(path, lambda data: _test_z3_terms_equal_reference(path, data))
 

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import rulebook
+from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.backends.reference import states_from_world
 from rulebook.backends.sympy_backend import display, evaluate_display, latex
@@ -45,8 +46,24 @@ def _programs():
 PROGRAMS = _programs()
 
 
+def _reads_other_states(program, root) -> bool:
+    """A temporal operator in the root or a definition it uses: its display form has no one-state value
+    (evaluate_display refuses it by name; tests/rulebook/test_temporal_language.py)."""
+    defs = dict(program.defs)
+    stack, seen = [root], set()
+    while stack:
+        for n in ir.walk(stack.pop()):
+            if isinstance(n, ir.TEMPORAL_KINDS):
+                return True
+            if isinstance(n, ir.DefRef) and n.name not in seen:
+                seen.add(n.name)
+                stack.append(defs[n.name])
+    return False
+
+
 def _agree(program, book, world) -> None:
     roots = [*(r.body for r in program.rules), *(c.body for c in program.controllers)]
+    roots = [r for r in roots if not _reads_other_states(program, r)]
     shown = [display(program, root) for root in roots]
     for state in states_from_world(book._run(None, world, "reference", None, 1)[1], program):
         for root, form in zip(roots, shown):
