@@ -22,7 +22,10 @@ from tests.rulebook.worlds import params, worlds
 
 pytest.importorskip("numba")  # the extra `rulebook-av[fast]`; CI installs it (Makefile)
 
-RULE_FILES = sorted(str(p) for p in Path("rules").rglob("*.rb"))
+# fused scores one state at a time: a file with temporal operators (rules/examples/interstate.rb) is refused
+# by name (tests/rulebook/test_temporal_language.py::test_fused_refuses_temporal_nodes_by_name)
+RULE_FILES = [f for f in sorted(str(p) for p in Path("rules").rglob("*.rb"))
+              if not any(ir.is_temporal(r.body) for r in rulebook.load(f, verify=False).program.rules)]
 BOOKS = {f: rulebook.load(f, verify=False) for f in RULE_FILES}  # one compilation per file, shared below
 TOL = dict(rtol=1e-9, atol=1e-9, equal_nan=True)
 
