@@ -52,13 +52,15 @@ class Lowered:
     is_condition: bool  # the node's value is a bool (value > 0), else a number
 
 
-def bound_seconds(node: ir.Node, params: Mapping[str, float]) -> float:
-    """An interval bound (a Const or a Param, in seconds) under the parameters it runs with."""
+def constant_value(node: ir.Node, params: Mapping[str, float]) -> float:
+    """An interval bound (seconds) or prev's initial value: a Const or a Param, under the parameters it
+    runs with (the typechecker admits nothing else there)."""
     if isinstance(node, ir.Const):
         return float(node.value)
     if isinstance(node, ir.Param):
         return float(params[node.name])
-    raise BackendError(f"an interval bound must be a constant or a parameter, got node kind `{type(node).__name__}`")
+    raise BackendError(f"an interval bound or initial value must be a constant or a parameter, got node kind "
+                       f"`{type(node).__name__}`")
 
 
 def lower(node: ir.Node, params: Mapping[str, float]) -> Lowered:
@@ -73,7 +75,7 @@ def lower(node: ir.Node, params: Mapping[str, float]) -> Lowered:
         return stl.Compare(atom(n, "bool"), ">", _ZERO)
 
     def interval(n: ir.Temporal | ir.WindowAggregate) -> stl.Interval:
-        return stl.Interval(bound_seconds(n.lo, params), bound_seconds(n.hi, params))
+        return stl.Interval(constant_value(n.lo, params), constant_value(n.hi, params))
 
     def temporal(n: ir.Temporal, arg: Callable[[ir.Node], Any]) -> Any:
         args = [arg(a) for a in n.args]
@@ -106,7 +108,7 @@ def lower(node: ir.Node, params: Mapping[str, float]) -> Lowered:
     elif isinstance(node, ir.Robustness):
         formula, sign, is_condition = robust(node.formula), False, False
     elif isinstance(node, ir.PrevValue):
-        initial = None if node.hold else bound_seconds(node.initial, params)  # a Const or Param, as a bound
+        initial = None if node.hold else constant_value(node.initial, params)  # a Const or a Param
         formula, sign, is_condition = stl.PrevValue(atom(node.operand, "float"), initial), False, False
     elif isinstance(node, ir.WindowAggregate):
         formula = stl.Aggregate(node.op, atom(node.operand, "float"), interval(node), node.future)
@@ -169,7 +171,7 @@ def check_windows(roots: list[ir.Node], defs: Mapping[str, ir.Node], params: Map
                 seen.add(n.name)
                 stack.append(defs[n.name])
             elif isinstance(n, ir.WindowAggregate) or isinstance(n, ir.Temporal) and n.op not in ("prev", "next"):
-                lo, hi = bound_seconds(n.lo, params), bound_seconds(n.hi, params)
+                lo, hi = constant_value(n.lo, params), constant_value(n.hi, params)
                 if n.lo is not n.hi or lo or hi:
                     timeline.samples(lo, hi, reads_what(n))
                 if isinstance(n, ir.WindowAggregate) and n.future and math.isinf(hi) or (
