@@ -172,9 +172,24 @@ class Rulebook:
 
     def total(self, world: Mapping[str, Any], backend: str = "numpy") -> np.ndarray:
         """Each rule aggregated over the realization (sum, or max where the rule says `over max`): (K,)."""
+        if "time.episode" in world and len(np.unique(np.asarray(world["time.episode"]))) > 1:
+            raise RulebookError("this world holds several realizations (`time.episode`): use "
+                                "`episode_totals(world)`, one row per realization")
         scores = self.score(world, backend=backend)
         s = scores.detach().cpu().numpy() if hasattr(scores, "detach") else np.asarray(scores)
         return aggregate_realization(s, [r.over for r in self.program.rules])
+
+    def episode_totals(self, world: Mapping[str, Any], backend: str = "numpy", chunk_size: int = 1 << 14
+                       ) -> np.ndarray:
+        """Each rule aggregated over each realization of a batch (`time.episode`, rulebook/temporal's
+        layout): (E, K), sum or max per rule as it says (`over sum` / `over max`), episodes in order."""
+        from rulebook.temporal.timeline import timeline_of
+
+        scores = self.score(world, backend=backend, chunk_size=chunk_size)
+        s = scores.detach().cpu().numpy() if hasattr(scores, "detach") else np.asarray(scores)
+        offsets = timeline_of(world, len(s)).offsets
+        return np.array([aggregate_realization(s[a:b], [r.over for r in self.program.rules])
+                         for a, b in zip(offsets[:-1], offsets[1:])]).reshape(len(offsets) - 1, len(self.rule_names))
 
     def control(self, world: Mapping[str, Any], controller: str | None = None, backend: str = "numpy",
                 chunk_size: int = 1 << 14, device: Any = None):
@@ -223,6 +238,16 @@ def _state_values(world: Mapping[str, Any], i: int, limit: int = 8) -> str:
         parts.append(f"{key} = {shown}")
     more = f" (first {limit} of {int(valid.sum())} objects)" if valid.sum() > limit else ""
     return ", ".join(parts) + more
+
+
+def monitor(book: Rulebook, dt: float, n_runs: int = 1):
+    """Online monitoring of every rule of `book` over `n_runs` runs sampled every `dt` seconds:
+    `m.step(state)` per time step returns each rule's scores as soon as they are decided (after the rule's
+    future horizon, `m.delay_s(rule)`), `m.finish()` the rest at the runs' end; memory bounded by the
+    longest window (rulebook/temporal/rule_monitor.py). Equal to `book.score` on the whole runs."""
+    from rulebook.temporal.rule_monitor import RuleMonitor
+
+    return RuleMonitor(book, dt, n_runs)
 
 
 def aggregate_realization(scores: np.ndarray, overs: Sequence[str]) -> np.ndarray:

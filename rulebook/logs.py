@@ -616,10 +616,35 @@ def score_batch(book, batch: Batch, backend: str, threads: int | None, path: str
                               f"{batch.t[row]:g}: {e.message}", e.span) from None
 
 
+def temporal_rules(program: ir.Program) -> list[str]:
+    """The rules that read other states (a temporal operator in the rule or in a def it uses)."""
+    temporal: set[str] = set()
+
+    def reads_time(root: ir.Node) -> bool:
+        return any(isinstance(n, ir.TEMPORAL_KINDS) or (isinstance(n, ir.DefRef) and n.name in temporal)
+                   for n in ir.walk(root))
+
+    for name, body in program.defs:  # dependency order: a def's defs are decided before it
+        if reads_time(body):
+            temporal.add(name)
+    return [r.name for r in program.rules if reads_time(r.body)]
+
+
+def refuse_temporal(program: ir.Program) -> None:
+    """Log scoring feeds the rules batches of states without the logs' time axis: a temporal rule would be
+    scored as if every state were its own realization (a `prev` would read nothing), so it is refused."""
+    names = temporal_rules(program)
+    if names:
+        raise LogError(f"rule(s) {', '.join(f'`{n}`' for n in names)} read other states (temporal operators); "
+                       "scoring Parquet logs does not pass their time axis to such rules yet: score a .npz world "
+                       "with `time.t` and `time.episode` (docs/language.md, \"Time\") instead")
+
+
 def score_file(book, path: str | Path, batch_size: int, backend: str = "numpy", threads: int | None = None,
                on_batch=None, per_state=None) -> LogTotals:
     """Per-log totals of one log file, read in batches of `batch_size` rows; `on_batch(n)` reports
     progress, `per_state(batch, scores)` receives each batch's per-state scores."""
+    refuse_temporal(book.program)
     if not 1 <= batch_size <= MAX_BATCH:
         raise LogError(f"--batch-size must be from 1 to {MAX_BATCH}, got {batch_size}")
     log = LogFile(path, book.program)
@@ -693,6 +718,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
     import shutil
     import time
 
+    refuse_temporal(book.program)
     pa, pq = _pa()
     start = time.perf_counter()
     files = log_files(inputs)

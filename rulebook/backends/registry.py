@@ -95,7 +95,8 @@ class _FusedScorer:
 
 
 class _ReferenceScorer:
-    """The oracle, state by state (slow): one cache per state, shared by the roots."""
+    """The oracle, state by state (slow): one cache per state, shared by the roots; temporal nodes over
+    the world's time axis."""
 
     def compile(self, program: ir.Program, params: Mapping[str, float]) -> Any:
         from rulebook.backends.reference import Interpreter
@@ -104,13 +105,12 @@ class _ReferenceScorer:
 
     def evaluate(self, compiled, roots, program, params, world, needed, chunk_size, device, threads):
         from rulebook.backends.reference import states_from_world
+        from rulebook.temporal.language import world_timeline
 
         arrays = _fill_unread(_host_arrays(validate_world(program, world, needed)), program)
         states = states_from_world(arrays, program)
-        values = []
-        for state in states:
-            cache: dict[Any, Any] = {}
-            values.append([float(compiled.eval(root, state, {}, cache)) for root in roots])
+        # the whole trace at once: temporal nodes read other states of their realization (`time.*`)
+        values = compiled.trace_values(list(roots), states, world_timeline(arrays, len(states)))
         return np.array(values, dtype=np.float64).reshape(len(states), len(roots))
 
 

@@ -352,3 +352,19 @@ def test_decoding_a_table_with_no_rows(tmp_path):
     decoder = LogFile.for_schema("mem", BOOK.program, table.schema)
     batch = decoder.decode(table)
     assert batch.world["obj.d"].shape == (0, 3) and len(batch.log_ids) == 0
+
+
+def test_temporal_rules_are_refused_on_logs_not_scored_state_by_state(tmp_path):
+    """A `prev` rule scored batch by batch without the logs' time axis would read nothing at every state:
+    refused by name (also through a def), before any file is read."""
+    path = write(tmp_path / "a.parquet", [("a", world(20))])
+    text = open("rules/paper.rb").read().replace("rulebook paper {", "def braked = prev(ego.a) < 0 [m/s^2]\n"
+                                                  "rule jerk = if braked and ego.a > 0 [m/s^2] then 1 else 0\n"
+                                                  "rulebook paper {").replace("progress\n}", "progress, jerk\n}")
+    book = rulebook.loads(text, verify=False)
+    assert logs.temporal_rules(book.program) == ["jerk"] and logs.temporal_rules(BOOK.program) == []
+    with pytest.raises(LogError, match="`jerk` read other states"):
+        logs.score_logs(book, [path], tmp_path / "out.parquet")
+    with pytest.raises(LogError, match="`jerk` read other states"):
+        logs.score_file(book, path, 64)
+    assert not (tmp_path / "out.parquet").exists()
