@@ -434,6 +434,20 @@ def is_temporal(node: Node) -> bool:
     return any(isinstance(n, TEMPORAL_KINDS) for n in walk(node))
 
 
+def temporal_rules(program: Program) -> list[str]:
+    """The rules that read other states (a temporal operator in the rule or in a def it uses)."""
+    temporal: set[str] = set()
+
+    def reads_time(root: Node) -> bool:
+        return any(isinstance(n, TEMPORAL_KINDS) or (isinstance(n, DefRef) and n.name in temporal)
+                   for n in walk(root))
+
+    for name, body in program.defs:  # dependency order: a def's defs are decided before it
+        if reads_time(body):
+            temporal.add(name)
+    return [r.name for r in program.rules if reads_time(r.body)]
+
+
 def free_object_vars(node: Node) -> set[str]:
     """The object variables an expression reads that no aggregate inside it binds."""
     out: set[str] = set()

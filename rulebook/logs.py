@@ -616,24 +616,10 @@ def score_batch(book, batch: Batch, backend: str, threads: int | None, path: str
                               f"{batch.t[row]:g}: {e.message}", e.span) from None
 
 
-def temporal_rules(program: ir.Program) -> list[str]:
-    """The rules that read other states (a temporal operator in the rule or in a def it uses)."""
-    temporal: set[str] = set()
-
-    def reads_time(root: ir.Node) -> bool:
-        return any(isinstance(n, ir.TEMPORAL_KINDS) or (isinstance(n, ir.DefRef) and n.name in temporal)
-                   for n in ir.walk(root))
-
-    for name, body in program.defs:  # dependency order: a def's defs are decided before it
-        if reads_time(body):
-            temporal.add(name)
-    return [r.name for r in program.rules if reads_time(r.body)]
-
-
 def refuse_temporal(program: ir.Program) -> None:
     """Log scoring feeds the rules batches of states without the logs' time axis: a temporal rule would be
     scored as if every state were its own realization (a `prev` would read nothing), so it is refused."""
-    names = temporal_rules(program)
+    names = ir.temporal_rules(program)
     if names:
         raise LogError(f"rule(s) {', '.join(f'`{n}`' for n in names)} read other states (temporal operators); "
                        "scoring Parquet logs does not pass their time axis to such rules yet: score a .npz world "

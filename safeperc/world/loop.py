@@ -37,6 +37,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from rulebook.api import aggregate_realization
+from rulebook.ir import temporal_rules
 from safeperc.perception.radar import RadarSpec, scan
 from safeperc.world.camera import CameraSpec, Frame, VisibleTruth, make_frame
 from safeperc.world.kinematics import advance
@@ -208,6 +209,7 @@ class Episode:
         self.t = 0
         self.records: list[StepRecord] = []
         self._frame: Frame | None = None
+        self._temporal: list[str] | None = None  # the book's temporal rules, looked up at the first scored step
 
     def close(self) -> None:
         self.scene.close()
@@ -265,6 +267,11 @@ class Episode:
         state = world_state(self.ego_v, command, truth, self.lane, self.max_objects)
         violations = None
         if score:
+            if self._temporal is None:
+                self._temporal = temporal_rules(self.book.program) if hasattr(self.book, "program") else []
+            if self._temporal:  # one state alone is its own realization: a `prev` would read nothing
+                raise ValueError(f"rule(s) {', '.join(self._temporal)} read other states (temporal operators): "
+                                 "step with score=False and score the realization with violations()")
             violations = np.asarray(self.book.score(stack_states([state])), dtype=np.float64)[0]
         record = StepRecord(state, perceived_state, seen, command, violations)
         self.records.append(record)
@@ -283,10 +290,17 @@ class Episode:
 
     # ------------------------------------------------------------------ results
     def realization(self) -> dict[str, np.ndarray]:
-        """x_0..x_{t-1} as the rulebook world dict: ego.* (N,), obj.* (N, M)."""
+        """x_0..x_{t-1} as the rulebook world dict: ego.* (N,), obj.* (N, M), and its time axis (`time.t`
+        = k dt, one `time.episode`), so that temporal rules read this realization's earlier states. The
+        slots carry no `obj.id` (they are re-sorted every step): a rule following an object through time
+        is refused by the scorer, naming `obj.id`."""
         if not self.records:
             raise ValueError("the episode has not been stepped yet")
-        return stack_states([r.state for r in self.records])
+        world = stack_states([r.state for r in self.records])
+        n = len(self.records)
+        world["time.t"] = np.arange(n) * self.dt
+        world["time.episode"] = np.zeros(n, dtype=np.int64)
+        return world
 
     def violations(self) -> np.ndarray:
         """(N, K) per-step violations of x_0..x_{t-1}, scored in one call on the realization."""

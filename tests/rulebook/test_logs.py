@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
 import rulebook  # noqa: E402
-from rulebook import logs  # noqa: E402
+from rulebook import ir, logs  # noqa: E402
 from rulebook.logs import LogError, LogFile, LogTotals, exact_sums, exact_to_float  # noqa: E402
 from rulebook.priority import Comparison  # noqa: E402
 
@@ -358,11 +359,11 @@ def test_temporal_rules_are_refused_on_logs_not_scored_state_by_state(tmp_path):
     """A `prev` rule scored batch by batch without the logs' time axis would read nothing at every state:
     refused by name (also through a def), before any file is read."""
     path = write(tmp_path / "a.parquet", [("a", world(20))])
-    text = open("rules/paper.rb").read().replace("rulebook paper {", "def braked = prev(ego.a) < 0 [m/s^2]\n"
+    text = Path("rules/paper.rb").read_text().replace("rulebook paper {", "def braked = prev(ego.a) < 0 [m/s^2]\n"
                                                   "rule jerk = if braked and ego.a > 0 [m/s^2] then 1 else 0\n"
                                                   "rulebook paper {").replace("progress\n}", "progress, jerk\n}")
     book = rulebook.loads(text, verify=False)
-    assert logs.temporal_rules(book.program) == ["jerk"] and logs.temporal_rules(BOOK.program) == []
+    assert ir.temporal_rules(book.program) == ["jerk"] and ir.temporal_rules(BOOK.program) == []
     with pytest.raises(LogError, match="`jerk` read other states"):
         logs.score_logs(book, [path], tmp_path / "out.parquet")
     with pytest.raises(LogError, match="`jerk` read other states"):

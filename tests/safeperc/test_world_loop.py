@@ -318,3 +318,27 @@ def test_an_episode_owns_its_re_parameterized_books(book):
     with Episode(book, highway[0], max_objects=4) as other:
         assert other.book is not seen[highway[0].v_lim]  # another episode, its own copy
         assert other.book.params == seen[highway[0].v_lim].params
+
+
+def test_a_temporal_rule_reads_the_realizations_earlier_states(tmp_path):
+    """The loop's realization carries its time axis (`time.t` = k dt), so a temporal rule scores the
+    episode as one realization (`prev` reads the previous step); scoring one state alone, as
+    step(score=True) would, is refused by name instead of reading nothing."""
+    path = tmp_path / "speedup.rb"
+    path.write_text(PEAK_RULES.replace(
+        'rule peak "the ego\'s top speed in the realization" over max = max(0, ego.v)',
+        'rule peak "the ego\'s top speed in the realization" over max = max(0, ego.v)\n'
+        'rule speedup unproved = max(0, ego.v - prev(ego.v))').replace(
+        "rulebook peaks { speed > peak }", "rulebook peaks { speed > peak > speedup }"))
+    book = rulebook.load(path)
+    r = run_episode(book, "empty_road", render=False, steps=30)
+    v = r.realization["ego.v"]
+    gained = np.maximum(0, np.diff(v, prepend=v[0]))
+    assert gained.sum() > 0  # the ego speeds up: a one-state reading (0 everywhere) would differ
+    np.testing.assert_allclose(r.violations[:, book.rule_names.index("speedup")], gained, rtol=0, atol=1e-12)
+    with Episode(book, make_scenario("empty_road", "eval", 0, book.params)) as ep:
+        for _ in range(3):
+            ep.step([], score=False)
+        np.testing.assert_allclose(ep.realization()["time.t"], np.arange(3) * book.params["dt"])
+        with pytest.raises(ValueError, match="speedup"):
+            ep.step([], score=True)
