@@ -125,6 +125,16 @@ class _RealEncoder(Z3Encoder):
     def hazard_Temporal(self, node: ir.Temporal, env) -> Hazard:
         return _F, _F, _F
 
+    # temporal numbers: refused by name (visit_ is the Z3Encoder's refusal; the hazard pass refuses too)
+    def hazard_PrevValue(self, node: ir.PrevValue, env) -> Hazard:
+        raise ir.unsupported(NAME, "node kind `PrevValue` (it reads the previous state)")
+
+    def hazard_WindowAggregate(self, node: ir.WindowAggregate, env) -> Hazard:
+        raise ir.unsupported(NAME, "node kind `WindowAggregate` (it reads other states)")
+
+    def hazard_Robustness(self, node: ir.Robustness, env) -> Hazard:
+        raise ir.unsupported(NAME, "node kind `Robustness` (it reads other states)")
+
     def infinity(self, positive: bool) -> z3.ArithRef:
         v = self.fresh("inf" if positive else "neginf")
         self.side.append(v > 0 if positive else v < 0)

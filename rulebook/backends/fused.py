@@ -447,6 +447,19 @@ class _Generator:
             result = var
         return result
 
+    # temporal kinds read other states: one kernel pass over independent states cannot compute them
+    def expr_Temporal(self, node: ir.Temporal) -> str:
+        raise ir.unsupported("fused", f"the temporal op `{node.op}` (it reads other states)")
+
+    def expr_PrevValue(self, node: ir.PrevValue) -> str:
+        raise ir.unsupported("fused", "node kind `PrevValue` (it reads the previous state)")
+
+    def expr_WindowAggregate(self, node: ir.WindowAggregate) -> str:
+        raise ir.unsupported("fused", "node kind `WindowAggregate` (it reads other states)")
+
+    def expr_Robustness(self, node: ir.Robustness) -> str:
+        raise ir.unsupported("fused", "node kind `Robustness` (it reads other states)")
+
     def expr_Aggregate(self, node: ir.Aggregate) -> str:
         """An aggregate nested in another's body (state-level ones are scheduled before): a loop here."""
         depth = int(node.var[1:])

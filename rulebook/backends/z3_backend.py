@@ -413,6 +413,16 @@ TEXT: dict[type, Callable[[Any, int], str]] = {
     ir.Call: lambda node, depth: f"{node.fn}({', '.join(text(a, depth + 1) for a in node.args)})",
     ir.Piecewise: _text_piecewise,
     ir.Aggregate: lambda node, depth: f"{node.op}({text(node.body, depth + 1)} for {node.var} in {node.set_name})",
+    ir.Temporal: lambda node, depth: (f"{node.op}({', '.join(text(a, depth + 1) for a in node.args)})"
+                                      if node.op in ("prev", "next") else
+                                      f"{node.op}[{text(node.lo, depth + 1)}, {text(node.hi, depth + 1)}]"
+                                      f"({', '.join(text(a, depth + 1) for a in node.args)})"),
+    ir.PrevValue: lambda node, depth: (f"prev({text(node.operand, depth + 1)})" if node.hold else
+                                       f"prev({text(node.operand, depth + 1)}, {text(node.initial, depth + 1)})"),
+    ir.WindowAggregate: lambda node, depth: (f"{node.op}({text(node.operand, depth + 1)} over "
+                                             f"{'next' if node.future else 'last'} [{text(node.lo, depth + 1)}, "
+                                             f"{text(node.hi, depth + 1)}])"),
+    ir.Robustness: lambda node, depth: f"robustness({text(node.formula, depth + 1)})",
 }
 
 

@@ -72,7 +72,7 @@ class RuleMonitor:
             raise RulebookError(f"n_runs must be >= 1, got {n_runs!r}")
         self.book, self.dt, self.n_runs = book, float(dt), int(n_runs)
         program = book.program
-        self.ev = book._numpy  # the offline evaluator, compiled once
+        self.ev = book.compiled("numpy")  # the offline evaluator, compiled once
         probe = Timeline(np.array([0, 2], dtype=np.int64), self.dt)  # converts seconds to samples
         defs = dict(program.defs)
         memo: dict[int, tuple[ir.Node, int, int | None]] = {}

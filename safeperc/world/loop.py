@@ -290,13 +290,16 @@ class Episode:
 
     # ------------------------------------------------------------------ results
     def realization(self) -> dict[str, np.ndarray]:
-        """x_0..x_{t-1} as the rulebook world dict: ego.* (N,), obj.* (N, M), and its time axis (`time.t`
-        = k dt, one `time.episode`), so that temporal rules read this realization's earlier states. The
-        slots carry no `obj.id` (they are re-sorted every step): a rule following an object through time
-        is refused by the scorer, naming `obj.id`."""
+        """x_0..x_{t-1} as the rulebook world dict: ego.* (N,), obj.* (N, M)."""
         if not self.records:
             raise ValueError("the episode has not been stepped yet")
-        world = stack_states([r.state for r in self.records])
+        return stack_states([r.state for r in self.records])
+
+    def timed_realization(self) -> dict[str, np.ndarray]:
+        """`realization()` with its time axis (`time.t` = k dt, one `time.episode`), as it is scored: temporal
+        rules read this realization's earlier states. The slots carry no `obj.id` (they are re-sorted every
+        step): a rule following an object through time is refused by the scorer, naming `obj.id`."""
+        world = self.realization()
         n = len(self.records)
         world["time.t"] = np.arange(n) * self.dt
         world["time.episode"] = np.zeros(n, dtype=np.int64)
@@ -306,7 +309,7 @@ class Episode:
         """(N, K) per-step violations of x_0..x_{t-1}, scored in one call on the realization."""
         if not self.records:
             return np.zeros((0, len(self.book.rule_names)))
-        return np.asarray(self.book.score(self.realization()), dtype=np.float64)
+        return np.asarray(self.book.score(self.timed_realization()), dtype=np.float64)
 
 
 def step_lockstep(episodes: Sequence[Episode], perceived: Sequence[Sequence[Box3D] | None],

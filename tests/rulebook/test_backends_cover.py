@@ -210,7 +210,9 @@ def _one_of_each() -> list[ir.Node]:
     return [y, ir.Param(FLOAT, "k"), x, ir.ObjField(FLOAT, "o1", "d"), ir.DefRef(FLOAT, "v_max"),
             ir.Unary(FLOAT, "neg", x), ir.Binary(FLOAT, "add", x, y), ir.Call(FLOAT, "clip", (x, y, x)),
             ir.Piecewise(FLOAT, ((cond, x), (cond, y)), y),
-            ir.Aggregate(FLOAT, "sum", "o1", "O", (cond,), x, written_var="p", set_conds=1)]
+            ir.Aggregate(FLOAT, "sum", "o1", "O", (cond,), x, written_var="p", set_conds=1),
+            ir.Temporal(BOOL, "once", (cond,), ir.Const(FLOAT, 0.0), y), ir.PrevValue(FLOAT, x, y, False),
+            ir.WindowAggregate(FLOAT, "max", x, ir.Const(FLOAT, 0.0), y, False), ir.Robustness(FLOAT, cond)]
 
 
 def test_one_of_each_kind_is_every_kind():

@@ -5,16 +5,16 @@ in rulebook.api.BACKENDS, fused included) exercise all of them."""
 from __future__ import annotations
 
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import rulebook
 from rulebook import ir
 from tests.rulebook.programs import rule_files
 
-# every op, function and aggregate of the IR, and every node kind that has no op (read from ir.py: a new one
-# that the generator does not reach fails here)
-_WITH_OP = (ir.Unary, ir.Binary, ir.Call, ir.Aggregate)
-EXPECTED = {*ir.UNARY_OPS, *ir.BINARY_OPS, *ir.CALL_OPS, *ir.AGGREGATE_OPS,
-            *(k.__name__ for k in ir.NODE_KINDS if k not in _WITH_OP)}
+# every op, function and aggregate of the IR, and every node kind (read from ir.py: a new one that the
+# generator does not reach fails here)
+EXPECTED = {*ir.UNARY_OPS, *ir.BINARY_OPS, *ir.CALL_OPS, *ir.AGGREGATE_OPS, *ir.TEMPORAL_OPS,
+            *(k.__name__ for k in ir.NODE_KINDS)}
 
 
 def test_the_generator_reaches_every_construct():
@@ -22,12 +22,13 @@ def test_the_generator_reaches_every_construct():
 
     # derandomized: a fixed sample, so the assertion is about the strategy, not one lucky draw
     @settings(max_examples=200, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-    @given(rule_files())
+    @given(st.one_of(rule_files(), rule_files(temporal=True)))
     def collect(text):
         program = rulebook.loads(text, verify=False).program  # every generated file type-checks
         roots = [b for _, b in program.defs] + [r.body for r in program.rules] + [c.body for c in program.controllers]
         for root in roots:
             for n in ir.walk(root):
+                seen.add(type(n).__name__)
                 seen.add(str(getattr(n, "op", None) or getattr(n, "fn", None) or type(n).__name__))
 
     collect()

@@ -339,6 +339,6 @@ def test_a_temporal_rule_reads_the_realizations_earlier_states(tmp_path):
     with Episode(book, make_scenario("empty_road", "eval", 0, book.params)) as ep:
         for _ in range(3):
             ep.step([], score=False)
-        np.testing.assert_allclose(ep.realization()["time.t"], np.arange(3) * book.params["dt"])
+        np.testing.assert_allclose(ep.timed_realization()["time.t"], np.arange(3) * book.params["dt"])
         with pytest.raises(ValueError, match="speedup"):
             ep.step([], score=True)
