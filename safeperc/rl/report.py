@@ -120,17 +120,43 @@ def evaluate(request: EvalRequest, progress: bool = True) -> tuple[list[dict], d
     return cells, summary
 
 
-def write_tables(cells: Sequence[dict], out: Path, n_boot: int = stats.N_BOOT) -> dict:
+def write_tables(cells: Sequence[dict], out: Path, n_boot: int = stats.N_BOOT, partial: str | None = None) -> dict:
+    """Summarize the cells into out/tables.json + out/tables.md; `partial` ("partial: k of n seeds")
+    labels the tables of an unfinished study (a "partial" key of the summary, a line atop tables.md)."""
     summary = stats.summarize_cells(cells, n_boot=n_boot)
+    if partial is not None:
+        summary = {"partial": partial, **summary}
     write_json_atomic(Path(out) / "tables.json", summary)
     write_text_atomic(Path(out) / "tables.md", markdown_tables(summary))
     return summary
 
 
 def from_cells(root: Path, n_boot: int = stats.N_BOOT, write: bool = False) -> dict:
-    """The study's tables recomputed from the cells under root/cells alone (`--from-cells`)."""
-    cells = read_cells(root)
-    return write_tables(cells, root, n_boot) if write else stats.summarize_cells(cells, n_boot=n_boot)
+    """The study's tables recomputed from the cells under root/cells alone (`--from-cells`).
+
+    A study's folder (root/study.json present) may be unfinished: then only its balanced prefix is
+    summarized (every arm x the first k seeds that all arms have at every fog level; cells of a later
+    seed are left out), and the summary carries "partial": "partial: k of n seeds", also said on
+    stderr (stdout keeps the contract's JSON)."""
+    import sys
+
+    from safeperc.rl.study import balanced_prefix, partial_label
+
+    cells, partial = read_cells(root), None
+    spec_file = Path(root) / "study.json"
+    if spec_file.is_file():
+        spec = json.loads(spec_file.read_text())["spec"]
+        cells, k, left_out = balanced_prefix(cells, spec["seeds"], spec["arms"], spec["fogs"])
+        partial = partial_label(k, len(spec["seeds"]))
+        if partial is not None:
+            print(f"{root}: {partial} (the balanced prefix; {left_out} cell(s) of later seeds left out)",
+                  file=sys.stderr)
+        if not cells:
+            raise ValueError(f"{root} holds no cells of its study yet")
+    if write:
+        return write_tables(cells, root, n_boot, partial)
+    summary = stats.summarize_cells(cells, n_boot=n_boot)
+    return summary if partial is None else {"partial": partial, **summary}
 
 
 # =====================================================================================================
@@ -154,6 +180,8 @@ def markdown_tables(summary: dict) -> str:
     """Per fog level: Tables I/II (per-rule violations), outcomes, Table III (recall, precision) per arm,
     and every pair's difference and ratio of the total with both seed-level intervals."""
     rules, lines = summary["rules"], []
+    if summary.get("partial"):
+        lines += [f"**{summary['partial']}** — an unfinished study: every arm over the seeds done so far.", ""]
     boot = "two-level bootstrap (seeds, then episodes paired)"
     for fog, per in summary["fog"].items():
         arms = per["arms"]

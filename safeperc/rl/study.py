@@ -1,23 +1,27 @@
 """The RL study driver (`rulebook study`, scripts/study.py): every arm x seed trained, every cell evaluated.
 
-Data flow: a `StudySpec` -> for each arm and seed a run folder under WORK/NAME/ARM_sSEED (train.py;
-checkpoints stay there, out of git) -> its small files (config.json, metrics.jsonl, provenance.json)
-copied to RESULTS/NAME/runs/ARM_sSEED -> the baselines and every run drive the held-out episodes
-(evaluate.cached_or_driven) into RESULTS/NAME/cells/MODEL/fogF.json -> report.write_tables ->
-RESULTS/NAME/tables.json + tables.md; RESULTS/NAME/study.json holds the spec and the provenance
-(code commit, source hash, the starting checkpoint's sha256).
+Data flow: a `StudySpec` -> the baselines drive the held-out episodes (evaluate.cached_or_driven)
+into RESULTS/NAME/cells/MODEL/fogF.json -> then seed by seed (`study_order`): for each arm a run
+folder under WORK/NAME/ARM_sSEED (train.py; checkpoints stay there, out of git), its small files
+(config.json, metrics.jsonl, provenance.json) copied to RESULTS/NAME/runs/ARM_sSEED, then that
+seed's cells -> report.write_tables of the balanced prefix (all arms x the seeds done so far,
+labelled "partial: k of n seeds" until the last) -> RESULTS/NAME/tables.json + tables.md;
+RESULTS/NAME/study.json holds the spec and the provenance (code commit, source hash, the starting
+checkpoint's sha256); RESULTS/NAME/log.jsonl the wall time of every run trained and cell driven.
 
 Resumable after a kill at any point: a finished run (last.pt at the last epoch and a detector.pt of
 the same epoch) is skipped, an unfinished one resumes from its last finished epoch (bit-identical to
 an uninterrupted run), a cell whose file holds the same content key is reused; every file is written
 atomically (temporary file + rename). `rulebook eval --from-cells RESULTS/NAME` recomputes the tables
-from the committed cells alone.
+from the committed cells alone, of an unfinished study too (its balanced prefix, `balanced_prefix`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -109,8 +113,48 @@ def run_finished(folder: Path, epochs: int) -> bool:
     return int(last) == epochs and int(det) == epochs
 
 
+def study_order(spec: StudySpec) -> list[tuple[str, int]]:
+    """The (arm, seed) runs in the order the driver trains them: seed by seed, every arm of a seed
+    before the next seed, so that any prefix of the study is a balanced one (all arms x the first k
+    seeds) rather than five seeds of one arm."""
+    return [(arm, seed) for seed in spec.seeds for arm in spec.arms]
+
+
+def balanced_prefix(cells: Sequence[dict], seeds: Sequence[int], arms: Sequence[str],
+                    fogs: Sequence[float]) -> tuple[list[dict], int, int]:
+    """The cells of the longest balanced prefix of a study: every one-model arm's cells, and the cells
+    of every trained arm for the first k of `seeds`, k the largest number such that every arm has a
+    cell at every fog level for each of those seeds. Returns (cells kept, k, cells left out): the
+    cells of a seed that only some arms (or fog levels) have are left out, so the tables never compare
+    arms over different seeds."""
+    have = {(c["arm"], c["seed"], float(c["fog"])) for c in cells}
+    k = 0
+    for seed in seeds:
+        if not all((a, seed, float(f)) in have for a in arms for f in fogs):
+            break
+        k += 1
+    kept_seeds = set(seeds[:k])
+    kept = [c for c in cells if c["arm"] not in arms or c["seed"] in kept_seeds]
+    return kept, k, len(cells) - len(kept)
+
+
+def partial_label(k: int, n: int) -> str | None:
+    """"partial: k of n seeds" while a study is unfinished (None when every seed is in)."""
+    return None if k >= n else f"partial: {k} of {n} seeds"
+
+
+def _log(root: Path, **event) -> None:
+    """One line of RESULTS/NAME/log.jsonl per run trained or cell driven (its wall time: the ETA)."""
+    event = {"utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **event}
+    root.mkdir(parents=True, exist_ok=True)
+    with open(root / "log.jsonl", "a") as f:
+        f.write(json.dumps(event) + "\n")
+
+
 def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None) -> dict:
-    """Train every arm x seed, evaluate every cell, write the tables; returns the summary (stats.py)."""
+    """Evaluate the baselines, then seed by seed train every arm and evaluate its cells, writing the
+    tables of the balanced prefix after each seed (labelled partial until the last); returns the
+    summary (stats.py)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from safeperc.detector.checkpoint import load_policy
@@ -128,43 +172,56 @@ def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None)
             raise ValueError(f"{root} holds a study with other settings ({', '.join(changed)}); "
                              "choose another --name or the same settings")
     write_json_atomic(stored, {"spec": _jsonable(asdict(spec)), "provenance": provenance(spec.init)}, indent=2)
-    runs = [(arm, seed) for arm in spec.arms for seed in spec.seeds]
+    runs = study_order(spec)
+    config = spec.train_config(spec.arms[0], spec.seeds[0])
+    book = closed_loop_book(config.rules, config.controller_rules)
+    rule_files = [config.rules] if book.controller is book.reward else [config.rules, config.controller_rules]
+    scenarios = eval_scenarios(book, spec.episodes)
+    baselines = [Model(b, b, -1, init_path(spec.init) if b == PRETRAINED else None) for b in spec.baselines]
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    cells: list[dict] = []
+    summary: dict = {}
     with Progress(*columns, disable=not progress) as bar:
         t_runs = bar.add_task("study: runs trained", total=len(runs))
         t_epochs = bar.add_task("  epochs of this run", total=spec.epochs)
-        for arm, seed in runs:
-            folder = work / spec.run_name(arm, seed)
-            bar.update(t_runs, description=f"study: training {spec.run_name(arm, seed)}")
-            bar.reset(t_epochs, total=spec.epochs)
-            if not run_finished(folder, spec.epochs):
-                train(spec.train_config(arm, seed), folder, resume=(folder / LAST).is_file(), progress=False,
-                      on_epoch=lambda epoch: bar.update(t_epochs, completed=epoch + 1))
-            bar.update(t_epochs, completed=spec.epochs)
-            for name in SMALL_FILES:
-                if (folder / name).is_file():
-                    write_text_atomic(root / "runs" / spec.run_name(arm, seed) / name, (folder / name).read_text())
-            bar.advance(t_runs)
-        bar.update(t_runs, description="study: runs trained")
-        config = spec.train_config(spec.arms[0], spec.seeds[0])
-        book = closed_loop_book(config.rules, config.controller_rules)
-        rule_files = [config.rules] if book.controller is book.reward else [config.rules, config.controller_rules]
-        scenarios = eval_scenarios(book, spec.episodes)
-        models = [Model(b, b, -1, init_path(spec.init) if b == PRETRAINED else None) for b in spec.baselines]
-        models += [Model(spec.run_name(a, s), a, s, work / spec.run_name(a, s) / DETECTOR) for a, s in runs]
-        t_cells = bar.add_task("study: cells evaluated", total=len(models) * len(spec.fogs))
+        t_cells = bar.add_task("study: cells evaluated", total=(len(baselines) + len(runs)) * len(spec.fogs))
         t_steps = bar.add_task("  steps of this cell", total=spec.eval_steps)
-        cells = []
-        for model in models:
+
+        def evaluate(model: Model) -> None:
             for fog in spec.fogs:
                 bar.update(t_cells, description=f"study: cell {model.name} fog {fog:g}")
                 bar.reset(t_steps, total=spec.eval_steps * -(-spec.episodes // 50))  # lockstep batches of 50
-                cell, _ = cached_or_driven(root, model, lambda m=model: load_policy(m.detector) if m.detector else None,
-                                           book, rule_files, scenarios, fog, spec.eval_steps,
-                                           on_step=lambda: bar.advance(t_steps))
+                t0 = time.perf_counter()
+                cell, driven = cached_or_driven(
+                    root, model, lambda m=model: load_policy(m.detector) if m.detector else None, book,
+                    rule_files, scenarios, fog, spec.eval_steps, on_step=lambda: bar.advance(t_steps))
+                if driven:
+                    _log(root, event="cell", name=model.name, fog=fog, seconds=round(time.perf_counter() - t0, 1))
                 cells.append(cell)
                 bar.advance(t_cells)
-    return write_tables(cells, root, n_boot or N_BOOT)
+
+        for model in baselines:  # one model each: every prefix of the study needs them
+            evaluate(model)
+        for k, seed in enumerate(spec.seeds):
+            for arm in spec.arms:
+                name = spec.run_name(arm, seed)
+                folder = work / name
+                bar.update(t_runs, description=f"study: training {name}")
+                bar.reset(t_epochs, total=spec.epochs)
+                if not run_finished(folder, spec.epochs):
+                    t0 = time.perf_counter()
+                    train(spec.train_config(arm, seed), folder, resume=(folder / LAST).is_file(), progress=False,
+                          on_epoch=lambda epoch: bar.update(t_epochs, completed=epoch + 1))
+                    _log(root, event="train", name=name, seconds=round(time.perf_counter() - t0, 1))
+                bar.update(t_epochs, completed=spec.epochs)
+                for small in SMALL_FILES:
+                    if (folder / small).is_file():
+                        write_text_atomic(root / "runs" / name / small, (folder / small).read_text())
+                bar.advance(t_runs)
+            for arm in spec.arms:
+                evaluate(Model(spec.run_name(arm, seed), arm, seed, work / spec.run_name(arm, seed) / DETECTOR))
+            summary = write_tables(cells, root, n_boot or N_BOOT, partial=partial_label(k + 1, len(spec.seeds)))
+    return summary
 
 
 def _jsonable(d: dict) -> dict:

@@ -14,7 +14,7 @@ from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
 from safeperc.detector.tokenizer import Tokenizer
 from safeperc.rl import evaluate as evaluate_module
 from safeperc.rl.runs import sha256_file
-from safeperc.rl.study import StudySpec, run_study
+from safeperc.rl.study import STUDY_ARMS, StudySpec, run_study
 from safeperc.world.actors import CLASSES
 
 
@@ -145,19 +145,23 @@ def test_a_study_killed_mid_run_and_mid_cells_resumes_to_the_same_tables(toy_stu
     spec = replace(spec, results=str(tmp_path / "results"), work=str(tmp_path / "work"))
     real_train, real_cell = train_module.train, study_module.cached_or_driven
     calls = {"train": 0, "cells": 0}
+    kill_at = {"train": 3}
 
-    def killed_in_third_run(config, out, **kw):
+    def killed_in_a_run(config, out, **kw):
         calls["train"] += 1
-        if calls["train"] == 3:  # killed after the first epoch of the third run
+        if calls["train"] == kill_at["train"]:  # killed after the first epoch of that run
             kw["on_epoch"] = lambda epoch: (_ for _ in ()).throw(Killed())
         return real_train(config, out, **kw)
 
-    monkeypatch.setattr(train_module, "train", killed_in_third_run)
+    monkeypatch.setattr(train_module, "train", killed_in_a_run)
     with pytest.raises(Killed):
         run_study(spec, progress=False, n_boot=300)
-    third = tmp_path / "work" / "TOY" / "rb_s0"  # runs go arm by arm: pc_s0, pc_s1, rb_s0
+    third = tmp_path / "work" / "TOY" / "mix_s0"  # baselines first, then seed by seed: pc_s0, rb_s0, mix_s0
     assert (third / "last.pt").is_file() and len((third / "metrics.jsonl").read_text().splitlines()) == 1
-    monkeypatch.setattr(train_module, "train", real_train)
+    assert sorted(p.parent.name for p in (spec.root / "cells").glob("*/fog*.json")) == \
+        ["ground-truth", "perfect-boxes", "pretrained"]
+    assert not (tmp_path / "work" / "TOY" / "pc_s1").exists(), "seed 1 waits for every arm of seed 0"
+    kill_at["train"] = None
 
     def killed_at_fifth_cell(*args, **kw):
         calls["cells"] += 1
@@ -170,5 +174,60 @@ def test_a_study_killed_mid_run_and_mid_cells_resumes_to_the_same_tables(toy_stu
         run_study(spec, progress=False, n_boot=300)
     assert len(list((spec.root / "cells").glob("*/fog*.json"))) == 4
     monkeypatch.setattr(study_module, "cached_or_driven", real_cell)
+    kill_at["train"] = calls["train"] + 2  # the second run of seed 1 (rb_s1)
+    with pytest.raises(Killed):
+        run_study(spec, progress=False, n_boot=300)
+    partial = json.loads((spec.root / "tables.json").read_text())
+    assert partial["partial"] == "partial: 1 of 2 seeds"
+    assert {a: e["seeds"] for a, e in partial["fog"]["40"]["arms"].items()} == \
+        {"ground-truth": 1, "perfect-boxes": 1, "pretrained": 1, "pc": 1, "rb": 1, "mix": 1, "control": 1}
+    assert "partial: 1 of 2 seeds" in (spec.root / "tables.md").read_text()
+    kill_at["train"] = None
     resumed = run_study(spec, progress=False, n_boot=300)
     assert json.dumps(resumed) == json.dumps(summary), "the resumed study equals the uninterrupted one"
+    assert "partial" not in json.loads((spec.root / "tables.json").read_text())
+    log = [json.loads(line) for line in (spec.root / "log.jsonl").read_text().splitlines()]
+    assert sum(e["event"] == "cell" for e in log) == 3 + 8 and all(e["seconds"] >= 0 for e in log)
+
+
+def test_the_study_order_makes_every_prefix_balanced():
+    from safeperc.rl.study import study_order
+
+    order = study_order(StudySpec(seeds=(0, 1, 2)))
+    assert order[:5] == [("pc", 0), ("rb", 0), ("mix", 0), ("control", 0), ("pc", 1)]
+    for k in range(1, 4):  # after k seeds' blocks every arm has exactly the seeds 0..k-1
+        done = order[: 4 * k]
+        assert all(sorted(s for a2, s in done if a2 == arm) == list(range(k)) for arm in STUDY_ARMS)
+
+
+def test_from_cells_on_an_unfinished_study_summarizes_its_balanced_prefix(toy_study, tmp_path, capsys):
+    import shutil
+
+    from safeperc.rl.evaluate import read_cells
+    from safeperc.rl.report import from_cells
+    from safeperc.rl.stats import summarize_cells
+
+    spec, summary, _ = toy_study
+    root = tmp_path / "TOY"
+    shutil.copytree(spec.root, root)
+    assert "partial" not in from_cells(root, n_boot=300)
+    # killed during seed 1: pc_s1 and rb_s1 have their cells, mix_s1 and control_s1 not yet
+    for name in ("mix_s1", "control_s1"):
+        shutil.rmtree(root / "cells" / name)
+    got = from_cells(root, n_boot=300)
+    assert got["partial"] == "partial: 1 of 2 seeds"
+    arms = got["fog"]["40"]["arms"]
+    assert all(arms[a]["seeds"] == 1 and arms[a]["seed_ids"] == [0] for a in ("pc", "rb", "mix", "control"))
+    seed0 = [c for c in read_cells(spec.root) if c["seed"] in (-1, 0)]
+    assert json.dumps(got["fog"]) == json.dumps(summarize_cells(seed0, n_boot=300)["fog"]), \
+        "the prefix's tables are those of its cells alone"
+    assert main(["eval", "--from-cells", str(root), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "partial: 1 of 2 seeds" in captured.err and "2 cell(s) of later seeds left out" in captured.err
+    out = json.loads(captured.out)
+    assert set(out) == {"fog"} and out["fog"]["40"]["arms"]["rb"]["seeds"] == 1
+    assert main(["eval", "--from-cells", str(root)]) == 0
+    assert (root / "tables.md").read_text().startswith("**partial: 1 of 2 seeds**")
+    # a seed missing at one arm before a later seed is complete: the prefix stops at the gap
+    shutil.rmtree(root / "cells" / "pc_s0")
+    assert from_cells(root, n_boot=300)["partial"] == "partial: 0 of 2 seeds"
