@@ -43,6 +43,7 @@ from safeperc.rl.runs import (
 
 STUDY_ARMS = ("pc", "rb", "mix", "control")
 SMALL_FILES = (CONFIG, METRICS, PROVENANCE)
+PLACES = ("results", "work")  # where a study lives, not what it is: a moved study still resumes
 
 
 @dataclass(frozen=True)
@@ -167,7 +168,7 @@ def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None)
     stored = root / "study.json"
     if stored.is_file():
         before = json.loads(stored.read_text())["spec"]
-        changed = [k for k, v in _jsonable(asdict(spec)).items() if before.get(k) != v]
+        changed = [k for k, v in _jsonable(asdict(spec)).items() if before.get(k) != v and k not in PLACES]
         if changed:
             raise ValueError(f"{root} holds a study with other settings ({', '.join(changed)}); "
                              "choose another --name or the same settings")

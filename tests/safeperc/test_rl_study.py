@@ -122,6 +122,8 @@ def test_a_study_refuses_other_settings_under_its_name(toy_study):
 
     with pytest.raises(ValueError, match="other settings"):
         run_study(replace(spec, episodes=4), progress=False, n_boot=10)
+    with pytest.raises(ValueError, match="other settings"):
+        run_study(replace(spec, lr=3e-4, work=str(Path(spec.work) / "elsewhere")), progress=False, n_boot=10)
     with pytest.raises(ValueError, match="unknown arm"):
         StudySpec(arms=("rb", "rbb"))
 
@@ -136,6 +138,7 @@ class Killed(Exception):
 
 
 def test_a_study_killed_mid_run_and_mid_cells_resumes_to_the_same_tables(toy_study, tmp_path, monkeypatch):
+    import shutil
     from dataclasses import replace
 
     import safeperc.rl.study as study_module
@@ -183,6 +186,9 @@ def test_a_study_killed_mid_run_and_mid_cells_resumes_to_the_same_tables(toy_stu
         {"ground-truth": 1, "perfect-boxes": 1, "pretrained": 1, "pc": 1, "rb": 1, "mix": 1, "control": 1}
     assert "partial: 1 of 2 seeds" in (spec.root / "tables.md").read_text()
     kill_at["train"] = None
+    moved = tmp_path / "moved"  # the results folder moved (e.g. into a checkout): the study resumes there
+    shutil.copytree(spec.root, moved / "TOY")
+    spec = replace(spec, results=str(moved))
     resumed = run_study(spec, progress=False, n_boot=300)
     assert json.dumps(resumed) == json.dumps(summary), "the resumed study equals the uninterrupted one"
     assert "partial" not in json.loads((spec.root / "tables.json").read_text())
