@@ -168,7 +168,8 @@ def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None)
     stored = root / "study.json"
     if stored.is_file():
         before = json.loads(stored.read_text())["spec"]
-        changed = [k for k, v in _jsonable(asdict(spec)).items() if before.get(k) != v and k not in PLACES]
+        changed = [k for k, v in _jsonable(asdict(spec)).items()
+                   if k not in PLACES and before.get(k) != v and not (k == "rules" and _same_rule_file(before[k], v))]
         if changed:
             raise ValueError(f"{root} holds a study with other settings ({', '.join(changed)}); "
                              "choose another --name or the same settings")
@@ -210,6 +211,7 @@ def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None)
                 bar.update(t_runs, description=f"study: training {name}")
                 bar.reset(t_epochs, total=spec.epochs)
                 if not run_finished(folder, spec.epochs):
+                    _rebase_rule_paths(folder, spec.train_config(arm, seed))
                     t0 = time.perf_counter()
                     train(spec.train_config(arm, seed), folder, resume=(folder / LAST).is_file(), progress=False,
                           on_epoch=lambda epoch: bar.update(t_epochs, completed=epoch + 1))
@@ -223,6 +225,33 @@ def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None)
                 evaluate(Model(spec.run_name(arm, seed), arm, seed, work / spec.run_name(arm, seed) / DETECTOR))
             summary = write_tables(cells, root, n_boot or N_BOOT, partial=partial_label(k + 1, len(spec.seeds)))
     return summary
+
+
+def _same_rule_file(stored: str | None, now: str | None) -> bool:
+    """The default rule file is an absolute path inside the checkout that runs the study: the same file
+    of another checkout (same folder and name, e.g. .../rules/repaired.rb) is the same setting. Its
+    text is not compared here: a changed text changes every cell's key (the cells are driven again),
+    while finished training runs are kept (docs/results.md)."""
+    if stored is None or now is None:
+        return stored == now
+    return Path(stored).parts[-2:] == Path(now).parts[-2:]
+
+
+def _rebase_rule_paths(folder: Path, config: TrainConfig) -> None:
+    """An unfinished run started from another checkout recorded that checkout's rule files: point its
+    config.json at this checkout's same files (same folder and name), so that train.py's resume check
+    (which refuses other settings) sees the same run. Any other difference is left for it to refuse."""
+    path = folder / CONFIG
+    if not path.is_file():
+        return
+    stored = json.loads(path.read_text())
+    changed = False
+    for key in ("rules", "controller_rules"):
+        now = getattr(config, key)
+        if stored.get(key) != now and _same_rule_file(stored.get(key), now):
+            stored[key], changed = now, True
+    if changed:
+        write_json_atomic(path, stored, indent=2)
 
 
 def _jsonable(d: dict) -> dict:

@@ -18,7 +18,7 @@ def test_shipped_checkpoint_records_its_command_and_seed():
     # The shipped checkpoint was trained with 1 torch thread on a shared, loaded machine (3021 s; docs/detector.md):
     # its wall time is not the recipe's. The budget (8,000 steps in <= 15 min on 2 cores) was measured
     # for the same recipe at 2 threads on a quiet machine (770 s) and is benchmarks/bench_detector.py's to check.
-    assert meta["config"]["threads"] in (1, 2) and 0 < meta["train_seconds"]
+    assert meta["config"]["threads"] in (1, 2) and meta["train_seconds"] > 0
     assert SHIPPED_CHECKPOINT.stat().st_size < 6_000_000
 
 

@@ -124,6 +124,8 @@ def test_a_study_refuses_other_settings_under_its_name(toy_study):
         run_study(replace(spec, episodes=4), progress=False, n_boot=10)
     with pytest.raises(ValueError, match="other settings"):
         run_study(replace(spec, lr=3e-4, work=str(Path(spec.work) / "elsewhere")), progress=False, n_boot=10)
+    with pytest.raises(ValueError, match=r"other settings \(rules\)"):
+        run_study(replace(spec, rules="rules/paper.rb"), progress=False, n_boot=10)
     with pytest.raises(ValueError, match="unknown arm"):
         StudySpec(arms=("rb", "rbb"))
 
@@ -186,8 +188,16 @@ def test_a_study_killed_mid_run_and_mid_cells_resumes_to_the_same_tables(toy_stu
         {"ground-truth": 1, "perfect-boxes": 1, "pretrained": 1, "pc": 1, "rb": 1, "mix": 1, "control": 1}
     assert "partial: 1 of 2 seeds" in (spec.root / "tables.md").read_text()
     kill_at["train"] = None
+    unfinished = tmp_path / "work" / "TOY" / "rb_s1" / "config.json"  # as if started from another checkout
+    config = json.loads(unfinished.read_text())
+    config["rules"] = config["controller_rules"] = "/another/checkout/" + "/".join(Path(spec.rules).parts[-2:])
+    unfinished.write_text(json.dumps(config))
     moved = tmp_path / "moved"  # the results folder moved (e.g. into a checkout): the study resumes there
     shutil.copytree(spec.root, moved / "TOY")
+    # ... started from another checkout, whose default rule file had another absolute path
+    stored = json.loads((moved / "TOY" / "study.json").read_text())
+    stored["spec"]["rules"] = "/another/checkout/" + "/".join(Path(spec.rules).parts[-2:])
+    (moved / "TOY" / "study.json").write_text(json.dumps(stored))
     spec = replace(spec, results=str(moved))
     resumed = run_study(spec, progress=False, n_boot=300)
     assert json.dumps(resumed) == json.dumps(summary), "the resumed study equals the uninterrupted one"
