@@ -449,7 +449,7 @@ class _Generator:
 
     # temporal kinds read other states: one kernel pass over independent states cannot compute them
     def expr_Temporal(self, node: ir.Temporal) -> str:
-        raise ir.unsupported("fused", f"the temporal op `{node.op}` (it reads other states)")
+        raise ir.unsupported("fused", f"node kind `Temporal` (the temporal op `{node.op}`: it reads other states)")
 
     def expr_PrevValue(self, node: ir.PrevValue) -> str:
         raise ir.unsupported("fused", "node kind `PrevValue` (it reads the previous state)")
