@@ -85,6 +85,14 @@ def _schedule(timeout_ms: int):
 
 
 def _answer(assertions: list, timeout_ms: int) -> Answer:
+    try:
+        return _run_schedule(assertions, timeout_ms)
+    finally:  # the seeds are global z3 settings: leave them at their defaults for whatever runs next here
+        for param in ("smt.random_seed", "sat.random_seed", "nlsat.seed"):
+            z3.set_param(param, 0)
+
+
+def _run_schedule(assertions: list, timeout_ms: int) -> Answer:
     deadline = time.perf_counter() + timeout_ms / 1000
     last, longest = "", 0
     for name, seed, slice_ms in _schedule(timeout_ms):

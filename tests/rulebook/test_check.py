@@ -135,6 +135,8 @@ def test_a_hard_query_runs_the_whole_portfolio_within_its_time():
     assert all(name in hard.reason for name in STRATEGIES) and f"seeds {SEEDS[0]}-{SEEDS[-1]}" in hard.reason
     r = z3.Real("r")
     assert _answer([r * r == 2, r > 0], 600).status == "sat"
+    # the seeds are global z3 settings: the portfolio leaves them at their defaults
+    assert [z3.get_param(p) for p in ("smt.random_seed", "sat.random_seed", "nlsat.seed")] == ["0", "0", "0"]
 
 
 def test_a_fresh_process_gives_the_paper_lemmas_their_verdicts():
