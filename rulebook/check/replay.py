@@ -93,15 +93,16 @@ def step_world(book: Rulebook, x: dict, acc: np.ndarray, step: StepModel, contro
 
 
 def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[str, float], x: dict, nxt: dict,
-                    acc: np.ndarray, step: StepModel) -> tuple[np.ndarray, np.ndarray]:
-    """Per state: do the assumptions hold, and does the conclusion (for every member) hold?"""
+                    acc: np.ndarray, step: StepModel, exact: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Per state: do the assumptions hold, and does the conclusion (for every member) hold? The conclusion
+    is judged with TOLERANCE (rounding is no violation) unless `exact`."""
     world = dict(x)
     world.update({f"ego.next:{k[4:]}": v for k, v in nxt.items() if k.startswith("ego.")})
     world.update({f"obj.next:{k[4:]}": v for k, v in nxt.items() if k.startswith("obj.") and k != "obj.valid"})
     world["obj.next:valid"] = nxt["obj.valid"]
     world["obj.acc"] = acc
     world["ego.travel"], world["obj.travel"] = travel(x, acc, step, params["dt"])
-    ev, roots = _compiled_statement(step_prog, lemma, params)
+    ev, roots = _compiled_statement(step_prog, lemma, params, exact)
     held, fine = (v.astype(bool) for v in numpy_backend.evaluate(ev, roots, world).T)
     return held, fine
 
@@ -109,10 +110,11 @@ def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[st
 _COMPILED: dict[tuple, tuple] = {}
 
 
-def _compiled_statement(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[str, float]) -> tuple:
+def _compiled_statement(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[str, float],
+                        exact: bool = False) -> tuple:
     """(evaluator, [premise holds for some member, statement holds]) compiled once per lemma and params;
     falsification evaluates it at every step of every trajectory."""
-    key = (id(step_prog), lemma, tuple(sorted(params.items())))
+    key = (id(step_prog), lemma, tuple(sorted(params.items())), exact)
     if key in _COMPILED:
         return _COMPILED[key][:2]
     t = ir.BoolT()
@@ -120,7 +122,8 @@ def _compiled_statement(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mappin
     for _, a in lemma.assumptions:
         premise = ir.Binary(t, "and", premise, a)
     assert lemma.show is not None
-    show = relax(decompose(lemma.show, lemma, step_prog))
+    show = decompose(lemma.show, lemma, step_prog)
+    show = show if exact else relax(show)
     implication = ir.Binary(t, "or", ir.Unary(t, "not", premise), show)
     roots: list[ir.Node]
     if lemma.for_var is not None:
@@ -231,10 +234,18 @@ def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values
                               f"the controller's command at x_t+dt is {nxt['ego.a'][0]} (not a finite number)")
             after = dict(zip(book.rule_names, _scores(book, nxt)))
             held, fine = statement_holds(step_prog, lemma, params, x, nxt, acc, step)
+            boundary = False
+            if held[0] and fine[0]:  # within the tolerance: is it violated exactly, as the scorer computes?
+                held_exactly, fine_exactly = statement_holds(step_prog, lemma, params, x, nxt, acc, step, exact=True)
+                boundary = bool(held_exactly[0] and not fine_exactly[0])
     except RulebookError as e:
         return Replay(False, {}, {}, float("nan"), float("nan"), f"the replay stopped: {e.message}")
-    confirmed = bool(held[0] and not fine[0])
-    note = "the replay violates the conclusion" if confirmed else (
+    # A violation beyond the tolerance is one whatever the rounding; one within it counts when the
+    # assumptions hold and the conclusion fails exactly in float64, i.e. in the language's own semantics
+    # (`show ego.v > 0` at ego.v = 0: audit finding 19; z3 says the same of the model over the reals).
+    confirmed = bool(held[0] and not fine[0]) or boundary
+    note = ("the replay violates the conclusion" + (" exactly (by less than the rounding tolerance)" if boundary
+                                                    else "")) if confirmed else (
         "the replay does not meet the assumptions" if not held[0] else "the replay satisfies the conclusion")
     nans = [k for k, v in {**before, **{f"next:{k}": v for k, v in after.items()}}.items() if v != v]
     if not np.isfinite(x["ego.a"][0]) or not np.isfinite(nxt["ego.a"][0]):

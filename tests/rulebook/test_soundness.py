@@ -393,3 +393,16 @@ def test_a_proof_says_that_float_rounding_is_not_modelled(tmp_path, capsys):
     assert (v + 1.0) - v != 1.0  # the float64 counterexample the words must cover
     assert main(["check", str(path), "--model", "exact"]) == 0
     assert "rounding and overflow are not modelled" in capsys.readouterr().out
+
+
+def test_a_violation_at_the_boundary_is_a_counterexample_not_unknown(tmp_path):
+    """`show ego.v > 0` is false at ego.v = 0 exactly: within the replay's rounding tolerance, so it used to be
+    `unknown` (audit finding 19); the float64 replay violates it exactly, which is the language's own semantics."""
+    path = tmp_path / "boundary.rb"
+    (tmp_path / "paper.rb").write_text(RULES.read_text())
+    path.write_text('include "paper.rb"\nlemma v_pos { show ego.v > 0 [m/s] }\n'
+                    'lemma v_nonneg { show ego.v >= 0 [m/s] }\n')
+    rows = {r["lemma"]: r for r in check_file(str(path), "exact", timeout_s=5.0)}
+    assert rows["v_pos"]["status"] == "counterexample" and rows["v_pos"]["counterexample"]["ego.v"] == 0.0
+    assert rows["v_pos"]["replay"]["confirmed"] and "exactly" in rows["v_pos"]["replay"]["note"]
+    assert rows["v_nonneg"]["status"] == "proved"
