@@ -434,18 +434,23 @@ def is_temporal(node: Node) -> bool:
     return any(isinstance(n, TEMPORAL_KINDS) for n in walk(node))
 
 
+def walk_with_defs(root: Node, program: Program) -> Iterator[Node]:
+    """Every node of `root` and of every definition it uses, directly or through other definitions (each
+    definition's body once; a DefRef to a rule or a controller is not followed)."""
+    defs = dict(program.defs)
+    stack, seen = [root], set()
+    while stack:
+        for n in walk(stack.pop()):
+            yield n
+            if isinstance(n, DefRef) and n.name in defs and n.name not in seen:
+                seen.add(n.name)
+                stack.append(defs[n.name])
+
+
 def temporal_rules(program: Program) -> list[str]:
     """The rules that read other states (a temporal operator in the rule or in a def it uses)."""
-    temporal: set[str] = set()
-
-    def reads_time(root: Node) -> bool:
-        return any(isinstance(n, TEMPORAL_KINDS) or (isinstance(n, DefRef) and n.name in temporal)
-                   for n in walk(root))
-
-    for name, body in program.defs:  # dependency order: a def's defs are decided before it
-        if reads_time(body):
-            temporal.add(name)
-    return [r.name for r in program.rules if reads_time(r.body)]
+    return [r.name for r in program.rules
+            if any(isinstance(n, TEMPORAL_KINDS) for n in walk_with_defs(r.body, program))]
 
 
 def free_object_vars(node: Node) -> set[str]:

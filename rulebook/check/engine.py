@@ -440,15 +440,7 @@ def check_cites(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.
 
 def _aggregate_in(conds: tuple[ir.Node, ...], program: ir.Program) -> ir.Aggregate | None:
     """The first aggregate a set's filter reads (through definitions), or None."""
-    stack, seen = list(conds), set()
-    while stack:
-        for n in ir.walk(stack.pop()):
-            if isinstance(n, ir.Aggregate):
-                return n
-            if isinstance(n, ir.DefRef) and n.name not in seen:
-                seen.add(n.name)
-                stack.append(program.def_body(n.name))
-    return None
+    return next((n for c in conds for n in ir.walk_with_defs(c, program) if isinstance(n, ir.Aggregate)), None)
 
 
 def _subset(program: ir.Program, inner: tuple[ir.Node, ...], outer: tuple[ir.Node, ...]) -> bool:

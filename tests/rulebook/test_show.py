@@ -50,16 +50,7 @@ PROGRAMS = _programs()
 def _reads_other_states(program, root) -> bool:
     """A temporal operator in the root or a definition it uses: its display form has no one-state value
     (evaluate_display refuses it by name; tests/rulebook/test_temporal_language.py)."""
-    defs = dict(program.defs)
-    stack, seen = [root], set()
-    while stack:
-        for n in ir.walk(stack.pop()):
-            if isinstance(n, ir.TEMPORAL_KINDS):
-                return True
-            if isinstance(n, ir.DefRef) and n.name not in seen:
-                seen.add(n.name)
-                stack.append(defs[n.name])
-    return False
+    return any(isinstance(n, ir.TEMPORAL_KINDS) for n in ir.walk_with_defs(root, program))
 
 
 def _agree(program, book, world) -> None:
