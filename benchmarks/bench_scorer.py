@@ -165,9 +165,12 @@ def breakdown(book, w: dict[str, np.ndarray], t_read: float) -> None:
     fused = book._fused
     book.score({k: v[:100] for k, v in w.items()}, backend="fused", threads=1)  # compile first
     checked = validate_world(book.program, w)
+    # Since the kernel checks NaN/inf as it reads (registry._FusedScorer), the checks outside it are the
+    # shapes, dtypes and units only (and NaN/inf in the schema fields no rule reads).
     parts = {"score (checks + kernel)": lambda: book.score(w, backend="fused", threads=1),
-             "world checks": lambda: validate_world(book.program, w),
-             "kernel alone": lambda: fused.evaluate(fused.rules, checked, book.params, threads=1),
+             "world checks outside the kernel": lambda: validate_world(book.program, w, check_finite=False),
+             "kernel alone (its NaN/inf check included)":
+                 lambda: fused.evaluate(fused.rules, checked, book.params, threads=1),
              "read the arrays once": lambda: read_once(w)}
     best = dict.fromkeys(parts, float("inf"))
     for _ in range(7):

@@ -9,7 +9,7 @@ system every backend computes in.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -154,20 +154,33 @@ def _check_field(key: str, ty: ir.Type, value: Any, shape: tuple[int, ...], vali
         import torch
 
         arr = arr.to(torch.float64)
-        finite = torch.isfinite(arr)
-    else:
-        arr = arr.astype(np.float64, copy=False)
-        if not check_finite or np.isfinite(arr.sum()):  # a finite sum: every value is finite (one pass)
-            return arr
-        finite = np.isfinite(arr)
-    bad = ~finite
-    if key.startswith("obj."):
-        bad = bad & valid
-    if bool(bad.any()):
-        first = bad.nonzero()[0].tolist() if use_torch else np.argwhere(bad)[0].tolist()
-        where = tuple(int(i) for i in first)
-        raise WorldError(f"`{key}` holds NaN or inf (first at index {where})")
+        bad = ~torch.isfinite(arr)
+        if key.startswith("obj."):
+            bad = bad & valid
+        if bool(bad.any()):
+            where = tuple(int(i) for i in bad.nonzero()[0].tolist())
+            raise WorldError(f"`{key}` holds NaN or inf (first at index {where})")
+        return arr
+    arr = arr.astype(np.float64, copy=False)
+    if check_finite:
+        check_finite_fields({key: arr, "obj.valid": valid}, (key,))
     return arr
+
+
+def check_finite_fields(world: Mapping[str, np.ndarray], keys: Iterable[str]) -> None:
+    """WorldError naming the first of `keys` that holds NaN or inf at a state (an ego field) or in a
+    valid slot (an object field: padded slots may hold anything), and the index of its first bad value.
+    One pass per field when every value is finite (a finite sum)."""
+    for key in keys:
+        arr = world[key]
+        if np.isfinite(arr.sum()):
+            continue
+        bad = ~np.isfinite(arr)
+        if key.startswith("obj."):
+            bad = bad & world["obj.valid"]
+        if bool(bad.any()):
+            where = tuple(int(i) for i in np.argwhere(bad)[0].tolist())
+            raise WorldError(f"`{key}` holds NaN or inf (first at index {where})")
 
 
 def _kind(arr: Any, use_torch: bool) -> str:

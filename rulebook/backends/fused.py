@@ -26,6 +26,11 @@ is +-inf, a negative base with a fractional exponent NaN). Two documented differ
 is accumulated left to right (the reference uses `math.fsum`; numpy also rounds), and a sum of +inf
 and -inf is NaN where `math.fsum` raises.
 
+The world's NaN/inf check (`validate_world`'s: ego fields everywhere, object fields in valid slots)
+is done by the kernel as it reads: a boolean per chunk says whether a value it read was NaN or +-inf,
+and only then does the check run again over the arrays, to name the field and the first bad index
+(the same WorldError as the numpy scorer's); one pass over the data instead of two.
+
 Parameters are kernel arguments (not constants baked into the code), so one compilation serves every
 parameter valuation: `Rulebook.with_params` hands the compiled kernels to the new book.
 numba is an optional extra (`pip install 'rulebook-av[fast]'`); the rest of rulebook never needs it.
@@ -49,6 +54,7 @@ import numpy as np
 from rulebook import ir
 from rulebook.backends.vectorized import intern
 from rulebook.errors import BackendError, RulebookError
+from rulebook.world import check_finite_fields, required_fields
 
 MISSING_NUMBA = ("backend `fused` needs numba, which is not installed: pip install 'rulebook-av[fast]' "
                  "(or pip install numba)")
@@ -212,21 +218,44 @@ class _Generator:
             if isinstance(root.ty, ir.BoolT):
                 value = f"(1.0 if {value} else 0.0)"
             self.emit(f"out[i, {k}] = {value}")
-        body = self.lines[body_start:]
-        args = [*self.fields.values(), *self.params.values(), "out"]
+        body = [*self.finite_check(), *self.lines[body_start:]]
+        args = [*self.fields.values(), *self.params.values(), "out", "nonfinite"]
         # The slot lists of the compacted loops (`m` integers each) are allocated once per call in the
         # serial kernel, once per chunk of states in the parallel one (each thread its own); the loop
         # body is the same code, so that threads change no result.
         alloc = [f"{slots} = np.empty(m, np.int64)" for slots in self.scratch]
         shape = [f"def {{name}}({', '.join(args)}):", f"    n = {valid}.shape[0]", f"    m = {valid}.shape[1]"]
-        serial = [*shape, *("    " + a for a in alloc), "    for i in range(n):", *body]
+        # `nonfinite` gets, per chunk of states, whether a numeric value the kernel reads is NaN or +-inf
+        # (in a valid slot, or at the ego): the world's NaN/inf check rides on the kernel's own reads
+        # instead of a pass over the data of its own.
+        serial = [*shape, *("    " + a for a in alloc), "    bad = False", "    for i in range(n):", *body,
+                  "    nonfinite[0] = bad"]
         parallel = [*shape, f"    for c in prange((n + {CHUNK - 1}) // {CHUNK}):", *("        " + a for a in alloc),
+                    "        bad = False",
                     f"        for i in range((c * {CHUNK}) & {NONNEGATIVE}, min(n, (c + 1) * {CHUNK})):",
-                    *("    " + line for line in body)]
+                    *("    " + line for line in body), "        nonfinite[c] = bad"]
         text = ""
         for name, lines in (("kernel_parallel", parallel), ("kernel_serial", serial)):
             text += "\n\n" + "\n".join([lines[0].format(name=name), *lines[1:]]) + "\n"
         return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
+
+    def finite_check(self) -> list[str]:
+        """The lines (at the state loop's indent) setting `bad` when a numeric field the kernel reads holds
+        NaN or +-inf: ego fields at every state, object fields in valid slots only (padded slots may hold
+        anything), as `validate_world`'s check does."""
+        numeric = {key for key, ty in required_fields(self.program).items() if isinstance(ty, ir.FloatT)}
+        ego = [arg for key, arg in self.fields.items() if key in numeric and key.startswith("ego.")]
+        obj = [arg for key, arg in self.fields.items() if key in numeric and key.startswith("obj.")]
+        pad = "    " * self.indent
+        lines = []
+        if ego:  # x * 0.0 is NaN exactly when x is NaN or +-inf; the sum of such terms, when one is
+            zero = " + ".join(f"{arg}[i] * 0.0" for arg in ego)
+            lines += [f"{pad}z = {zero}", f"{pad}bad |= z != z"]
+        if obj:  # branch-free: a boolean OR per slot, no float accumulator (whose chain would serialize)
+            valid = self.field("obj.valid")
+            zero = " + ".join(f"{arg}[i, jf] * 0.0" for arg in obj)
+            lines += [f"{pad}for jf in range(m):", f"{pad}    z = {zero}", f"{pad}    bad |= {valid}[i, jf] & (z != z)"]
+        return lines
 
     def schedule_state_level(self) -> None:
         """Emit the definitions and the state-level aggregates in stages, each stage's aggregates fused.
@@ -541,6 +570,7 @@ class FusedProgram:
         self.rules = [intern(r.body, table) for r in program.rules]
         self.controllers = {c.name: intern(c.body, table) for c in program.controllers}
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        self.numeric = {k for k, ty in required_fields(program).items() if isinstance(ty, ir.FloatT)}
         self._sources: dict[tuple[int, ...], KernelSource] = {}
         self._kernels: dict[tuple[tuple[int, ...], bool], Any] = {}
 
@@ -583,15 +613,19 @@ class FusedProgram:
         args: list[Any] = [_contiguous(world[k]) for k in src.fields]  # the kernel's arrays, then its floats
         args += [float(params[p]) for p in src.params]
         if threads == 1:
-            self.kernel(roots, parallel=False)(*args, out)
-            return out
-        fn = self.kernel(roots, parallel=True)
-        previous = numba.get_num_threads()
-        numba.set_num_threads(threads)
-        try:
-            fn(*args, out)
-        finally:
-            numba.set_num_threads(previous)
+            nonfinite = np.zeros(1, dtype=np.bool_)
+            self.kernel(roots, parallel=False)(*args, out, nonfinite)
+        else:
+            nonfinite = np.zeros(max(1, -(-n // CHUNK)), dtype=np.bool_)
+            fn = self.kernel(roots, parallel=True)
+            previous = numba.get_num_threads()
+            numba.set_num_threads(threads)
+            try:
+                fn(*args, out, nonfinite)
+            finally:
+                numba.set_num_threads(previous)
+        if nonfinite.any():  # a NaN or inf among the values read: name the field and the index
+            check_finite_fields(world, [k for k in src.fields if k in self.numeric])
         return out
 
 

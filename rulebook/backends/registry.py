@@ -26,7 +26,7 @@ import numpy as np
 
 from rulebook import ir
 from rulebook.errors import RulebookError, did_you_mean
-from rulebook.world import validate_world
+from rulebook.world import check_finite_fields, validate_world
 
 Roots = Callable[[Any], Sequence[ir.Node]]  # compiled program -> the roots to evaluate (its rules, a controller)
 
@@ -91,7 +91,12 @@ class _FusedScorer:
         return fused.compile_program(program)
 
     def evaluate(self, compiled, roots, program, params, world, needed, chunk_size, device, threads):
-        return compiled.evaluate(roots, validate_world(program, world, needed), params, threads)
+        # The kernel checks the values it reads for NaN/inf as it reads them (one pass over the data,
+        # not two); the checked fields it does not read are checked here.
+        checked = validate_world(program, world, needed, check_finite=False)
+        read = set(compiled.source(roots).fields)
+        check_finite_fields(checked, [k for k in checked if k in compiled.numeric and k not in read])
+        return compiled.evaluate(roots, checked, params, threads)
 
 
 class _ReferenceScorer:

@@ -17,7 +17,7 @@ import rulebook
 from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.backends import fused
-from rulebook.errors import BackendError, EvaluationError, RulebookError
+from rulebook.errors import BackendError, EvaluationError, RulebookError, WorldError
 from tests.rulebook.worlds import params, worlds
 
 pytest.importorskip("numba")  # the extra `rulebook-av[fast]`; CI installs it (Makefile)
@@ -295,3 +295,47 @@ def test_a_very_deep_expression_is_refused_by_name_not_a_traceback():
     ev = fused.FusedProgram(BOOKS["rules/paper.rb"].program)
     with pytest.raises(BackendError, match="nested this deeply"):
         ev.source([deep])
+
+
+# ---------------------------------------------------------------- NaN/inf in the world: checked in the kernel
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("key, index, value", [
+    ("obj.d", (4321, 3), math.nan), ("obj.v", (0, 0), math.inf), ("ego.v", (4999,), -math.inf),
+    ("obj.a_brake", (2048, 5), math.nan), ("ego.a", (1030,), math.nan),
+])
+def test_a_bad_world_value_is_the_same_named_error_as_numpy(key, index, value, threads):
+    """The fused scorer checks NaN/inf while its kernel reads the values (no pass of its own): the error
+    names the field and the first bad index exactly as the numpy scorer's does, at any state and slot of
+    any chunk, with one thread or two."""
+    import numba
+
+    book = BOOKS["rules/paper.rb"]
+    world = _random_world(book.program, 5000, 6, np.random.default_rng(2))
+    world["obj.valid"][index[0]] = True
+    world[key][index] = value
+    with pytest.raises(WorldError) as from_numpy:
+        book.score(world, backend="numpy")
+    with pytest.raises(WorldError) as from_fused:
+        book.score(world, backend="fused", threads=min(threads, numba.config.NUMBA_NUM_THREADS))
+    assert str(from_fused.value) == str(from_numpy.value)
+    assert f"`{key}`" in str(from_fused.value) and str(index) in str(from_fused.value)
+
+
+def test_nan_in_padded_slots_is_allowed_and_in_unread_fields_is_refused():
+    """Padded slots may hold anything; a schema field no rule reads is still checked (as numpy does)."""
+    program_text = """
+param d0 = 1 m
+param v0 = 1 m/s
+world { ego { v: float m/s  spare: float m } object { d: float m } }
+rule near = sum(max(0, d0 - o.d) for o in objects)
+rule fast = max(0, ego.v - v0)
+"""
+    book = rulebook.loads(program_text)
+    rng = np.random.default_rng(3)
+    world = {"ego.v": rng.uniform(0, 3, 3000), "ego.spare": rng.uniform(0, 3, 3000),
+             "obj.d": rng.uniform(0, 3, (3000, 4)), "obj.valid": rng.random((3000, 4)) < 0.5}
+    world["obj.d"][~world["obj.valid"]] = math.nan
+    np.testing.assert_array_equal(book.score(world, backend="fused"), book.score(world, backend="numpy"))
+    world["ego.spare"][1777] = math.inf
+    with pytest.raises(WorldError, match=r"`ego.spare` holds NaN or inf \(first at index \(1777,\)\)"):
+        book.score(world, backend="fused")
