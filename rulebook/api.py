@@ -187,9 +187,7 @@ class Rulebook:
 
         scores = self.score(world, backend=backend, chunk_size=chunk_size)
         s = scores.detach().cpu().numpy() if hasattr(scores, "detach") else np.asarray(scores)
-        offsets = timeline_of(world, len(s)).offsets
-        return np.array([aggregate_realization(s[a:b], [r.over for r in self.program.rules])
-                         for a, b in zip(offsets[:-1], offsets[1:])]).reshape(len(offsets) - 1, len(self.rule_names))
+        return aggregate_episodes(s, timeline_of(world, len(s)).offsets, [r.over for r in self.program.rules])
 
     def control(self, world: Mapping[str, Any], controller: str | None = None, backend: str = "numpy",
                 chunk_size: int = 1 << 14, device: Any = None):
@@ -255,6 +253,13 @@ def aggregate_realization(scores: np.ndarray, overs: Sequence[str]) -> np.ndarra
     if scores.shape[0] == 0:
         return np.zeros(len(overs))
     return np.array([scores[:, k].max() if over == "max" else scores[:, k].sum() for k, over in enumerate(overs)])
+
+
+def aggregate_episodes(scores: np.ndarray, offsets: np.ndarray, overs: Sequence[str]) -> np.ndarray:
+    """(N, K) per-state scores of a batch -> (E, K): episode e (rows offsets[e]:offsets[e+1]) aggregated as
+    `aggregate_realization` does (`Rulebook.episode_totals`, `rulebook score` on a multi-episode world)."""
+    return np.array([aggregate_realization(scores[a:b], overs)
+                     for a, b in zip(offsets[:-1], offsets[1:])]).reshape(len(offsets) - 1, len(overs))
 
 
 def compile_file(path: str | Path, include_paths: Sequence[str | Path] = ()) -> ir.Program:

@@ -256,14 +256,19 @@ def _score_world(book, args: argparse.Namespace) -> int:
         rows.append({"rule": r.name, "over": r.over, "total": json_number(totals[k]),
                      "max": json_number(col.max() if n else 0.0), "violating_states": int(len(hit)),
                      "first_violation": int(hit[0]) if len(hit) else None})
+    episodes = _episode_rows(book, world, scores)
     if args.json:
-        print(json.dumps({"file": args.file, "world": args.inputs[0], "states": n,
-                          "totals": {row["rule"]: row["total"] for row in rows}, "rules": rows}, allow_nan=False))
+        out = {"file": args.file, "world": args.inputs[0], "states": n,
+               "totals": {row["rule"]: row["total"] for row in rows}, "rules": rows}
+        if episodes is not None:
+            out["episodes"] = episodes
+        print(json.dumps(out, allow_nan=False))
         return 0
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"{args.file} on {args.inputs[0]} ({n} states)")
+    batch = "" if episodes is None else f", {len(episodes)} episodes: each rule over all of them"
+    table = Table(title=f"{args.file} on {args.inputs[0]} ({n} states{batch})")
     headings: tuple[tuple[str, Literal["left", "right"]], ...] = (
         ("rule", "left"), ("over", "left"), ("violation", "right"), ("max/state", "right"),
         ("states>0", "right"), ("first>0", "right"))
@@ -274,7 +279,34 @@ def _score_world(book, args: argparse.Namespace) -> int:
         table.add_row(row["rule"], row["over"], f"{float(row['total']):.6g}", f"{float(row['max']):.6g}",
                       str(row["violating_states"]), first)
     Console().print(table)
+    if episodes is not None:
+        per_episode = Table(title=f"per episode (`time.episode`): each rule over its realization ({len(episodes)} "
+                                  "episodes)")
+        per_episode.add_column("episode", justify="right")
+        per_episode.add_column("states", justify="right")
+        for r in book.rules:
+            per_episode.add_column(f"{r.name} ({r.over})", justify="right")
+        for e in episodes:
+            per_episode.add_row(str(e["episode"]), str(e["states"]),
+                                *(f"{float(e['totals'][name]):.6g}" for name in book.rule_names))
+        Console().print(per_episode)
     return 0
+
+
+def _episode_rows(book, world: dict, scores: np.ndarray) -> list[dict] | None:
+    """A world with `time.episode` (a batch of realizations): each episode's id, states and per-rule totals
+    (each rule's `over sum` / `over max` over that realization alone); None for a world without it."""
+    if "time.episode" not in world:
+        return None
+    from rulebook.api import aggregate_episodes
+    from rulebook.temporal.timeline import timeline_of
+
+    offsets = timeline_of(world, len(scores)).offsets
+    totals = aggregate_episodes(scores, offsets, [r.over for r in book.rules])
+    ids = np.asarray(world["time.episode"])[offsets[:-1]]
+    return [{"episode": int(ids[e]), "states": int(offsets[e + 1] - offsets[e]),
+             "totals": {name: json_number(totals[e, k]) for k, name in enumerate(book.rule_names)}}
+            for e in range(len(ids))]
 
 
 def _write_per_state(path: str, scores: np.ndarray, rules: Sequence[str]) -> None:

@@ -3,7 +3,9 @@
 Data flow: simulator realizations or `.npz` worlds -> `write_logs` / `npz_to_parquet` -> Parquet files
 (one row per state) -> `LogFile.batches` (row groups read in bounded batches, columns decoded
 zero-copy into the world dict every backend consumes) -> `score_logs` here (`check_batch`, per-state
-scores from any backend, exact per-log totals in `LogTotals`) -> scores.parquet, ranked. The Ray
+scores from any backend, exact per-log totals in `LogTotals`) -> scores.parquet, ranked. A rule file
+with temporal operators is scored on batches re-cut at log boundaries (`_WholeLogs`), each log one
+realization with its time axis (`time.t`, `time.episode`, `obj.id`). The Ray
 engine (ray_engine.py) runs the same decoder and scorer on its workers. docs/logs.md is the format's
 specification.
 
@@ -13,6 +15,7 @@ The format, one row per state:
   ego.F     float64 | bool | int8 (enum code)     one column per ego field of the schema
   obj.F     fixed_size_binary(M * itemsize)      the M slots' values of field F, little-endian, per row
   obj.valid fixed_size_binary(M)                 the presence mask, one byte (0/1) per slot
+  obj.id    fixed_size_binary(M * 8), optional   each slot's object identity (int64), read by temporal rules
 A fixed_size_binary column decodes from Parquet as one plain buffer and is viewed as an (N, M) array
 without a copy; fixed_size_list<T>[M] columns (other writers) are read too, ~10x slower to decode.
 """
@@ -33,6 +36,8 @@ from rulebook.errors import RulebookError
 from rulebook.world import required_fields
 
 LOG_ID, TIME = "log_id", "t"
+OBJ_ID = "obj.id"  # optional column: the objects' identities, which temporal operators on o.<field> follow
+ID_DTYPE = np.dtype("<i8")
 FORMAT = "rulebook-log/1"  # in the file's key-value metadata under b"rulebook"
 MISSING_PYARROW = "Parquet logs need pyarrow, which is not installed: pip install 'rulebook-av[logs]'"
 
@@ -68,8 +73,9 @@ def _slot_dtype(ty: ir.Type) -> np.dtype:
     return np.dtype("<f8")
 
 
-def log_schema(program: ir.Program, m: int):
-    """The Arrow schema of a log file for `program`'s world with `m` object slots.
+def log_schema(program: ir.Program, m: int, object_ids: bool = False):
+    """The Arrow schema of a log file for `program`'s world with `m` object slots (and, with
+    `object_ids`, the optional `obj.id` column: M little-endian int64 per row).
 
     Object fields are fixed_size_binary(M * itemsize): each row holds the M slots' values as one
     little-endian array, so a column decodes from Parquet as one plain buffer and becomes an (N, M)
@@ -84,6 +90,10 @@ def log_schema(program: ir.Program, m: int):
             dt = _slot_dtype(ty)
             cols.append(pa.field(key, pa.binary(m * dt.itemsize), nullable=False,
                                  metadata={b"rulebook.slot_type": dt.str.encode(), b"rulebook.slots": str(m).encode()}))
+    if object_ids:
+        cols.append(pa.field(OBJ_ID, pa.binary(m * ID_DTYPE.itemsize), nullable=False,
+                             metadata={b"rulebook.slot_type": ID_DTYPE.str.encode(),
+                                       b"rulebook.slots": str(m).encode()}))
     enums = {k: list(t.members) for k, t in required_fields(program).items() if isinstance(t, ir.EnumT)}
     meta = {"format": FORMAT, "objects": m, "enums": enums}
     return pa.schema(cols, metadata={b"rulebook": json.dumps(meta).encode()})
@@ -92,7 +102,8 @@ def log_schema(program: ir.Program, m: int):
 def table_from_world(program: ir.Program, world: Mapping[str, Any], log_id: str | np.ndarray, t: Any = None):
     """Logs as an Arrow table: the world dict of a realization (N states, M slots), `t` its times
     (default 0, 1, ..., N-1). This is the function a simulator calls with a realization's world.
-    `log_id` may also be one id per state (several logs, each contiguous, `t` increasing within each)."""
+    `log_id` may also be one id per state (several logs, each contiguous, `t` increasing within each).
+    A world with `obj.id` (N, M) ints gets the optional `obj.id` column (temporal rules follow objects by it)."""
     pa, _ = _pa()
     from rulebook.world import validate_world
 
@@ -106,7 +117,7 @@ def table_from_world(program: ir.Program, world: Mapping[str, Any], log_id: str 
     same = ids[1:] == ids[:-1]
     if n > 1 and not bool(np.all(np.diff(times)[same] > 0)):
         raise LogError(f"log `{ids[1:][same][np.diff(times)[same] <= 0][0]}`: `t` must increase strictly")
-    schema = log_schema(program, m)
+    schema = log_schema(program, m, object_ids=OBJ_ID in checked)
     arrays = [pa.array(ids.astype(str).tolist(), pa.string()), pa.array(times)]
     for f in list(schema)[2:]:
         values = np.ascontiguousarray(checked[f.name])
@@ -136,6 +147,10 @@ def write_logs(path: str | Path, program: ir.Program, logs: Iterable[tuple[str, 
                                           write_statistics=[c for c in table.column_names if not c.startswith("obj.")])
             elif table.schema != writer.schema:
                 earlier = json.loads(writer.schema.metadata[b"rulebook"])["objects"]
+                has_ids = OBJ_ID in table.schema.names
+                if has_ids != (OBJ_ID in writer.schema.names):
+                    raise LogError(f"log `{log_id}` {'has' if has_ids else 'has no'} object ids (`obj.id`), the "
+                                   f"file's earlier logs {'do not' if has_ids else 'do'}; one file holds one schema")
                 raise LogError(f"log `{log_id}` has {np.shape(world['obj.valid'])[1]} object slots, the file's "
                                f"earlier logs {earlier}; one file holds one M")
             writer.write_table(table, row_group_size=row_group_size)
@@ -194,33 +209,39 @@ class LogFile:
             self.file = pq.ParquetFile(path, read_dictionary=[LOG_ID])  # log ids: codes + a small dictionary
         except Exception as e:  # pyarrow raises ArrowInvalid/OSError for a file that is not Parquet
             raise LogError(f"{path}: not a Parquet log file ({type(e).__name__}: {e})") from None
-        schema = self.file.schema_arrow
         self.num_rows = self.file.metadata.num_rows
-        fields = required_fields(program)
-        wanted = [k for k in fields if needed is None or k in needed or k == "obj.valid"]
-        self.columns = [LOG_ID, TIME, *wanted]
-        missing = [c for c in self.columns if c not in schema.names]
-        if missing:
-            raise LogError(f"{path}: missing column(s) {', '.join(f'`{c}`' for c in missing)} "
-                           f"(the rule file's world needs {', '.join(fields)})")
-        self.m: int | None = None
-        for key in self.columns:
-            self._check_type(key, schema.field(key).type, fields.get(key))
+        self._open_schema(self.file.schema_arrow, needed, full_message=True)
 
     @classmethod
     def for_schema(cls, path: str, program: ir.Program, schema, needed: set[str] | None = None) -> LogFile:
         """A decoder for record batches of `schema` without opening the file (Ray workers get batches)."""
         self = cls.__new__(cls)
         self.path, self.program, self.file, self.num_rows = path, program, None, None
-        fields = required_fields(program)
+        self._open_schema(schema, needed, full_message=False)
+        return self
+
+    def _open_schema(self, schema, needed: set[str] | None, full_message: bool) -> None:
+        """The columns to read and their types. A temporal rule file also reads the optional `obj.id`; a
+        file without it is refused, naming the column, when a rule follows objects through time."""
+        fields = required_fields(self.program)
         self.columns = [LOG_ID, TIME, *(k for k in fields if needed is None or k in needed or k == "obj.valid")]
         missing = [c for c in self.columns if c not in schema.names]
         if missing:
-            raise LogError(f"{path}: missing column(s) {', '.join(f'`{c}`' for c in missing)}")
-        self.m = None
+            also = f" (the rule file's world needs {', '.join(fields)})" if full_message else ""
+            raise LogError(f"{self.path}: missing column(s) {', '.join(f'`{c}`' for c in missing)}{also}")
+        if ir.temporal_rules(self.program):
+            if OBJ_ID in schema.names:
+                self.columns.append(OBJ_ID)
+            else:
+                follows = object_following_rules(self.program)
+                if follows:
+                    raise LogError(f"{self.path}: missing column `{OBJ_ID}`: rule(s) "
+                                   f"{', '.join(f'`{n}`' for n in follows)} apply a temporal operator to an "
+                                   f"object's fields, which follows each object by its id (`{OBJ_ID}`: "
+                                   f"fixed_size_binary(M * 8), M little-endian int64 per row; docs/logs.md)")
+        self.m: int | None = None
         for key in self.columns:
             self._check_type(key, schema.field(key).type, fields.get(key))
-        return self
 
     def decode(self, record, first: int = 0) -> Batch:
         """A record batch (or table) of this file's columns as world arrays."""
@@ -241,6 +262,19 @@ class LogFile:
         if key == TIME:
             if not (pa.types.is_floating(ty) or pa.types.is_integer(ty)):
                 raise LogError(f"{where} must be float64 times, got {ty}")
+            return
+        if key == OBJ_ID:
+            if pa.types.is_fixed_size_binary(ty) and ty.byte_width % ID_DTYPE.itemsize == 0:
+                slots = ty.byte_width // ID_DTYPE.itemsize
+            elif pa.types.is_fixed_size_list(ty) and pa.types.is_integer(ty.value_type):
+                slots = ty.list_size
+            else:
+                raise LogError(f"{where} must be fixed_size_binary(M * 8) (M little-endian int64 ids per row) "
+                               f"or fixed_size_list<int64>[M], got {ty}")
+            if self.m is None:
+                self.m = slots
+            elif slots != self.m:
+                raise LogError(f"{where} has {slots} object slots, other columns {self.m}")
             return
         assert field_ty is not None  # every column but the log id and the time is a world field
         if key.startswith("obj."):
@@ -299,7 +333,14 @@ class LogFile:
             col = record.column(key)
             if col.null_count:
                 self._null(key, col, log_ids, first)
-            if key.startswith("obj.") and pa.types.is_fixed_size_binary(col.type):
+            if key == OBJ_ID and pa.types.is_fixed_size_binary(col.type):
+                arr = self._binary_slots(key, col, None, log_ids, first)
+            elif key == OBJ_ID:
+                values = col.flatten()
+                if values.null_count:
+                    self._null_value(key, values, log_ids, first, col.type.list_size)
+                arr = values.to_numpy(zero_copy_only=False).astype(np.int64, copy=False).reshape(n, col.type.list_size)
+            elif key.startswith("obj.") and pa.types.is_fixed_size_binary(col.type):
                 arr = self._binary_slots(key, col, fields[key], log_ids, first)
             elif key.startswith("obj."):
                 values = col.flatten()
@@ -311,9 +352,9 @@ class LogFile:
             world[key] = arr
         return Batch(world, log_ids, t, first, codes, names)
 
-    def _binary_slots(self, key: str, col, ty: ir.Type, log_ids, first: int) -> np.ndarray:
-        """(n, M) view of a fixed_size_binary column's data buffer (zero-copy)."""
-        dt = _slot_dtype(ty)
+    def _binary_slots(self, key: str, col, ty: ir.Type | None, log_ids, first: int) -> np.ndarray:
+        """(n, M) view of a fixed_size_binary column's data buffer (zero-copy); ty None: `obj.id` (int64)."""
+        dt = ID_DTYPE if ty is None else _slot_dtype(ty)
         n, width = len(col), col.type.byte_width
         buf = col.buffers()[1]
         arr = np.frombuffer(buf, dtype=np.uint8 if dt == np.bool_ else dt, count=n * (width // dt.itemsize),
@@ -391,6 +432,8 @@ def check_batch(log: LogFile, batch: Batch, last: dict[str, float], finished: se
     fields = required_fields(log.program)
     valid = batch.world["obj.valid"]
     for key, arr in batch.world.items():
+        if key == OBJ_ID:  # any int64 is an id; padded slots' are not read
+            continue
         ty = fields[key]
         if isinstance(ty, ir.FloatT):
             if np.isfinite(arr.sum()):
@@ -616,35 +659,175 @@ def score_batch(book, batch: Batch, backend: str, threads: int | None, path: str
                               f"{batch.t[row]:g}: {e.message}", e.span) from None
 
 
-def refuse_temporal(program: ir.Program) -> None:
-    """Log scoring feeds the rules batches of states without the logs' time axis: a temporal rule would be
-    scored as if every state were its own realization (a `prev` would read nothing), so it is refused."""
-    names = ir.temporal_rules(program)
-    if names:
-        raise LogError(f"rule(s) {', '.join(f'`{n}`' for n in names)} read other states (temporal operators); "
-                       "scoring Parquet logs does not pass their time axis to such rules yet: score a .npz world "
-                       "with `time.t` and `time.episode` (docs/language.md, \"Time\") instead")
+def object_following_rules(program: ir.Program) -> list[str]:
+    """The rules with a temporal operator over an object's fields (in the rule or a def it uses): they
+    follow each object by `obj.id` (docs/language.md, "Objects through time")."""
+    return [r.name for r in program.rules
+            if any(isinstance(n, ir.TEMPORAL_KINDS) and ir.free_object_vars(n)
+                   for n in ir.walk_with_defs(r.body, program))]
+
+
+def _concat(pieces: Sequence[Batch]) -> Batch:
+    """Consecutive batches of one file as one (a log's pieces joined: a copy)."""
+    if len(pieces) == 1:
+        return pieces[0]
+    world = {k: np.concatenate([p.world[k] for p in pieces]) for k in pieces[0].world}
+    return Batch(world, np.concatenate([p.log_ids for p in pieces]), np.concatenate([p.t for p in pieces]),
+                 pieces[0].first_row)
+
+
+def _rows(batch: Batch, start: int, stop: int | None = None) -> Batch:
+    """Rows start:stop of a batch (views)."""
+    cut = slice(start, stop)
+    return Batch({k: v[cut] for k, v in batch.world.items()}, batch.log_ids[cut], batch.t[cut],
+                 batch.first_row + start, None if batch.log_codes is None else batch.log_codes[cut], batch.log_names)
+
+
+def _log_starts(batch: Batch) -> np.ndarray:
+    """Row index of each log's first row in the batch (the batch's rows are whole runs of logs)."""
+    keys = batch.log_ids if batch.log_codes is None else batch.log_codes
+    return np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]])) if len(keys) else np.zeros(0, np.int64)
+
+
+class _WholeLogs:
+    """Re-cuts a file's read batches at log boundaries, for temporal rules: each yielded batch holds whole
+    logs (a log is whole in one file), so its world gets the time axis `time.t` = t and `time.episode` =
+    the log's index in the batch. Memory: the largest log plus a read batch (the rows of a log still open
+    are held until its last row is read; joining its pieces copies them once).
+
+    Windows count samples: every log of a file must be sampled with one step dt (the file's first step),
+    a log with a gap or another step is refused naming `t`, the row and the log. A batch whose logs are
+    all one state long has no step of its own; such logs are held back until a longer log joins them, and
+    at the file's end scored beside the last longer log (`_donor`, its rows dropped from the result), so
+    that every log is scored with the file's step whatever the batch size."""
+
+    def __init__(self, log: LogFile):
+        self.log = log
+        self.pending: list[Batch] = []
+        self.dt: float | None = None
+        self._donor: Batch | None = None
+
+    def add(self, batch: Batch) -> Iterator[tuple[Batch, int]]:
+        """Whole logs complete after this read batch, as (batch, rows to drop at its start)."""
+        if len(batch.t) == 0:
+            return
+        starts = _log_starts(batch)
+        last = int(starts[-1])  # the batch's last log may go on in the next batch
+        if last == 0:
+            self.pending.append(batch)
+            return
+        whole = _concat([*self.pending, _rows(batch, 0, last)])
+        if not self._has_step(whole):  # only one-state logs so far: wait for a longer one
+            self.pending = [whole, _rows(batch, last)]
+            return
+        self.pending = [_rows(batch, last)]
+        yield from self._emit(whole)
+
+    def finish(self) -> Iterator[tuple[Batch, int]]:
+        if not self.pending:
+            return
+        whole = _concat(self.pending)
+        self.pending = []
+        if not self._has_step(whole) and self._donor is not None:
+            donor = self._donor
+            joined = _concat([donor, whole])
+            yield from self._emit(Batch(joined.world, joined.log_ids, joined.t, whole.first_row - len(donor.t)),
+                                  drop=len(donor.t))
+            return
+        yield from self._emit(whole)
+
+    @staticmethod
+    def _has_step(batch: Batch) -> bool:
+        return bool(np.any(np.diff(_log_starts(batch), append=len(batch.t)) > 1))
+
+    def _emit(self, whole: Batch, drop: int = 0) -> Iterator[tuple[Batch, int]]:
+        starts = _log_starts(whole)
+        lengths = np.diff(starts, append=len(whole.t))
+        self._check_step(whole, starts)
+        longer = np.flatnonzero(lengths > 1)
+        if len(longer):
+            k = int(longer[-1])
+            self._donor = _rows(whole, int(starts[k]), int(starts[k] + lengths[k]))
+        episode = np.repeat(np.arange(len(starts), dtype=np.int64), lengths)
+        world = {**whole.world, "time.t": whole.t, "time.episode": episode}
+        yield Batch(world, whole.log_ids, whole.t, whole.first_row, whole.log_codes, whole.log_names), drop
+
+    def _check_step(self, whole: Batch, starts: np.ndarray) -> None:
+        from rulebook.temporal.timeline import STEP_RTOL
+
+        t = whole.t
+        same = np.ones(max(len(t) - 1, 0), dtype=bool)
+        same[starts[1:] - 1] = False  # row r -> r+1 crosses a log boundary
+        step = np.diff(t)
+        if self.dt is None and same.any():
+            self.dt = float(step[same][0])
+        if self.dt is None:
+            return
+        off = np.flatnonzero(same & (np.abs(step - self.dt) > STEP_RTOL * self.dt))
+        if len(off):
+            r = int(off[0]) + 1
+            where = self.log.where(TIME, whole.log_ids, whole.first_row, r)
+            raise LogError(f"{where}: t = {t[r]:g} is {step[r - 1]:g} s "
+                           f"after the previous state, the file's step is dt = {self.dt:g} s (temporal rules count "
+                           "samples: every log of a file is sampled every dt, with no state missing)")
+
+
+def _score_timed(book, batch: Batch, backend: str, threads: int | None, path: str, drop: int) -> np.ndarray:
+    """score_batch on whole logs with their time axis; a world error (duplicate ids, a window that holds
+    no sample) names the file and, where it names a row, the file's row and log."""
+    import re
+
+    from rulebook.errors import WorldError
+
+    try:
+        scores = score_batch(book, batch, backend, threads, path)
+    except WorldError as e:
+        found = re.search(r"at row (\d+)", e.message)
+        if found:
+            row = int(found.group(1))
+            raise LogError(f"{path}: row {batch.first_row + row}, log `{batch.log_ids[row]}`: {e.message}") from None
+        raise LogError(f"{path}: rows {batch.first_row + drop}..{batch.first_row + len(batch.t) - 1}: "
+                       f"{e.message}") from None
+    return scores[drop:]
 
 
 def score_file(book, path: str | Path, batch_size: int, backend: str = "numpy", threads: int | None = None,
                on_batch=None, per_state=None) -> LogTotals:
     """Per-log totals of one log file, read in batches of `batch_size` rows; `on_batch(n)` reports
-    progress, `per_state(batch, scores)` receives each batch's per-state scores."""
-    refuse_temporal(book.program)
+    progress, `per_state(batch, scores)` receives each batch's per-state scores.
+
+    A rule file without temporal operators scores each read batch as it comes (each state alone). One
+    with them scores whole logs (`_WholeLogs`: batches cut at log boundaries), each log a realization
+    with its time axis (`time.t` = t, `time.episode`; `obj.id` where the file has it): the values equal
+    `book.score` / `book.episode_totals` of the whole file as one world."""
     if not 1 <= batch_size <= MAX_BATCH:
         raise LogError(f"--batch-size must be from 1 to {MAX_BATCH}, got {batch_size}")
     log = LogFile(path, book.program)
     totals = LogTotals(book.rule_names, tuple(r.over for r in book.rules))
     last: dict[str, float] = {}
     finished: set[str] = set()
-    for batch in log.batches(batch_size):
-        check_batch(log, batch, last, finished)
-        scores = score_batch(book, batch, backend, threads, str(path))
+    whole_logs = _WholeLogs(log) if ir.temporal_rules(book.program) else None
+
+    def scored(batch: Batch, scores: np.ndarray) -> None:
         totals.add(batch.log_ids, scores, batch.log_codes, batch.log_names)
         if per_state is not None:
             per_state(batch, scores)
         if on_batch is not None:
             on_batch(len(batch.t))
+
+    def timed(pieces: Iterator[tuple[Batch, int]]) -> None:
+        for whole, drop in pieces:
+            scores = _score_timed(book, whole, backend, threads, str(path), drop)
+            scored(_rows(whole, drop) if drop else whole, scores)
+
+    for batch in log.batches(batch_size):
+        check_batch(log, batch, last, finished)
+        if whole_logs is None:
+            scored(batch, score_batch(book, batch, backend, threads, str(path)))
+        else:
+            timed(whole_logs.add(batch))
+    if whole_logs is not None:
+        timed(whole_logs.finish())
     return totals
 
 
@@ -704,7 +887,6 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
     import shutil
     import time
 
-    refuse_temporal(book.program)
     pa, pq = _pa()
     start = time.perf_counter()
     files = log_files(inputs)

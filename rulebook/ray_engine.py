@@ -10,8 +10,8 @@ partial files as the local engine -> the local engine's merge and writer.
 The unit of work is a whole file, not a block of rows (`ray.data.read_parquet` cuts files into blocks that
 carry no row numbers). A log lives in one file (`rulebook fleet` writes it so, and `score_logs` refuses a
 log found in two files), so:
-- a worker always holds whole logs: rules that need a log's whole history (temporal rules) can be
-  given it, and the order of `t` is checked across batches exactly as by the local engine;
+- a worker always holds whole logs: temporal rules are given each log whole (`score_file` cuts its
+  batches at log boundaries for them), and the order of `t` is checked across batches exactly as by the local engine;
 - per-state rows come back in file order, cut into the same batches: the --per-state file equals the
   local engine's byte for byte, as does the totals file (each log's total is an exact sum rounded once,
   `logs.exact_sums`).

@@ -140,3 +140,50 @@ def test_fleet_refuses_a_schema_it_does_not_model(tmp_path, capsys):
                  "--out", str(tmp_path)]) == 2
     assert "random-traffic model writes" in capsys.readouterr().err
     assert main(["fleet", "--logs", "0", "--steps", "3", "--out", str(tmp_path)]) == 2
+
+
+def _episodes_npz(path):
+    """interstate.rb's world as a batch of 3 realizations (episode ids 3, 5, 7), R_G1 following ids."""
+    from tests.rulebook.test_logs_temporal import as_one_world, interstate_world
+
+    world = as_one_world([("a", interstate_world(30)), ("b", interstate_world(20, seed=1)),
+                          ("c", interstate_world(5, seed=2))])
+    world["time.episode"] = world["time.episode"] * 2 + 3
+    np.savez(path, **world)
+    return world
+
+
+def test_score_npz_of_several_episodes_prints_each_episode(tmp_path, capsys):
+    """A world with `time.episode`: per episode x rule, each rule's total over that realization alone
+    (equal to book.episode_totals), in the table and under `episodes` in --json."""
+    book = rulebook.load("rules/examples/interstate.rb", verify=False)
+    world = _episodes_npz(tmp_path / "w.npz")
+    expected = book.episode_totals(world)
+    assert expected.shape == (3, 4) and (expected[:, 0] > 0).sum() >= 1 and len(set(expected[:, 3])) == 3
+    assert main(["score", "rules/examples/interstate.rb", str(tmp_path / "w.npz"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [e["episode"] for e in out["episodes"]] == [3, 5, 7]
+    assert [e["states"] for e in out["episodes"]] == [30, 20, 5]
+    for e, row in enumerate(out["episodes"]):
+        assert [row["totals"][name] for name in book.rule_names] == expected[e].tolist()
+    scores = book.score(world)
+    assert out["totals"]["R_G1"] == scores[:, 0].sum()  # the batch's totals stay as they were
+    assert main(["score", "rules/examples/interstate.rb", str(tmp_path / "w.npz")]) == 0
+    text = capsys.readouterr().out
+    assert "per episode" in text and "3 episodes" in text
+    lines = [line for line in text.splitlines() if line.strip("│ ").startswith(("3 ", "5 ", "7 "))]
+    assert len(lines) == 3 and f"{expected[1, 3]:.6g}" in lines[1]
+
+
+def test_score_npz_without_episodes_has_no_episode_output(tmp_path, capsys):
+    _world_npz(tmp_path / "w.npz")
+    assert main(["score", "rules/paper.rb", str(tmp_path / "w.npz"), "--json"]) == 0
+    assert "episodes" not in json.loads(capsys.readouterr().out)
+
+
+def test_score_npz_with_a_bad_time_axis_exits_2(tmp_path, capsys):
+    world = _episodes_npz(tmp_path / "w.npz")
+    world["time.episode"][10] = 99
+    np.savez(tmp_path / "bad.npz", **world)
+    assert main(["score", "rules/examples/interstate.rb", str(tmp_path / "bad.npz")]) == 2
+    assert "`time.episode` is not sorted: row 11" in capsys.readouterr().err

@@ -355,17 +355,22 @@ def test_decoding_a_table_with_no_rows(tmp_path):
     assert batch.world["obj.d"].shape == (0, 3) and len(batch.log_ids) == 0
 
 
-def test_temporal_rules_are_refused_on_logs_not_scored_state_by_state(tmp_path):
-    """A `prev` rule scored batch by batch without the logs' time axis would read nothing at every state:
-    refused by name (also through a def), before any file is read."""
-    path = write(tmp_path / "a.parquet", [("a", world(20))])
+def test_temporal_rules_on_logs_read_each_logs_time_axis(tmp_path):
+    """A `prev` rule (through a def) is scored per log with the log's time axis, not state by state: its
+    per-state rows equal book.score of each log with `time.t` (tests/rulebook/test_logs_temporal.py has
+    the rest); the rules without temporal operators keep their values."""
+    worlds = [("a", world(20)), ("b", world(9, seed=4))]
+    path = write(tmp_path / "a.parquet", worlds)
     text = Path("rules/paper.rb").read_text().replace("rulebook paper {", "def braked = prev(ego.a) < 0 [m/s^2]\n"
                                                   "rule jerk = if braked and ego.a > 0 [m/s^2] then 1 else 0\n"
                                                   "rulebook paper {").replace("progress\n}", "progress, jerk\n}")
     book = rulebook.loads(text, verify=False)
     assert ir.temporal_rules(book.program) == ["jerk"] and ir.temporal_rules(BOOK.program) == []
-    with pytest.raises(LogError, match="`jerk` read other states"):
-        logs.score_logs(book, [path], tmp_path / "out.parquet")
-    with pytest.raises(LogError, match="`jerk` read other states"):
-        logs.score_file(book, path, 64)
-    assert not (tmp_path / "out.parquet").exists()
+    logs.score_logs(book, [path], tmp_path / "out.parquet", per_state=tmp_path / "states.parquet", batch_size=7)
+    states = pq.read_table(tmp_path / "states.parquet").to_pydict()
+    expected = np.concatenate([book.score({**w, "time.t": np.arange(len(w["ego.v"]), dtype=float)}) for _, w in worlds])
+    got = np.array([states[r] for r in book.rule_names]).T
+    np.testing.assert_array_equal(got, expected)
+    np.testing.assert_array_equal(got[:, :4], np.concatenate([BOOK.score(w) for _, w in worlds]))
+    untimed = np.concatenate([book.score(w) for _, w in worlds])[:, 4]
+    assert (got[:, 4] != untimed).any()  # state by state, `prev` would have read no previous state

@@ -117,6 +117,23 @@ def _world():
             "obj.valid": rng.random((n, m)) < 0.8}
 
 
+def test_temporal_rules_with_ray_equal_local_byte_for_byte(local_ray, tmp_path):
+    """interstate.rb (R_G1 follows vehicles by `obj.id`) on 3 files of whole logs, logs cut across read
+    batches: Ray's totals and --per-state files equal the local engine's, byte for byte."""
+    from tests.rulebook.test_logs_temporal import INTERSTATE, interstate_world, write
+
+    for f in range(3):
+        write(tmp_path / f"in{f}.parquet", INTERSTATE,
+              [(f"f{f}l{i}", interstate_world(n, seed=10 * f + i)) for i, n in enumerate([40, 1, 25, 60])])
+    inputs = sorted(tmp_path.glob("in*.parquet"))
+    out = {}
+    for engine in ("local", "ray"):
+        out[engine] = (tmp_path / f"{engine}.parquet", tmp_path / f"{engine}_states.parquet")
+        logs.score_logs(INTERSTATE, inputs, out[engine][0], engine=engine, per_state=out[engine][1], batch_size=17)
+    assert out["ray"][0].read_bytes() == out["local"][0].read_bytes()
+    assert out["ray"][1].read_bytes() == out["local"][1].read_bytes()
+
+
 def test_the_cli_contract_local_and_ray_give_equal_files(local_ray, fleet, tmp_path):
     """`rulebook score rules/paper.rb DIR --out A.parquet` and the same with `--engine ray`."""
     from rulebook.cli import main
