@@ -3,9 +3,20 @@ environment), the paper's MDP of section III-B with the rulebook as the reward.
 
 Data flow: reset(seed) -> scenarios.make_scenario -> world.loop.Episode; step(action) ->
 `decode_action` (a fixed-size array of 3D boxes) -> Episode.step (the rule file's controller on those
-boxes, the ground truth scored by the rule file) -> (next image, reward = −(sum of this state's
-violations), terminated = a collision (world.loop.contact_states: the contact state is scored, then the
-episode ends; info["collision"] holds its impact speed), truncated = the step budget, info).
+boxes, the ground truth scored online by the rule file's monitor, `rulebook.monitor`) -> (next image,
+reward = −(sum of the violations decided at this step), terminated = a collision
+(world.loop.contact_states: the contact state is scored, then the episode ends; info["collision"] holds
+its impact speed), truncated = the step budget, info).
+
+Which step's reward carries a violation: a rule without future operators is decided at its own state,
+so step t's reward is x_t's violation (as before the monitor). A rule that looks H steps ahead
+(`eventually[0, 1 s]`, `next`, `max(x over next ...)`: the monitor's `horizon`, delay H·dt) is decided H
+steps later: step t's reward carries x_{t-H}'s violation (nothing while t < H), and the episode's last
+step (terminated or truncated) also carries the last H states' violations, judged with the trace-end
+semantics (`Episode.flush`). Over an episode the rewards add up to −(the offline per-state scores'
+sum) of the realization with its time axis (tested). info["violations"] is the (K,) per-rule violation
+the step's reward holds, info["decided"] maps each rule to the steps it holds. After a flush (a rule
+looking ahead) the env refuses another step: reset().
 
 The rule file defaults to rules/repaired.rb (world/rules.py); `rules="paper"` selects the paper's.
 
@@ -127,12 +138,26 @@ class PerceptionEnv(gymnasium.Env):
             raise RuntimeError("call reset() before step()")
         if self.episode.done:
             raise RuntimeError("the episode ended with a collision (terminated=True); call reset()")
+        if self.episode.flushed:
+            raise RuntimeError("the episode ended at its step budget (truncated=True) and its scores were "
+                               "flushed; call reset()")
         record = self.episode.step(decode_action(action))
+        assert record.violations is not None and record.decided is not None  # stepped with score=True
         self.frame = self.episode.observe()
-        reward = -float(record.violations.sum())
         truncated = self.episode.t >= self.steps and not self.episode.done
-        return (self.frame.rgb, reward, self.episode.done, bool(truncated),
-                self._info(record.violations, record.command))
+        violations = record.violations.copy()
+        decided = {name: tuple(steps.tolist()) for name, steps in record.decided.items()}
+        if self.episode.done or truncated:  # the last step: it also carries what the monitor had left open
+            flushed = self.episode.flush()
+            if any(len(steps) for steps in flushed.values()):
+                scores = self.episode.violations()
+                for k, name in enumerate(self.book.rule_names):
+                    violations[k] += float(scores[flushed[name], k].sum())
+                    decided[name] += tuple(flushed[name].tolist())
+        reward = -float(violations.sum())
+        info = self._info(violations, record.command)
+        info["decided"] = decided
+        return self.frame.rgb, reward, self.episode.done, bool(truncated), info
 
     def ground_truth_action(self) -> np.ndarray:
         """The action a perfect perception would take now."""

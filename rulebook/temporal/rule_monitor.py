@@ -5,7 +5,8 @@ state of R parallel runs (`ego.<f>` (R,), `obj.<f>` (R, M), `obj.valid` (R, M), 
 temporal operator follows objects) -> the monitor keeps the last K states in a ring buffer -> each
 rule's score at sample i is decided once sample i + H(rule) has arrived and comes back as
 `Decided(samples, values)` (values (len(samples), R)); `finish()` decides the last H samples of every
-run with the trace-end semantics (windows clipped to the samples that exist), as offline.
+run with the trace-end semantics (windows clipped to the samples that exist), as offline, and ends the
+run (a later `step` is an error); `pending()` gives the same values without ending it.
 
 Exactness: the value at sample i reads only samples i - P .. i + H (P: past depth, H: future horizon,
 in samples, computed from the rule's IR: `horizons`). The buffer holds K = max(P + H + 1) states, so
@@ -21,7 +22,7 @@ Cost per step: one evaluation of the rules on K x R states (vectorized; not O(1)
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -89,6 +90,7 @@ class RuleMonitor:
         self._buffer: deque[dict[str, np.ndarray]] = deque(maxlen=self.memory)
         self.n_steps = 0  # states received per run
         self._decided = {r: 0 for r in self.horizon}  # samples decided so far, per rule
+        self.finished = False
 
     @property
     def rule_names(self) -> tuple[str, ...]:
@@ -104,13 +106,32 @@ class RuleMonitor:
 
     def step(self, state: Mapping[str, Any]) -> dict[str, Decided]:
         """Consume one state of every run; return the rules decided at this step (sample n - H)."""
-        self._buffer.append(self._checked(state))
-        self.n_steps += 1
-        return self._decide(final=False)
+        return self.extend([state])
+
+    def extend(self, states: Sequence[Mapping[str, Any]]) -> dict[str, Decided]:
+        """Consume several consecutive states of every run in one evaluation; return every sample decided
+        by them (each rule's samples up to n - H), the values `step` would give one state at a time. A
+        caller that needs no value until later (the closed loop stepped with score=False) saves the
+        per-call cost this way."""
+        if self.finished:
+            raise RulebookError("monitor step after finish(): the runs have ended (start a new monitor)")
+        checked = [self._checked(s) for s in states]
+        if not checked:
+            return {}
+        rows = [*self._buffer, *checked]  # what the last states' samples read: the buffer and the new states
+        self._buffer.extend(checked)
+        self.n_steps += len(checked)
+        return self._decide(final=False, window=rows)
 
     def finish(self) -> dict[str, Decided]:
-        """Decide the samples the runs' end leaves open (trace-end semantics, as offline)."""
+        """Decide the samples the runs' end leaves open (trace-end semantics, as offline); ends the runs."""
+        self.finished = True
         return self._decide(final=True) if self.n_steps else {}
+
+    def pending(self) -> dict[str, Decided]:
+        """The values `finish()` would give now (the samples not decided yet, judged as if the runs ended
+        here), without ending the runs: a later `step` decides those samples afresh."""
+        return self._decide(final=True, commit=False) if self.n_steps else {}
 
     # ------------------------------------------------------------------------------------- internals
     def _checked(self, state: Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -126,12 +147,12 @@ class RuleMonitor:
             raise WorldError(f"monitor step: the state's fields changed: {sorted(set(out) ^ set(self._buffer[-1]))}")
         return out
 
-    def _buffer_world(self) -> tuple[dict[str, np.ndarray], Timeline]:
-        """The buffer as a ragged batch: run r's buffered states are episode r (rows r*L .. r*L + L-1)."""
-        rows = len(self._buffer)
+    def _buffer_world(self, states: Sequence[dict[str, np.ndarray]]) -> tuple[dict[str, np.ndarray], Timeline]:
+        """The last states as a ragged batch: run r's states are episode r (rows r*L .. r*L + L-1)."""
+        rows = len(states)
         world = {}
-        for key in self._buffer[0]:
-            stacked = np.stack([s[key] for s in self._buffer])  # (L, R, ...)
+        for key in states[0]:
+            stacked = np.stack([s[key] for s in states])  # (L, R, ...)
             world[key] = np.swapaxes(stacked, 0, 1).reshape(self.n_runs * rows, *stacked.shape[2:])
         first = self.n_steps - rows  # the run position of the buffer's first state
         positions = np.tile(np.arange(first, self.n_steps), self.n_runs)
@@ -139,12 +160,14 @@ class RuleMonitor:
                             np.full(self.n_runs, first, dtype=np.int64))
         return world, timeline
 
-    def _decide(self, final: bool) -> dict[str, Decided]:
+    def _decide(self, final: bool, commit: bool = True, window: Sequence[dict[str, np.ndarray]] | None = None
+                ) -> dict[str, Decided]:
         from rulebook.world import validate_world
 
-        world, timeline = self._buffer_world()
+        states = list(self._buffer) if window is None else window
+        world, timeline = self._buffer_world(states)
         checked = validate_world(self.book.program, world)
-        rows = len(self._buffer)
+        rows = len(states)
         first = self.n_steps - rows
         with np.errstate(all="ignore"):
             values = self.ev.evaluate(self.ev.rules, checked, timeline.n_states, timeline)
@@ -154,7 +177,8 @@ class RuleMonitor:
             samples = np.arange(self._decided[name], last + 1)
             if len(samples) == 0:
                 continue
-            self._decided[name] = int(last) + 1
+            if commit:
+                self._decided[name] = int(last) + 1
             local = samples - first  # rows of each run's episode in the buffer
             column = np.asarray(np.broadcast_to(values[k], (timeline.n_states,)), dtype=np.float64)
             got = column[(np.arange(self.n_runs)[None, :] * rows + local[:, None])]  # (samples, R)

@@ -52,6 +52,11 @@ class ClosedLoopBook:
         return self.reward.rules
 
     @property
+    def scoring_book(self) -> rulebook.Rulebook:
+        """The book whose rules score the loop (the closed loop monitors it online: world/loop.py)."""
+        return self.reward
+
+    @property
     def overs(self) -> tuple[str, ...]:
         """Each rule's aggregation over a realization ("sum" | "max")."""
         return tuple(r.over for r in self.rules)

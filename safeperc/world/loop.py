@@ -5,12 +5,17 @@ Data flow, per step t (`Episode.step`):
   2. the perceived environment e_t: 3D boxes from any perception (ground truth when None),
   3. u_t = book.control(perceived state): the controller declared in the rule file, read through
      schema.boxes_to_state exactly as the rules read the real objects,
-  4. x_t = (ego.v, ego.a = u_t, ground-truth objects) appended to the realization, and its per-rule
-     violation from book.score,
+  4. x_t = (ego.v, ego.a = u_t, ground-truth objects, each slot's `obj.id`) appended to the realization
+     and fed to the rule file's online monitor (`rulebook.monitor`), which returns each rule's violation
+     as soon as it is decided: x_t's own for a rule without future operators, x_{t-H} for a rule that
+     looks H steps ahead (`Episode.pending` / `violations` judge the last H states at the episode's end,
+     with the trace-end semantics),
   5. one simulator step of dt = book.params["dt"]: the ego moves with kinematics.advance (exact
      constant acceleration, stops and stays stopped), traffic with its autopilot.
 So the realization pairs each state with the action taken in it, and all N = steps states, x_0
-included, are scored (docs/world.md).
+included, are scored (docs/world.md). `obj.id` is the object's index in the scenario's spawns: stable
+across steps while the slots are re-sorted every step, so a temporal operator on `o.<field>` follows
+the object. Online == offline: `violations()` equals `book.score(timed_realization())` (tested).
 
 A collision ends the episode: `contact_states` is the one definition (a state in which some object of
 O, obj.in_path, has obj.d < COLLISION_GAP = 0: the ego's front has reached its rear). The contact state
@@ -36,8 +41,10 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from rulebook.api import aggregate_realization
-from rulebook.ir import temporal_rules
+from rulebook.api import Rulebook, aggregate_realization
+from rulebook.api import monitor as rule_monitor
+from rulebook.errors import RulebookError
+from rulebook.world import required_fields
 from safeperc.perception.radar import RadarSpec, scan
 from safeperc.world.camera import CameraSpec, Frame, VisibleTruth, make_frame
 from safeperc.world.kinematics import advance
@@ -48,6 +55,7 @@ from safeperc.world.schema import Box3D, LaneFrame, in_path, slot_order, stack_s
 from safeperc.world.traffic import Traffic
 
 DEFAULT_MAX_OBJECTS = 16
+QUEUE_STATES = 256  # states stepped with score=False fed to the monitor at once, at the latest
 COLLISION_GAP: float = 0.0  # m: obj.d below this for an object of O is contact (the ego's front at its rear)
 Perception = Callable[[Frame], Sequence[Box3D]]
 
@@ -151,7 +159,11 @@ class StepRecord:
     perceived_state: dict[str, np.ndarray]  # the same schema built from the perceived boxes
     perceived: tuple[Box3D, ...]  # e_t
     command: float  # u_t (m/s^2)
-    violations: np.ndarray | None  # (K,) per-rule violation of x_t; None when stepped with score=False
+    # (K,) each rule's violation decided at this step: x_t's for a rule with no future operator; for one
+    # that looks H steps ahead, x_{t-H}'s (0 while t < H). None when stepped with score=False.
+    violations: np.ndarray | None
+    ids: np.ndarray | None = None  # (M,) obj.id of each slot of `state` (-1: padding)
+    decided: dict[str, np.ndarray] | None = None  # rule -> the steps whose violation was decided now
 
 
 class Episode:
@@ -209,7 +221,13 @@ class Episode:
         self.t = 0
         self.records: list[StepRecord] = []
         self._frame: Frame | None = None
-        self._temporal: list[str] | None = None  # the book's temporal rules, looked up at the first scored step
+        self._monitor: Any = None  # the online monitor of this episode's book (created at the first step)
+        self._offline: str | None = None  # why this book is scored offline instead (the monitor refused it)
+        # (capacity, K): row t holds each rule's violation of x_t once decided (NaN until then)
+        self._scores = np.full((0, len(self.book.rule_names)), np.nan)
+        self._n = 0  # states scored (rows of _scores in use)
+        self._queue: list[dict[str, np.ndarray]] = []  # states stepped with score=False, not yet fed
+        self.flushed = False  # `flush()` ended the scoring: no further step
 
     def close(self) -> None:
         self.scene.close()
@@ -251,8 +269,9 @@ class Episode:
         return seen, world_state(self.ego_v, 0.0, seen, self.lane, self.max_objects)
 
     def step(self, perceived: Sequence[Box3D] | None = None, score: bool = True) -> StepRecord:
-        """Control on `perceived` (None: ground truth), record x_t (and score it unless score=False:
-        `violations()` scores the whole realization at once, which is cheaper), advance by dt."""
+        """Control on `perceived` (None: ground truth), record x_t and feed it to the online monitor, advance
+        by dt. score=True: the record holds the violations decided at this step; score=False: x_t waits in
+        a queue and reaches the monitor with the next states in one call (`violations()`), which is cheaper."""
         seen, perceived_state = self.perceive(perceived)
         command = float(self.book.control(stack_states([perceived_state]))[0])
         return self.apply(command, seen, perceived_state, score)
@@ -263,20 +282,27 @@ class Episode:
         assert self._traffic is not None
         if self.done:
             raise EpisodeOver(f"the episode ended with a collision at step {self.collision.step}; reset() it")
+        if self.flushed:
+            raise EpisodeOver("the episode's scores were flushed at its last step (flush()); reset() it")
         truth = self.true_boxes()
         state = world_state(self.ego_v, command, truth, self.lane, self.max_objects)
+        slots = slot_order(truth, self.lane, self.max_objects)  # the boxes of `state`'s slots
+        ids = np.full(self.max_objects, -1, dtype=np.int64)
+        ids[:len(slots)] = slots  # a box's index in the spawn order is the object's identity
+        self._ensure_monitor()
+        if score and self._offline is not None:
+            raise ValueError(f"no per-step scores for this rule file ({self._offline}): step with score=False "
+                             "and score the realization with violations()")
+        decided = self._score_online(state, ids, now=score)
         violations = None
-        if score:
-            if self._temporal is None:
-                self._temporal = temporal_rules(self.book.program) if hasattr(self.book, "program") else []
-            if self._temporal:  # one state alone is its own realization: a `prev` would read nothing
-                raise ValueError(f"rule(s) {', '.join(self._temporal)} read other states (temporal operators): "
-                                 "step with score=False and score the realization with violations()")
-            violations = np.asarray(self.book.score(stack_states([state])), dtype=np.float64)[0]
-        record = StepRecord(state, perceived_state, seen, command, violations)
+        if score:  # each rule's latest decided step (x_t's, or x_{t-H}'s for a rule looking H ahead)
+            latest = np.array([steps[-1] if len(steps) else -1 for steps in decided.values()], dtype=np.int64)
+            k = np.flatnonzero(latest >= 0)
+            violations = np.zeros(len(latest))
+            violations[k] = self._scores[latest[k], k]
+        record = StepRecord(state, perceived_state, seen, command, violations, ids, decided if score else None)
         self.records.append(record)
         if self.end_on_collision and contact_states(state):
-            slots = slot_order(truth, self.lane, self.max_objects)  # the boxes of `state`'s slots
             hit = first_collision(stack_states([state]), [truth[i].cls for i in slots])
             assert hit is not None
             self.collision = dataclasses.replace(hit, step=self.t)
@@ -288,6 +314,79 @@ class Episode:
         self._frame = None
         return record
 
+    # ------------------------------------------------------------------ online scoring
+    def _score_online(self, state: dict, ids: np.ndarray, now: bool) -> dict[str, np.ndarray]:
+        """Feed x_t to the monitor; store and return what it decided (rule -> steps, in rule order). Without
+        `now` (a step with score=False) the state waits in a queue and is fed with the next ones in one
+        `extend` call (the same values, one evaluation for many states) when a value is asked for."""
+        names = tuple(self.book.rule_names)
+        if self._n == len(self._scores):  # grow by doubling: amortized O(1) per step
+            self._scores = np.concatenate([self._scores, np.full((max(self._n, 64), len(names)), np.nan)])
+        row, self._n = self._n, self._n + 1
+        if self._offline is not None:
+            return {name: np.zeros(0, dtype=np.int64) for name in names}
+        if self._monitor is None:  # a book without a Rulebook to monitor: each state alone (no time)
+            self._scores[row] = np.asarray(self.book.score(stack_states([state])), dtype=np.float64)[0]
+            return {name: np.array([row]) for name in names}
+        keep = required_fields(self._monitor.book.program)
+        world = {k: np.asarray(v)[None] for k, v in state.items() if k in keep}  # (1, ...): one run
+        world["obj.id"] = ids[None]
+        self._queue.append(world)
+        if now or len(self._queue) >= QUEUE_STATES:
+            return self._drain()
+        return {}
+
+    def _ensure_monitor(self) -> None:
+        if self._monitor is None and self._offline is None:
+            try:
+                self._monitor = _online_monitor(self.book, self.dt)
+            except RulebookError as e:  # a rule reading the whole past has no bounded online memory
+                self._offline = str(e)
+
+    def _drain(self) -> dict[str, np.ndarray]:
+        """Feed the queued states to the monitor (one evaluation) and store what it decides."""
+        if self._monitor is None or not self._queue:
+            return {name: np.zeros(0, dtype=np.int64) for name in self.book.rule_names}
+        queued, self._queue = self._queue, []
+        return self._store(self._monitor.extend(queued))
+
+    def _store(self, decided: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        out = {}
+        for k, name in enumerate(self.book.rule_names):
+            got = decided.get(name)
+            steps = np.zeros(0, dtype=np.int64) if got is None else np.asarray(got.samples, dtype=np.int64)
+            if got is not None:
+                self._scores[steps, k] = got.values[:, 0]
+            out[name] = steps
+        return out
+
+    def pending(self) -> np.ndarray:
+        """(N, K): every step's violation, the steps the monitor has not decided yet (the last H of a rule
+        looking H ahead) judged as if the episode ended now (trace-end semantics); the episode goes on."""
+        if self._offline is not None:
+            if not self.records:
+                return np.zeros((0, len(self.book.rule_names)))
+            return np.asarray(self.book.score(self.timed_realization()), dtype=np.float64)
+        self._drain()
+        out = self._scores[:self._n].copy()
+        if self._monitor is not None and not self.flushed:
+            open_ = self._monitor.pending()
+            for k, name in enumerate(self.book.rule_names):
+                if name in open_:
+                    out[np.asarray(open_[name].samples, dtype=np.int64), k] = open_[name].values[:, 0]
+        return out
+
+    def flush(self) -> dict[str, np.ndarray]:
+        """End the episode's scoring: decide the steps still open (rule -> those steps; their values are in
+        `violations()`). The environment calls this at its last step; where a rule looks ahead (steps were
+        open), the episode takes no step after it."""
+        self._drain()
+        none = {name: np.zeros(0, dtype=np.int64) for name in self.book.rule_names}
+        if self.flushed or self._monitor is None or max(self._monitor.horizon.values(), default=0) == 0:
+            return none  # nothing open (no rule looks ahead): the episode may go on being stepped
+        self.flushed = True
+        return self._store(self._monitor.finish())
+
     # ------------------------------------------------------------------ results
     def realization(self) -> dict[str, np.ndarray]:
         """x_0..x_{t-1} as the rulebook world dict: ego.* (N,), obj.* (N, M)."""
@@ -296,20 +395,21 @@ class Episode:
         return stack_states([r.state for r in self.records])
 
     def timed_realization(self) -> dict[str, np.ndarray]:
-        """`realization()` with its time axis (`time.t` = k dt, one `time.episode`), as it is scored: temporal
-        rules read this realization's earlier states. The slots carry no `obj.id` (they are re-sorted every
-        step): a rule following an object through time is refused by the scorer, naming `obj.id`."""
+        """`realization()` with its time axis (`time.t` = k dt, one `time.episode`) and each slot's `obj.id`
+        (the object's index in the spawn order, stable while slots are re-sorted every step): the offline
+        view of what the monitor scored online."""
         world = self.realization()
         n = len(self.records)
         world["time.t"] = np.arange(n) * self.dt
         world["time.episode"] = np.zeros(n, dtype=np.int64)
+        world["obj.id"] = np.stack([r.ids for r in self.records])
         return world
 
     def violations(self) -> np.ndarray:
-        """(N, K) per-step violations of x_0..x_{t-1}, scored in one call on the realization."""
-        if not self.records:
-            return np.zeros((0, len(self.book.rule_names)))
-        return np.asarray(self.book.score(self.timed_realization()), dtype=np.float64)
+        """(N, K) per-step violations of x_0..x_{t-1}, from the online monitor: the steps it has decided,
+        and the last H of a rule looking H steps ahead judged at the episode's end (`pending`). Equal to
+        `book.score(timed_realization())` (online == offline)."""
+        return self.pending()
 
 
 def step_lockstep(episodes: Sequence[Episode], perceived: Sequence[Sequence[Box3D] | None],
@@ -339,6 +439,13 @@ def step_lockstep(episodes: Sequence[Episode], perceived: Sequence[Sequence[Box3
     for i in live:
         records[i] = episodes[i].apply(commands[i], views[i][0], views[i][1], score)
     return records
+
+
+def _online_monitor(book: RuleBook, dt: float) -> Any:
+    """The online monitor of the rules `book` scores: a `rulebook.Rulebook`'s own, or that of the book's
+    `scoring_book` (rl.books.ClosedLoopBook: its reward file); None for a book that offers neither."""
+    scoring = book if isinstance(book, Rulebook) else getattr(book, "scoring_book", None)
+    return rule_monitor(scoring, dt) if isinstance(scoring, Rulebook) else None
 
 
 @dataclass(frozen=True)

@@ -119,3 +119,55 @@ def test_bad_steps_are_errors_naming_the_field():
         m.step({"ego.x": np.zeros(3), "obj.d": np.zeros((2, 0)), "obj.valid": np.zeros((2, 0), bool)})
     with pytest.raises(rulebook.WorldError, match="dt must be a positive"):
         rulebook.monitor(book, 0.0)
+
+
+def test_pending_judges_the_open_samples_without_ending_the_run_and_finish_ends_it():
+    """pending() gives what finish() would (the last H samples with the trace-end semantics) and leaves
+    the run going: later steps decide those samples from the states that arrive (which may differ);
+    after finish() a step is an error."""
+    book = rulebook.loads(SCHEMA + "rule r = if eventually[0, 0.2 [s]](ego.x > 1 [m]) then 1 else 0\n",
+                          verify=False)
+    m = rulebook.monitor(book, 0.1)
+    empty = {"obj.d": np.zeros((1, 0)), "obj.valid": np.zeros((1, 0), bool)}
+    for x in (0.0, 0.0, 0.0):
+        m.step({"ego.x": np.array([x]), **empty})
+    open_ = m.pending()["r"]
+    assert open_.samples.tolist() == [1, 2] and open_.values[:, 0].tolist() == [0.0, 0.0]  # judged at the end
+    decided = m.step({"ego.x": np.array([5.0]), **empty})["r"]  # x > 1 arrives: sample 1 is now satisfied
+    assert decided.samples.tolist() == [1] and decided.values[0, 0] == 1.0  # pending said 0
+    final = m.finish()["r"]
+    assert final.samples.tolist() == [2, 3] and final.values[:, 0].tolist() == [1.0, 1.0]
+    m2 = rulebook.monitor(book, 0.1)
+    for x in (0.0, 0.0, 0.0):
+        m2.step({"ego.x": np.array([x]), **empty})
+    assert m2.pending()["r"].values[:, 0].tolist() == m2.finish()["r"].values[:, 0].tolist() == [0.0, 0.0]
+    with pytest.raises(RulebookError, match="after finish"):
+        m2.step({"ego.x": np.array([0.0]), **empty})
+
+
+def test_extend_equals_stepping_one_state_at_a_time():
+    """`extend(states)` (one evaluation for several states, the closed loop's score=False path) decides
+    the same samples with the same values, bit for bit, as `step` per state: interstate.rb on a random
+    trace whose object ids move between slots, fed in chunks of 1 to 40 states."""
+    from tests.rulebook.test_logs_temporal import interstate_world
+
+    book = rulebook.load("rules/examples/interstate.rb", verify=False)
+    world = interstate_world(120, seed=3)
+    states = [{k: v[t:t + 1] for k, v in world.items()} for t in range(120)]
+
+    def collect(feed) -> np.ndarray:
+        m = rulebook.monitor(book, 0.1)
+        out = np.full((120, len(book.rule_names)), np.nan)
+        for decided in [*feed(m), m.finish()]:
+            for k, name in enumerate(book.rule_names):
+                if name in decided:
+                    assert np.isnan(out[decided[name].samples, k]).all()  # each sample decided once
+                    out[decided[name].samples, k] = decided[name].values[:, 0]
+        return out
+
+    one = collect(lambda m: [m.step(s) for s in states])
+    cuts = np.cumsum(np.random.default_rng(0).integers(1, 40, 20))
+    chunks = np.split(np.arange(120), cuts[cuts < 120])
+    many = collect(lambda m: [m.extend([states[t] for t in c]) for c in chunks])
+    assert np.array_equal(one, many) and not np.isnan(one).any()
+    assert np.array_equal(one, book.score({**world, "time.t": np.arange(120) * 0.1}))

@@ -80,3 +80,39 @@ def test_a_collision_terminates_with_the_contact_state_scored():
     env.reset(seed=1)
     assert env.episode.collision is None
     env.close()
+
+
+def test_per_step_rewards_of_temporal_rules_add_up_to_the_offline_score(tmp_path):
+    """A rule file with past, object-following and bounded-future rules: each step's reward is the
+    violation the monitor decided at that step (a rule looking H steps ahead: x_{t-H}'s), the last
+    step also carries the last H states' (flushed), and the rewards over the episode add up to the
+    offline score of the episode's timed realization; the env then refuses another step."""
+    from tests.safeperc.test_world_loop import TEMPORAL_RULES
+
+    path = tmp_path / "temporal.rb"
+    path.write_text(TEMPORAL_RULES)
+    book = rulebook.load(path)
+    env = PerceptionEnv(book, scenario="cut_in", steps=40, resolution=32)
+    env.reset(seed=1)
+    rewards, violations, decided, truncated = [], [], [], False
+    while not truncated:
+        _, reward, terminated, truncated, info = env.step(env.ground_truth_action())
+        assert not terminated
+        rewards.append(reward)
+        violations.append(info["violations"])
+        decided.append(info["decided"])
+    offline = np.asarray(book.score(env.episode.timed_realization()))
+    assert offline.shape == (40, len(book.rule_names))
+    np.testing.assert_allclose(np.sum(violations, axis=0), offline.sum(axis=0), rtol=1e-12, atol=0)
+    assert sum(rewards) == pytest.approx(-offline.sum(), rel=1e-12)
+    k = book.rule_names.index("brake_ahead")  # eventually[0, 1 s] at dt = 0.1 s: decided 10 steps late
+    assert decided[0]["brake_ahead"] == () and decided[12]["brake_ahead"] == (2,)
+    assert decided[-1]["brake_ahead"] == tuple(range(29, 40))  # its own step's decision, then the flush
+    assert violations[12][k] == offline[2, k] and offline[:, k].sum() > 0
+    j = book.rule_names.index("collision")  # no future operator: decided at its own step, as before
+    assert [d["collision"] for d in decided] == [(t,) for t in range(40)]
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(env.ground_truth_action())
+    env.reset(seed=1)
+    assert env.step(env.ground_truth_action())[4]["violations"][j] == offline[0, j]
+    env.close()

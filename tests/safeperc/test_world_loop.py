@@ -2,6 +2,8 @@
 truth, collisions when blind (which end the episode), determinism, and per-step scores equal to scoring
 the whole realization; rules/paper.rb's exceptions pinned separately."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -19,6 +21,7 @@ from safeperc.world.loop import (
 )
 from safeperc.world.rules import DEFAULT_RULES, PAPER_RULES
 from safeperc.world.scenarios import FAMILIES, PAPER_FAMILIES, make_scenario
+from safeperc.world.schema import stack_states
 
 TOL = 1e-9  # states exactly on the clearance bound score ~1e-15 after an exact step (docs/world.md)
 SEEDS = range(4)  # benchmarks/bench_world.py --check runs 50 seeds per family and map
@@ -117,7 +120,7 @@ def test_same_seed_same_images_and_realization(book):
 
 
 def test_per_step_scores_equal_scoring_the_realization(book):
-    """Each state scored alone as it is stepped (`step(score=True)`, one state per call) equals the
+    """Each state scored as it is stepped (`step(score=True)`: the online monitor, one state per call) equals the
     whole realization scored in one call (`violations()`, what run_episode returns), and run_episode
     drives the same episode."""
     sc = make_scenario("lead_brake", "train", 1, book.params)
@@ -340,5 +343,94 @@ def test_a_temporal_rule_reads_the_realizations_earlier_states(tmp_path):
         for _ in range(3):
             ep.step([], score=False)
         np.testing.assert_allclose(ep.timed_realization()["time.t"], np.arange(3) * book.params["dt"])
-        with pytest.raises(ValueError, match="speedup"):
+        stepped = [ep.step([], score=True).violations for _ in range(5)]  # scored online, step by step
+        np.testing.assert_array_equal(np.stack(stepped), ep.violations()[3:])
+
+
+TEMPORAL_RULES = Path("rules/repaired.rb").read_text().replace("rulebook repaired {", """
+rule shrinking "the gap to an object shrank by over 1 m within 1 s" over sum unproved =
+  sum(max(0 [m], max(o.d over last 1 [s]) - o.d - 1 [m]) for o in objects)
+rule brake_ahead "the ego brakes within the next second" over sum =
+  if eventually[0, 1 [s]](ego.a < -1 [m/s^2]) then 1 else 0
+rule seen_near "objects seen in the path within 15 m in the last 2 s" over max =
+  sum(if once[0, 2 [s]](o.in_path and o.d < 15 [m]) then 1 else 0 for o in objects)
+rule stays_near "objects within 40 m for the next 0.5 s" over sum =
+  sum(if always[0, 0.5 [s]](o.d < 40 [m]) then 1 else 0 for o in objects)
+
+rulebook repaired {""").replace("unnecessary_brake, progress\n}",
+                                "unnecessary_brake, progress, shrinking, brake_ahead, seen_near, stays_near\n}")
+
+
+@pytest.fixture(scope="module")
+def temporal_book(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rules") / "temporal.rb"
+    path.write_text(TEMPORAL_RULES)
+    return rulebook.load(path)
+
+
+@pytest.mark.parametrize("family, seed, blind_ego", [("lead_brake", 2, True), ("cut_in", 1, False),
+                                                     ("distractors", 0, False)])
+def test_online_scores_equal_offline_for_temporal_rules(temporal_book, book, family, seed, blind_ego):
+    """The loop scores through rulebook.monitor: every step's violation (decided with the rule's delay,
+    the last H at the end) equals book.score of the episode's timed realization bit for bit, the
+    per-step values summed / maxed give book.total, objects are followed by their `obj.id` while their
+    slots are re-sorted, and the repaired file's own rules keep today's per-state numbers."""
+    repaired, book = book, temporal_book
+    sc = make_scenario(family, "train", seed, book.params)
+    with Episode(book, sc) as ep:
+        records = []
+        for _ in range(80):
+            if ep.done:
+                break
+            records.append(ep.step([] if blind_ego else None, score=True))
+        online = ep.violations()
+        world = ep.timed_realization()
+    offline = np.asarray(book.score(world))
+    assert online.shape == offline.shape == (len(records), len(book.rule_names))
+    assert np.array_equal(online, offline)
+    k = {name: i for i, name in enumerate(book.rule_names)}
+    horizon = {"brake_ahead": 10, "stays_near": 5}
+    for name, h in horizon.items():  # decided h steps late; the last h only at the end
+        assert [r.decided[name].tolist() for r in records[:h]] == [[]] * h
+        assert all(r.decided[name].tolist() == [t - h] for t, r in enumerate(records) if t >= h)
+        assert np.array_equal([r.violations[k[name]] for r in records[h:]], online[:len(records) - h, k[name]])
+    per_step = np.stack([r.violations for r in records])
+    for name in ("collision", "clearance", "unnecessary_brake", "progress", "shrinking", "seen_near"):
+        assert np.array_equal(per_step[:, k[name]], online[:, k[name]])  # decided at their own step
+    for name in ("collision", "clearance", "unnecessary_brake", "progress"):  # today's numbers: each state alone
+        alone = np.array([repaired.score(stack_states([r.state]))[0, repaired.rule_names.index(name)]
+                          for r in records])
+        assert np.array_equal(per_step[:, k[name]], alone)
+    totals = book.total(world)
+    for i in k.values():
+        agg = online[:, i].max() if book.rules[i].over == "max" else online[:, i].sum()
+        assert agg == pytest.approx(totals[i], rel=1e-12, abs=0)
+    ids, valid = world["obj.id"], world["obj.valid"]
+    moved = {int(i) for i in np.unique(ids[valid]) if len({int(s) for s in np.argwhere((ids == i) & valid)[:, 1]}) > 1}
+    if not blind_ego:  # run_episode steps with score=False: the states reach the monitor in one extend()
+        assert np.array_equal(run_episode(book, sc, steps=80, render=False).violations, online)
+        assert moved, "some object changes slot during the episode (so following by id matters)"
+        assert online[:, k["stays_near"]].sum() > 0 and online[:, k["shrinking"]].sum() > 0
+        assert family != "cut_in" or (online[:, k["seen_near"]].max() > 0 and online[:, k["brake_ahead"]].sum() > 0)
+    if blind_ego:
+        assert ep.collision is not None and online[:, k["shrinking"]].sum() > 0
+
+
+def test_a_rule_reading_the_whole_past_is_scored_offline(tmp_path):
+    """`once(c)` has no bounded online memory (the monitor refuses it): the episode scores its timed
+    realization offline at the end, and a per-step score is refused naming the reason."""
+    path = tmp_path / "ever.rb"
+    path.write_text(PEAK_RULES.replace("rulebook peaks { speed > peak }",
+                                       "rule ever_fast = if once(ego.v > 12 [m/s]) then 1 else 0\n"
+                                       "rulebook peaks { speed > peak > ever_fast }"))
+    book = rulebook.load(path)
+    r = run_episode(book, "empty_road", render=False, steps=40)
+    fast = np.maximum.accumulate(r.realization["ego.v"] > 12)
+    assert 0 < fast.sum() < 40
+    np.testing.assert_array_equal(r.violations[:, 2], fast.astype(float))
+    with Episode(book, make_scenario("empty_road", "eval", 0, book.params)) as ep:
+        ep.step([], score=False)
+        ep.step([], score=False)
+        with pytest.raises(ValueError, match="reads the whole past"):
             ep.step([], score=True)
+        assert len(ep.records) == 2 and ep.violations().shape == (2, 3)
