@@ -711,16 +711,18 @@ class _WholeLogs:
         """Whole logs complete after this read batch, as (batch, rows to drop at its start)."""
         if len(batch.t) == 0:
             return
-        starts = _log_starts(batch)
-        last = int(starts[-1])  # the batch's last log may go on in the next batch
-        if last == 0:
+        last = int(_log_starts(batch)[-1])  # the batch's last log may go on in the next batch
+        open_log_goes_on = bool(self.pending) and self.pending[-1].log_ids[-1] == batch.log_ids[0]
+        if last == 0 and (open_log_goes_on or not self.pending):
             self.pending.append(batch)
             return
-        whole = _concat([*self.pending, _rows(batch, 0, last)])
+        # every log before row `last` is whole (a log that ended with the previous batch included)
+        whole = _concat([*self.pending, _rows(batch, 0, last)] if last else self.pending)
+        rest = _rows(batch, last) if last else batch
         if not self._has_step(whole):  # only one-state logs so far: wait for a longer one
-            self.pending = [whole, _rows(batch, last)]
+            self.pending = [whole, rest]
             return
-        self.pending = [_rows(batch, last)]
+        self.pending = [rest]
         yield from self._emit(whole)
 
     def finish(self) -> Iterator[tuple[Batch, int]]:

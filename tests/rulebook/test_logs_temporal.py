@@ -80,11 +80,12 @@ def check_equal_in_memory(book: Rulebook, named: list[tuple[str, dict]], table: 
 
 
 @pytest.mark.parametrize("batch_size", [1, 5, 16, 64, 10_000])
-def test_interstate_logs_equal_in_memory_scoring_for_any_batch_size(tmp_path, batch_size):
+@pytest.mark.parametrize("row_group_size", [16, 4096])  # 4096: a row group per log, batches start at logs
+def test_interstate_logs_equal_in_memory_scoring_for_any_batch_size(tmp_path, batch_size, row_group_size):
     """R_G1..R_G4 (R_G1 follows each vehicle by `obj.id`), logs of 1 to 60 states (one-state logs
     among them): per-state rows and per-log totals equal book.score / episode_totals of one world."""
     named = [(f"L{i}", interstate_world(n, seed=i)) for i, n in enumerate([30, 1, 60, 7, 1, 1, 45, 2])]
-    path = write(tmp_path / "a.parquet", INTERSTATE, named)
+    path = write(tmp_path / "a.parquet", INTERSTATE, named, row_group_size=row_group_size)
     table, per_state = score_both(INTERSTATE, path, tmp_path, batch_size)
     check_equal_in_memory(INTERSTATE, named, table, per_state)
     assert per_state[:, 0].sum() > 0  # R_G1 is violated somewhere: the comparison is not of zeros
@@ -224,3 +225,25 @@ def test_obj_id_round_trips_and_is_read_only_for_temporal_rules(tmp_path):
         no_id = dict(world)
         del no_id["obj.id"]
         logs.write_logs(tmp_path / "mixed.parquet", INTERSTATE.program, [("a", world, None), ("b", no_id, None)])
+
+
+def test_memory_is_bounded_by_the_largest_log_plus_a_batch(tmp_path):
+    """Logs of 400 states read 256 rows at a time (row groups end at each log, so a batch often starts
+    a new log): whole logs are held a few at a time, so the traced peak stays far below the file's size
+    and does not grow with the number of logs (40 -> 160 logs: the file 4x, the peak under 2x)."""
+    import tracemalloc
+
+    warm = write(tmp_path / "warm.parquet", INTERSTATE, [("w", interstate_world(20, m=8))])
+    logs.score_logs(INTERSTATE, [warm], tmp_path / "out.parquet", batch_size=256)  # compile outside the trace
+    peaks, sizes = [], []
+    for n_logs in (40, 160):
+        named = [(f"L{i}", interstate_world(400, m=8, seed=i)) for i in range(n_logs)]
+        path = write(tmp_path / f"many{n_logs}.parquet", INTERSTATE, named, row_group_size=4096)
+        sizes.append(sum(v.nbytes for _, w in named for v in w.values()))
+        del named
+        tracemalloc.start()
+        logs.score_logs(INTERSTATE, [path], tmp_path / "out.parquet", batch_size=256)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    assert peaks[0] < sizes[0] / 4, f"peak {peaks[0] / 2**20:.1f} MiB for a {sizes[0] / 2**20:.1f} MiB file"
+    assert peaks[1] < 2 * peaks[0], f"peaks {peaks} for files of {sizes} bytes"
