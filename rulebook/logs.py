@@ -168,15 +168,19 @@ def write_logs(path: str | Path, program: ir.Program, logs: Iterable[tuple[str, 
 
 
 def npz_to_parquet(program: ir.Program, npz_paths: Iterable[str | Path], out: str | Path) -> int:
-    """Convert `.npz` worlds (array names are world keys; an optional `t`) into one log file, one log per
-    file named by its stem."""
+    """Convert `.npz` worlds (array names are world keys; an optional `t`, or the time axis `time.t`) into
+    one log file, one log per file named by its stem (a world of several `time.episode`s is refused)."""
     from rulebook.cli import load_world_npz
 
     def logs():
         for p in npz_paths:
             world = load_world_npz(str(p))
             t = world.pop(TIME, None)
-            yield Path(p).stem, world, t
+            stamps, episodes = world.pop("time.t", None), world.pop("time.episode", None)
+            if episodes is not None and len(np.unique(episodes)) > 1:
+                raise LogError(f"{p}: holds {len(np.unique(episodes))} realizations (`time.episode`); a .npz "
+                               "converts to one log")
+            yield Path(p).stem, world, stamps if t is None else t
 
     return write_logs(out, program, logs())
 

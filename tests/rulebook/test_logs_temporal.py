@@ -247,3 +247,16 @@ def test_memory_is_bounded_by_the_largest_log_plus_a_batch(tmp_path):
         tracemalloc.stop()
     assert peaks[0] < sizes[0] / 4, f"peak {peaks[0] / 2**20:.1f} MiB for a {sizes[0] / 2**20:.1f} MiB file"
     assert peaks[1] < 2 * peaks[0], f"peaks {peaks} for files of {sizes} bytes"
+
+
+def test_npz_worlds_with_a_time_axis_convert_with_their_stamps(tmp_path):
+    world = as_one_world([("a", interstate_world(12))])
+    np.savez(tmp_path / "timed.npz", **world)
+    logs.npz_to_parquet(INTERSTATE.program, [tmp_path / "timed.npz"], tmp_path / "out.parquet")
+    table = pq.read_table(tmp_path / "out.parquet")
+    np.testing.assert_array_equal(table.column("t").to_numpy(), world["time.t"])
+    assert "obj.id" in table.column_names
+    two = as_one_world([("a", interstate_world(5)), ("b", interstate_world(4, seed=1))])
+    np.savez(tmp_path / "two.npz", **two)
+    with pytest.raises(LogError, match="holds 2 realizations"):
+        logs.npz_to_parquet(INTERSTATE.program, [tmp_path / "two.npz"], tmp_path / "out2.parquet")
