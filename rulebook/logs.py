@@ -33,7 +33,7 @@ import numpy as np
 from rulebook import ir
 from rulebook.backends import registry
 from rulebook.errors import RulebookError
-from rulebook.world import required_fields
+from rulebook.world import field_scales, required_fields
 
 LOG_ID, TIME = "log_id", "t"
 OBJ_ID = "obj.id"  # optional column: the objects' identities, which temporal operators on o.<field> follow
@@ -83,13 +83,16 @@ def log_schema(program: ir.Program, m: int, object_ids: bool = False):
     stores it as a nested list with repetition levels). The field metadata names the slot type."""
     pa, _ = _pa()
     cols = [pa.field(LOG_ID, pa.string(), nullable=False), pa.field(TIME, pa.float64(), nullable=False)]
+    units = field_units(program)
     for key, ty in required_fields(program).items():
+        unit = {UNIT_KEY: units[key].encode()} if key in units else {}
         if key.startswith("ego."):
-            cols.append(pa.field(key, _arrow_type(ty), nullable=False))
+            cols.append(pa.field(key, _arrow_type(ty), nullable=False, metadata=unit or None))
         else:
             dt = _slot_dtype(ty)
             cols.append(pa.field(key, pa.binary(m * dt.itemsize), nullable=False,
-                                 metadata={b"rulebook.slot_type": dt.str.encode(), b"rulebook.slots": str(m).encode()}))
+                                 metadata={b"rulebook.slot_type": dt.str.encode(), b"rulebook.slots": str(m).encode(),
+                                           **unit}))
     if object_ids:
         cols.append(pa.field(OBJ_ID, pa.binary(m * ID_DTYPE.itemsize), nullable=False,
                              metadata={b"rulebook.slot_type": ID_DTYPE.str.encode(),
@@ -97,6 +100,15 @@ def log_schema(program: ir.Program, m: int, object_ids: bool = False):
     enums = {k: list(t.members) for k, t in required_fields(program).items() if isinstance(t, ir.EnumT)}
     meta = {"format": FORMAT, "objects": m, "enums": enums}
     return pa.schema(cols, metadata={b"rulebook": json.dumps(meta).encode()})
+
+
+UNIT_KEY = b"rulebook.unit"  # a float column's unit, as the rule file that wrote it declares it
+
+
+def field_units(program: ir.Program) -> dict[str, str]:
+    """World key -> its declared unit as written in the rule file (`km/h`), for the float fields."""
+    fields = [(f"ego.{f.name}", f) for f in program.ego] + [(f"obj.{f.name}", f) for f in program.objects]
+    return {key: f.unit_text or "1" for key, f in fields if isinstance(f.ty, ir.FloatT)}
 
 
 def table_from_world(program: ir.Program, world: Mapping[str, Any], log_id: str | np.ndarray, t: Any = None):
@@ -119,8 +131,12 @@ def table_from_world(program: ir.Program, world: Mapping[str, Any], log_id: str 
         raise LogError(f"log `{ids[1:][same][np.diff(times)[same] <= 0][0]}`: `t` must increase strictly")
     schema = log_schema(program, m, object_ids=OBJ_ID in checked)
     arrays = [pa.array(ids.astype(str).tolist(), pa.string()), pa.array(times)]
+    scales = field_scales(program)
     for f in list(schema)[2:]:
-        values = np.ascontiguousarray(checked[f.name])
+        # A log holds values in the declared unit, as a world does (the reader converts to SI as scoring
+        # any world does); `checked` is already in SI, so a field with a non-SI unit is the caller's array.
+        values = np.ascontiguousarray(np.asarray(world[f.name], dtype=np.float64) if f.name in scales
+                                      else checked[f.name])
         if f.name.startswith("ego."):
             arrays.append(pa.array(values, f.type))
         else:
@@ -246,6 +262,7 @@ class LogFile:
         self.m: int | None = None
         for key in self.columns:
             self._check_type(key, schema.field(key).type, fields.get(key))
+            self._check_unit(key, schema.field(key))
 
     def decode(self, record, first: int = 0) -> Batch:
         """A record batch (or table) of this file's columns as world arrays."""
@@ -254,6 +271,17 @@ class LogFile:
             pa, _ = _pa()
             record = batches[0] if batches else pa.RecordBatch.from_pylist([], schema=record.schema)
         return self._decode(record, first)
+
+    def _check_unit(self, key: str, field) -> None:
+        """A column written by rulebook records its unit; a log in another unit than the rule file's is
+        refused (its numbers would be read in the wrong unit). Columns without the record (other
+        writers) are read in the rule file's declared unit, as a world dict is."""
+        declared = field_units(self.program).get(key)
+        written = (field.metadata or {}).get(UNIT_KEY)
+        if declared is not None and written is not None and written.decode() != declared:
+            raise LogError(f"{self.path}: column `{key}` was written in {written.decode()}, but the rule file "
+                           f"declares `{key}` in {declared}: convert the log or declare the field in "
+                           f"{written.decode()}")
 
     def _check_type(self, key: str, ty, field_ty: ir.Type | None) -> None:
         pa, _ = _pa()

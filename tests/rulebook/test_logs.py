@@ -374,3 +374,34 @@ def test_temporal_rules_on_logs_read_each_logs_time_axis(tmp_path):
     np.testing.assert_array_equal(got[:, :4], np.concatenate([BOOK.score(w) for _, w in worlds]))
     untimed = np.concatenate([book.score(w) for _, w in worlds])[:, 4]
     assert (got[:, 4] != untimed).any()  # state by state, `prev` would have read no previous state
+
+
+KMH = """
+param v_lim = 36 km/h
+world { ego { v: float km/h } object { d: float m } }
+rule overspeed = max(0, ego.v - v_lim)
+"""
+
+
+def test_a_field_in_km_h_scores_the_same_from_a_log_as_in_memory(tmp_path):
+    """A log holds values in the declared unit, as a world does: 72 km/h over a 36 km/h limit is 10 m/s
+    whether the world is scored in memory or written to Parquet and scored from there (the writer once
+    stored the SI values and the reader converted them again: 0 from the log)."""
+    book = rulebook.loads(KMH)
+    w = {"ego.v": np.array([72.0, 30.0, 54.0]), "obj.d": np.zeros((3, 1)), "obj.valid": np.zeros((3, 1), bool)}
+    path = tmp_path / "kmh.parquet"
+    logs.write_logs(path, book.program, [("x", w, None)])
+    np.testing.assert_allclose(book.score(w)[:, 0], [10.0, 0.0, 5.0])
+    batch = next(LogFile(path, book.program).batches(100))
+    np.testing.assert_array_equal(batch.world["ego.v"], w["ego.v"])
+    logs.score_logs(book, [path], tmp_path / "scores.parquet")
+    np.testing.assert_allclose(pq.read_table(tmp_path / "scores.parquet").column("overspeed").to_numpy(), [15.0])
+
+
+def test_a_log_written_in_another_unit_is_refused_naming_both(tmp_path):
+    kmh, ms = rulebook.loads(KMH), rulebook.loads(KMH.replace("v: float km/h", "v: float m/s"))
+    path = tmp_path / "kmh.parquet"
+    logs.write_logs(path, kmh.program, [("x", {"ego.v": np.array([72.0]), "obj.d": np.zeros((1, 1)),
+                                               "obj.valid": np.zeros((1, 1), bool)}, None)])
+    with pytest.raises(LogError, match=r"`ego.v` was written in km/h, but the rule file declares `ego.v` in m/s"):
+        LogFile(path, ms.program)
