@@ -16,7 +16,9 @@ log found in two files), so:
   local engine's byte for byte, as does the totals file (each log's total is an exact sum rounded once,
   `logs.exact_sums`).
 Parallelism is therefore over files (the fleet writer puts 50 logs in a file by default); one huge log is
-scored by one worker, in bounded memory (its per-state rows, when asked for, are held until sent).
+scored by one worker, in bounded memory: its per-state rows, when asked for, leave the worker in chunks
+of about 64 MiB (`STATES_CHUNK_BYTES`), each its own result row, so no object nears Arrow's 2 GiB limit
+on a binary column; the driver holds one file's chunks until that file's totals arrive.
 Ray is an optional extra: pip install 'rulebook-av[ray]'.
 """
 
@@ -35,6 +37,11 @@ from rulebook.logs import LogError, LogFile, LogTotals, score_file, states_schem
 
 MISSING_RAY = "--engine ray needs Ray Data, which is not installed: pip install 'rulebook-av[ray]'"
 INDEX, PATH, TOTALS, STATES, ERROR = "index", "path", "totals", "states", "error"  # work items' and results' columns
+SEQ = "seq"  # a result row's place among its file's rows: per-state chunks 0..k-1, then the totals row (seq k)
+# Per-state rows leave a worker in chunks of about this many bytes, each its own result row (and block):
+# one row holding a whole file's rows would meet Arrow's 2 GiB limit on a binary column (~4e7 states of
+# paper.rb). (The worker still holds a file's chunks until the file is scored.)
+STATES_CHUNK_BYTES = 64 << 20
 
 
 def _ipc_bytes(tables: Sequence[Any], schema) -> bytes:
@@ -55,45 +62,61 @@ def _ipc_tables(data: bytes) -> list:
 
 
 class _FileScorer:
-    """One per Ray worker: the rulebook is built (and its backend compiled) once, files scored many times."""
+    """One per Ray worker: the rulebook is built (and its backend compiled) once, files scored many times.
 
-    def __init__(self, program, params, backend: str, threads: int | None, batch_size: int, per_state: bool):
+    A call yields, per file, its per-state chunks (with --per-state; each at most about `chunk_bytes` of
+    Arrow IPC) and then one row with its totals or its error, each row tagged with the file's index and
+    its place (`seq`): the driver puts a file's rows back together in order."""
+
+    def __init__(self, program, params, backend: str, threads: int | None, batch_size: int, per_state: bool,
+                 chunk_bytes: int = STATES_CHUNK_BYTES):
         from rulebook.api import Rulebook
 
         self.book = Rulebook(program, params)
         self.backend, self.threads, self.batch_size, self.per_state = backend, threads, batch_size, per_state
+        self.chunk_bytes = chunk_bytes
 
-    def __call__(self, items: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    @staticmethod
+    def _row(index: int, seq: int, totals: bytes = b"", states: bytes = b"", error: bytes = b"") -> dict:
+        return {INDEX: np.array([index], dtype=np.int64), SEQ: np.array([seq], dtype=np.int64),
+                TOTALS: np.array([totals], dtype=object), STATES: np.array([states], dtype=object),
+                ERROR: np.array([error], dtype=object)}
+
+    def __call__(self, items: dict[str, np.ndarray]) -> Iterator[dict[str, np.ndarray]]:
         import pyarrow as pa
 
-        out: dict[str, list] = {INDEX: [], TOTALS: [], STATES: [], ERROR: []}
+        schema = states_schema(self.book.rule_names)
         for index, path in zip(items[INDEX], items[PATH]):
-            states: list = []
+            index = int(index)
+            pending: list = []
+            chunks: list[bytes] = []
 
-            def keep(batch, scores, states=states):
-                states.append(states_table(batch, scores, self.book.rule_names))
+            def keep(batch, scores, pending=pending, chunks=chunks):
+                pending.append(states_table(batch, scores, self.book.rule_names))
+                if sum(t.nbytes for t in pending) >= self.chunk_bytes:
+                    chunks.append(_ipc_bytes(pending, schema))
+                    pending.clear()
 
             try:
                 totals = pa.table(score_file(self.book, str(path), self.batch_size, self.backend, self.threads,
                                              per_state=keep if self.per_state else None).to_columns())
             except RulebookError as e:  # sent back as data: Ray's own wrapping would keep only its text
-                out[INDEX].append(int(index))
-                out[TOTALS].append(b"")
-                out[STATES].append(b"")
-                out[ERROR].append(pickle.dumps(e))
+                yield self._row(index, -1, error=pickle.dumps(e))
                 continue
-            out[INDEX].append(int(index))
-            out[TOTALS].append(_ipc_bytes([totals], totals.schema))
-            out[STATES].append(_ipc_bytes(states, states_schema(self.book.rule_names)) if self.per_state else b"")
-            out[ERROR].append(b"")
-        return {k: np.array(v, dtype=np.int64 if k == INDEX else object) for k, v in out.items()}
+            if pending:
+                chunks.append(_ipc_bytes(pending, schema))
+            for seq, chunk in enumerate(chunks):
+                yield self._row(index, seq, states=chunk)
+            yield self._row(index, len(chunks), totals=_ipc_bytes([totals], totals.schema))
 
 
 def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_size: int, backend: str,
                     address: str | None, advance: Callable[[int], None], threads: int | None = None,
-                    per_state: bool = False) -> Iterator[tuple[int, LogTotals, list | None]]:
+                    per_state: bool = False, chunk_bytes: int | None = None
+                    ) -> Iterator[tuple[int, LogTotals, list | None]]:
     """(index, exact per-log totals, per-state tables or None) of each file, computed on Ray workers, in the
-    order the files finish."""
+    order the files finish; per-state rows travel in chunks of about `chunk_bytes` (None:
+    `STATES_CHUNK_BYTES`, read at the call)."""
     try:
         import ray
         import ray.data
@@ -119,14 +142,27 @@ def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_s
     items = [{INDEX: int(i), PATH: str(Path(f).resolve())} for f, i in zip(files, indices)]
     workers = max(1, min(len(items), int(ray.available_resources().get("CPU", 1))))
     ds = ray.data.from_items(items, override_num_blocks=len(items))  # one block per file: any worker takes any
+    chunk_bytes = STATES_CHUNK_BYTES if chunk_bytes is None else chunk_bytes
     scored = ds.map_batches(_FileScorer, batch_size=1, batch_format="numpy", concurrency=(1, workers),
-                            fn_constructor_args=(book.program, book.params, backend, threads, batch_size, per_state))
+                            fn_constructor_args=(book.program, book.params, backend, threads, batch_size, per_state,
+                                                 chunk_bytes))
     rules, overs = book.rule_names, tuple(r.over for r in book.rules)
+    chunks: dict[int, dict[int, bytes]] = {}  # a file's per-state chunks until its totals row arrives
     for part in scored.iter_batches(batch_format="numpy", batch_size=None):
-        for index, totals_bytes, states_bytes, error in zip(part[INDEX], part[TOTALS], part[STATES], part[ERROR]):
+        for index, seq, totals_bytes, states_bytes, error in zip(part[INDEX], part[SEQ], part[TOTALS], part[STATES],
+                                                                 part[ERROR]):
+            index, seq = int(index), int(seq)
             if error:
                 raise pickle.loads(error)  # the worker's LogError / EvaluationError, naming file, log and row
+            if not totals_bytes:
+                chunks.setdefault(index, {})[seq] = states_bytes
+                continue
             (table,) = _ipc_tables(totals_bytes)
             totals = LogTotals.from_columns(rules, overs, table.to_pydict())
             advance(sum(e["states"] for e in totals.logs.values()))
-            yield int(index), totals, (_ipc_tables(states_bytes) if per_state else None)
+            mine = chunks.pop(index, {})
+            if sorted(mine) != list(range(seq)):  # the totals row says how many chunks came before it
+                raise RulebookError(f"ray engine: file {index} sent per-state chunks {sorted(mine)}, "
+                                    f"expected 0..{seq - 1}")
+            states = [t for k in range(seq) for t in _ipc_tables(mine[k])] if per_state else None
+            yield index, totals, states

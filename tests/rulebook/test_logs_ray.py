@@ -63,6 +63,24 @@ def test_per_state_with_ray_equals_local_byte_for_byte(local_ray, fleet, tmp_pat
     assert rows.num_rows == 24 * 150 and rows.column_names == ["log_id", "t", *BOOK.rule_names]
 
 
+def test_per_state_rows_travel_in_chunks_and_come_back_in_order(local_ray, fleet, tmp_path, monkeypatch):
+    """A file's per-state rows leave the worker in chunks (no one object near Arrow's 2 GiB limit); with
+    chunks of 4 KiB the fleet's files send many each, and the file is still the local engine's, byte for byte."""
+    from rulebook import ray_engine
+
+    local_states = tmp_path / "local_states.parquet"
+    logs.score_logs(BOOK, [fleet], tmp_path / "local.parquet", per_state=local_states, batch_size=50)
+    received = []
+    real = ray_engine._ipc_tables
+    monkeypatch.setattr(ray_engine, "STATES_CHUNK_BYTES", 4096)
+    monkeypatch.setattr(ray_engine, "_ipc_tables", lambda data: received.append(len(data)) or real(data))
+    ray_states = tmp_path / "ray_states.parquet"
+    logs.score_logs(BOOK, [fleet], tmp_path / "ray.parquet", engine="ray", per_state=ray_states, batch_size=50)
+    assert ray_states.read_bytes() == local_states.read_bytes()
+    chunks = [n for n in received if n > 0]
+    assert len(chunks) > 2 * len(logs.log_files([fleet])) + 1  # several chunks per file, plus the totals rows
+
+
 def test_a_worker_checks_time_order_across_batches(local_ray, tmp_path):
     """t falls back between two batches of one log (batch_size 3): the worker scores the whole file and
     refuses it naming the row, as the local engine does (Ray's wrapping is taken off the error)."""
