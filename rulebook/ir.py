@@ -372,10 +372,17 @@ def to_next(node: Node) -> Node:
     """The same expression evaluated at the next state: fields and definitions get the `next:` prefix.
 
     `o.acc` (an object's acceleration during the step) and `travel` (the distance a body covers during
-    the step) belong to the step, not to a state: unchanged.
+    the step) belong to the step, not to a state: unchanged. `prev(x)` and `prev(c)` at x_{t+dt} are x and
+    c at x_t: in the checker's step model x_{t+dt} always has x_t before it, with the same objects (so
+    neither the first-state value nor an object's absence applies). Other temporal nodes are mapped
+    child by child; the z3 encoder refuses them by name.
     """
     if isinstance(node, EgoField | ObjField) and node.name in STEP_QUANTITIES:
         return node
+    if isinstance(node, PrevValue):
+        return node.operand
+    if isinstance(node, Temporal) and node.op == "prev":
+        return node.args[0]
     if isinstance(node, EgoField | ObjField | DefRef):
         return replace(node, name=_next(node.name))
     return map_children(node, to_next)

@@ -35,7 +35,7 @@ import z3
 from rulebook import ir
 from rulebook.backends.reference import BINARY as REF_BINARY
 from rulebook.backends.reference import Interpreter, State
-from rulebook.backends.z3_backend import Z3Encoder, value_of
+from rulebook.backends.z3_backend import AT, Z3Encoder, level, level_env, value_of
 from rulebook.errors import BackendError, NonNegativityError, WorldError
 
 TIMEOUT_MS = 5000  # the proof for any number of objects
@@ -112,9 +112,11 @@ class _RealEncoder(Z3Encoder):
 
     # A temporal condition (`once[0, 3 [s]](phi)`, `prev(phi)`, ...) reads other states, which this
     # proof does not model: it stands for a fresh Boolean, one per object binding. Sound: the rule is
-    # proved >= 0 whatever the condition's value, so also for the value it has. A temporal *number*
-    # (prev(x), max(x over last ...), robustness) stays refused by name (the Z3Encoder's visit_): it may
-    # be an infinity or come from a state whose hazards this proof cannot see.
+    # proved >= 0 whatever the condition's value, so also for the value it has. `prev(x)` is the
+    # Z3Encoder's term: x at an earlier state whose fields are arbitrary (finite, enums in range; the
+    # object present there or not; x_t the first state or not), its hazards those of x there or of the
+    # first-state value. The other temporal numbers (max(x over last ...), robustness) stay refused by
+    # name (the Z3Encoder's visit_): they may be an infinity or come from states this proof does not see.
     def visit_Temporal(self, node: ir.Temporal, env):
         self._fresh += 1
         return z3.Bool(f"{self.prefix}{node.op}!{self._fresh}")
@@ -125,9 +127,14 @@ class _RealEncoder(Z3Encoder):
     def hazard_Temporal(self, node: ir.Temporal, env) -> Hazard:
         return _F, _F, _F
 
-    # temporal numbers: refused by name (visit_ is the Z3Encoder's refusal; the hazard pass refuses too)
     def hazard_PrevValue(self, node: ir.PrevValue, env) -> Hazard:
-        raise ir.unsupported(NAME, "node kind `PrevValue` (it reads the previous state)")
+        """x's hazards at the earlier state where it exists, else those of the first-state value."""
+        exists = self.earlier_exists(node.operand, env)
+        p1, n1, h1 = self._ih(node.operand, {**env, AT: level(env) - 1})
+        p0, n0, h0 = self._ih(node.operand if node.hold else node.initial, env)
+        return z3.If(exists, p1, p0), z3.If(exists, n1, n0), z3.If(exists, h1, h0)
+
+    # the other temporal numbers: refused by name (visit_ is the Z3Encoder's refusal; the hazard pass too)
 
     def hazard_WindowAggregate(self, node: ir.WindowAggregate, env) -> Hazard:
         raise ir.unsupported(NAME, "node kind `WindowAggregate` (it reads other states)")
@@ -188,7 +195,7 @@ class _RealEncoder(Z3Encoder):
         return _F, _F, _F
 
     def hazard_DefRef(self, node: ir.DefRef, env) -> Hazard:
-        return self._ih(self.program.def_body(node.name), {})
+        return self._ih(self.program.def_body(node.name), level_env(env))
 
     def hazard_Unary(self, node: ir.Unary, env) -> Hazard:
         rule = ir.rule_for(UNARY_HAZARD, node.op, NAME, "the hazard of the unary op")

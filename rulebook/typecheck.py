@@ -489,6 +489,13 @@ class _Checker:
         if len(args) not in arity:
             raise RuleTypeError(f"`{fn}` takes {' or '.join(map(str, arity))} argument(s), got {len(args)}", e.span)
         operand = self.lower(args[0], scope)
+        if self.lemma_mode and fn == "prev" and any(
+                isinstance(n, ir.EgoField | ir.ObjField | ir.DefRef) and n.name.startswith(ir.NEXT)
+                for n in ir.walk(operand)):
+            # prev(next(x)) is next(x) one state earlier, except at the first state, where it holds next(x):
+            # the checker's step program has no node for that; next(prev(x)) is x, prev(x) is prev(x)
+            raise RuleTypeError("`prev(next(...))` in a lemma: write the state you mean (next(prev(x)) is x at "
+                                "x_t; prev(x) is x at the state before x_t)", e.span)
         if fn == "robustness":
             self.expect_bool(operand, args[0].span, "`robustness`")
             dim = self.robustness_dim(operand, args[0].span)

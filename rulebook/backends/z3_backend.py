@@ -13,6 +13,17 @@ which a node's IEEE value is finite (for a bool: computed from finite numbers on
 encoding is its value. A proof adds `defined(goal)` to its goal: a state where the statement is not
 defined is a counterexample (`undefined: ...`), never an arbitrary real. `hazards` lists each place
 that can leave the reals, with the condition under which it does (for a report).
+
+Earlier states (`prev`): a node is encoded at a *level* of the realization, `env[AT]` (0 = x_t, absent
+from env; -k = k states earlier). `prev(x)` at level L is `If(E, x at L-1, x at L)` (hold) or
+`If(E, x at L-1, initial)`, `prev(c)` is `Or(Not(E), c at L-1)`, where E says the earlier state exists:
+`time.pos >= 1 - L` (`time.pos`, an Int >= 0, is x_t's index in its realization: docs/language.md's
+first-state value at pos = 0), and, for an operand that reads a bound object, that the object is
+present there (`obj.prevK:valid[j]`). The fields of level -k are fresh constants `ego.prevK:f` and
+`obj.prevK:f[j]`, created when first read, constrained by nothing here but the enums' ranges: an
+earlier state is any state of the world's shape. `rulebook check` (check/engine.py) connects them by
+its one-step model; the non-negativity proof keeps them arbitrary. Windows, bounded-future operators
+and robustness are refused by name (`refusal`).
 """
 
 from __future__ import annotations
@@ -29,6 +40,39 @@ from rulebook.errors import BackendError
 
 NAME = "z3 backend"
 Env = Mapping[str, int]
+AT = "@at"  # env key: the level a node is evaluated at (0, x_t, when absent; -k: k states earlier)
+EARLIER = "prev"  # prefix of an earlier state's field: `ego.prev1:v` is ego.v one state before x_t
+
+
+def level(env: Mapping[str, int]) -> int:
+    """The state `env` evaluates at: 0 is x_t, -k the state k steps earlier."""
+    return env.get(AT, 0)
+
+
+def level_env(env: Mapping[str, int]) -> dict[str, int]:
+    """`env` without its object bindings (a definition's body is closed) but at the same level."""
+    at = level(env)
+    return {AT: at} if at else {}
+
+
+def refusal(node: ir.Node) -> BackendError:
+    """Why a temporal node has no z3 term: a proof over x_t, its earlier states and one step cannot
+    decide what reads the future (or a window's states not yet encoded)."""
+    if isinstance(node, ir.Temporal):
+        if node.op in ("next", "eventually", "always", "until"):
+            why = ("it reads states after x_t: a bounded-future operator is decided by states a proof over "
+                   "one step does not have")
+        else:
+            why = "it reads a window of earlier states, which the z3 encoding does not unroll yet; `prev` it does"
+        return ir.unsupported(NAME, f"the temporal op `{node.op}` ({why})")
+    if isinstance(node, ir.WindowAggregate):
+        why = ("it reads states after x_t: a proof over one step cannot decide it" if node.future else
+               "it reads a window of earlier states, which the z3 encoding does not unroll yet; `prev` it does")
+        return ir.unsupported(NAME, f"node kind `WindowAggregate` ({why})")
+    if isinstance(node, ir.Robustness):
+        return ir.unsupported(NAME, "node kind `Robustness` (a signed distance over the realization, +-inf at "
+                              "its ends: a proof over one step cannot decide it)")
+    return ir.unsupported(NAME, type(node))
 
 
 class Z3Encoder(ir.Visitor[z3.ExprRef]):
@@ -59,6 +103,9 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         self.hazards: list[tuple[z3.BoolRef, str]] = []  # (a place leaves the reals here, what it is)
         self._defined_memo: dict[tuple, tuple[ir.Node, z3.BoolRef]] = {}
         self.ego = {f.name: self._const(f"ego.{f.name}", f.ty) for f in program.ego}
+        # earlier states: (level, "ego" | object index) -> field -> constant (`earlier`), and x_t's index
+        self.earlier_fields: dict[tuple[int, str | int], dict[str, z3.ExprRef]] = {}
+        self.pos: z3.ArithRef | None = None
         self.objects: list[dict[str, z3.ExprRef]] = []
         for _ in range(n_objects):
             self.add_object()
@@ -83,7 +130,8 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         return z3.Real(f"{self.prefix}{stem}!{self._fresh}")
 
     def world_constraints(self) -> list[z3.BoolRef]:
-        """Enum codes within range (the only constraint every world satisfies)."""
+        """Enum codes within range (the only constraint every world satisfies), at x_t and at every
+        earlier state read; x_t's index in its realization is >= 0."""
         out = []
         for f in self.program.ego:
             if isinstance(f.ty, ir.EnumT):
@@ -92,7 +140,55 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
             for f in self.program.objects:
                 if isinstance(f.ty, ir.EnumT):
                     out.append(z3.And(obj[f.name] >= 0, obj[f.name] < len(f.ty.members)))
+        fields = {"ego": {f.name: f.ty for f in self.program.ego}, "obj": {f.name: f.ty for f in self.program.objects}}
+        for (_, who), values in self.earlier_fields.items():
+            for name, term in values.items():
+                ty = fields["ego" if who == "ego" else "obj"].get(name)
+                if isinstance(ty, ir.EnumT) and not z3.is_int_value(term):
+                    out.append(z3.And(term >= 0, term < len(ty.members)))
+        if self.pos is not None:
+            out.append(self.pos >= 0)
         return out
+
+    # ------------------------------------------------------------ earlier states (prev)
+    def position(self) -> z3.ArithRef:
+        """x_t's index in its realization (`time.pos`, an Int >= 0: 0 is the first state)."""
+        if self.pos is None:
+            self.pos = z3.Int(f"{self.prefix}time.pos")
+        return self.pos
+
+    def earlier(self, at: int, who: str | int, name: str) -> z3.ExprRef:
+        """Field `name` of the ego (`who` = "ego") or of object `who` at level `at` < 0 (created when first
+        read; `at` = 0 is x_t's own symbol)."""
+        if at == 0:
+            return self.ego[name] if who == "ego" else self.objects[int(who)][name]
+        if name.startswith(ir.NEXT):  # prev(next(x)) is refused by the typechecker; never reached from a lemma
+            raise ir.unsupported(self.backend, f"the field `{name}` at an earlier state (next(...) inside prev(...))")
+        values = self.earlier_fields.setdefault((at, who), {})
+        if name not in values:
+            values[name] = self._earlier_const(at, who, name)
+        return values[name]
+
+    def _earlier_const(self, at: int, who: str | int, name: str) -> z3.ExprRef:
+        """A fresh constant for an earlier state's field (subclasses identify fields a model carries)."""
+        if name == "valid":
+            return z3.Bool(f"{self.prefix}obj.{EARLIER}{-at}:valid[{who}]")
+        fields = self.program.ego if who == "ego" else self.program.objects
+        ty = next((f.ty for f in fields if f.name == name), None)
+        if ty is None:
+            raise ir.unsupported(self.backend, f"the field `{name}` at an earlier state")
+        return self._const(f"ego.{EARLIER}{-at}:{name}" if who == "ego" else f"obj.{EARLIER}{-at}:{name}[{who}]", ty)
+
+    def earlier_exists(self, operand: ir.Node, env: Env) -> z3.BoolRef:
+        """The state before the one `env` is at exists (and an operand's bound object was present there)."""
+        at = level(env)
+        conds = [self.position() >= 1 - at]
+        free = ir.free_object_vars(operand)
+        if len(free) > 1:
+            raise ir.unsupported(self.backend, f"a temporal operator over two objects ({', '.join(sorted(free))})")
+        if free:
+            conds.append(self.earlier(at - 1, env[next(iter(free))], "valid"))
+        return z3.And(*conds)
 
     # ------------------------------------------------------------ the op tables
     def encode(self, node: ir.Node, env: Mapping[str, int] | None = None) -> z3.ExprRef:
@@ -135,15 +231,18 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         return z3.RealVal(Fraction(v))
 
     def visit_EgoField(self, node: ir.EgoField, env: Env) -> z3.ExprRef:
-        return self.ego[node.name]
+        return self.earlier(level(env), "ego", node.name) if AT in env else self.ego[node.name]
 
     def visit_ObjField(self, node: ir.ObjField, env: Env) -> z3.ExprRef:
+        if AT in env:
+            return self.earlier(level(env), env[node.var], node.name)
         return self.objects[env[node.var]][node.name]
 
     def visit_DefRef(self, node: ir.DefRef, env: Env) -> z3.ExprRef:
-        if node.name not in self._defs:
-            self._defs[node.name] = self.encode(self.program.def_body(node.name), {})
-        return self._defs[node.name]
+        key = node.name if AT not in env else f"{node.name}@{level(env)}"
+        if key not in self._defs:
+            self._defs[key] = self.encode(self.program.def_body(node.name), level_env(env))
+        return self._defs[key]
 
     def visit_Unary(self, node: ir.Unary, env: Env) -> z3.ExprRef:
         return ir.rule_for(UNARY, node.op, self.backend, "the unary op")(self.encode(node.operand, env))
@@ -249,7 +348,7 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         return z3.BoolVal(True)
 
     def defined_DefRef(self, node: ir.DefRef, env: Env) -> z3.BoolRef:
-        return self.defined(self.program.def_body(node.name), {})
+        return self.defined(self.program.def_body(node.name), level_env(env))
 
     def defined_Unary(self, node: ir.Unary, env: Env) -> z3.BoolRef:
         ir.rule_for(UNARY, node.op, self.backend, "the unary op")  # both unary ops are total
@@ -269,31 +368,41 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
             out = z3.And(self.defined(cond, env), z3.If(self.encode(cond, env), self.defined(value, env), out))
         return out
 
-    # Temporal nodes read other states; the encoder's world is one state (and, for lemmas, the next).
-    # Refused by name in both semantics: a lemma or a nonneg proof that meets one is "not proved".
+    # Temporal nodes: `prev` over earlier states (see the module's docstring); the others refused by name
+    # in both semantics (`refusal` says why): a lemma or a nonneg proof that meets one is "not proved".
     def visit_Temporal(self, node: ir.Temporal, env: Env) -> z3.ExprRef:
-        raise ir.unsupported(self.backend, f"the temporal op `{node.op}` (it reads other states)")
+        if node.op != "prev":
+            raise refusal(node)
+        before = {**env, AT: level(env) - 1}
+        return z3.Or(z3.Not(self.earlier_exists(node.args[0], env)), self.encode(node.args[0], before))
 
     def visit_PrevValue(self, node: ir.PrevValue, env: Env) -> z3.ExprRef:
-        raise ir.unsupported(self.backend, "node kind `PrevValue` (it reads the previous state)")
+        before = {**env, AT: level(env) - 1}
+        fallback = self.encode(node.operand if node.hold else node.initial, env)
+        return z3.If(self.earlier_exists(node.operand, env), self.encode(node.operand, before), fallback)
 
     def visit_WindowAggregate(self, node: ir.WindowAggregate, env: Env) -> z3.ExprRef:
-        raise ir.unsupported(self.backend, "node kind `WindowAggregate` (it reads a window of states)")
+        raise refusal(node)
 
     def visit_Robustness(self, node: ir.Robustness, env: Env) -> z3.ExprRef:
-        raise ir.unsupported(self.backend, "node kind `Robustness` (it reads other states)")
+        raise refusal(node)
 
     def defined_Temporal(self, node: ir.Temporal, env: Env) -> z3.BoolRef:
-        return self.visit_Temporal(node, env)
+        if node.op != "prev":
+            raise refusal(node)
+        before = {**env, AT: level(env) - 1}  # true where there is no earlier state, whatever c is
+        return z3.Or(z3.Not(self.earlier_exists(node.args[0], env)), self.defined(node.args[0], before))
 
     def defined_PrevValue(self, node: ir.PrevValue, env: Env) -> z3.BoolRef:
-        return self.visit_PrevValue(node, env)
+        before = {**env, AT: level(env) - 1}
+        fallback = self.defined(node.operand if node.hold else node.initial, env)
+        return z3.If(self.earlier_exists(node.operand, env), self.defined(node.operand, before), fallback)
 
     def defined_WindowAggregate(self, node: ir.WindowAggregate, env: Env) -> z3.BoolRef:
-        return self.visit_WindowAggregate(node, env)
+        raise refusal(node)
 
     def defined_Robustness(self, node: ir.Robustness, env: Env) -> z3.BoolRef:
-        return self.visit_Robustness(node, env)
+        raise refusal(node)
 
     def defined_Aggregate(self, node: ir.Aggregate, env: Env) -> z3.BoolRef:
         return self._defined_aggregate(node, env)
@@ -372,7 +481,17 @@ _LEAVES_REALS: dict[type, Callable[[ir.Program, Any], bool]] = {
     ir.Call: _call_leaves_reals,
     ir.Piecewise: lambda program, node: False,
     ir.Aggregate: lambda program, node: ir.rule_for(NEEDS_MEMBER, node.op, NAME, "the aggregate"),
+    # prev itself is finite where its operand (or initial value, a child) is; the other temporal kinds
+    # are refused here as in visit_ (a definedness pass never passes them as total)
+    ir.PrevValue: lambda program, node: False,
+    ir.Temporal: lambda program, node: node.op != "prev" and _refused(node),
+    ir.WindowAggregate: lambda program, node: _refused(node),
+    ir.Robustness: lambda program, node: _refused(node),
 }
+
+
+def _refused(node: ir.Node) -> bool:
+    raise refusal(node)
 
 
 def _may_be_undefined(program: ir.Program, node: ir.Node) -> bool:

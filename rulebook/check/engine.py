@@ -36,7 +36,7 @@ from typing import Any
 import z3
 
 from rulebook import ir
-from rulebook.backends.z3_backend import Z3Encoder, text
+from rulebook.backends.z3_backend import AT, Z3Encoder, level, text
 from rulebook.check.models import StepModel
 from rulebook.check.program import STEP_FIELDS, empty_case, free_vars
 from rulebook.check.solver import Answer, Session
@@ -55,6 +55,9 @@ MOVED_FIELDS = (ir.NEXT + "d", ir.NEXT + "v", "travel")  # an object's fields th
 BMC_OBJECTS: tuple[int | None, ...] = (1, 2, None)
 BMC_TIMEOUT_S = 2.0  # per case of the trace search: a trace z3 finds at all, it finds fast (2 s: a margin for load)
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
+# Earlier states (`prev`) more steps before x_t than this are left arbitrary: a controller that reads
+# prev would otherwise need the state before every earlier state, without end (sound: fewer facts).
+MAX_HISTORY = 8
 _SPEED = LENGTH / TIME
 NEEDED_DIMS = {("ego", "v"): (_SPEED, "a speed (m/s)"), ("ego", "a"): (_SPEED / TIME, "an acceleration (m/s^2)"),
                ("object", "d"): (LENGTH, "a length (m)"), ("object", "v"): (_SPEED, "a speed (m/s)")}
@@ -152,9 +155,18 @@ class LemmaEncoder(Z3Encoder):
         return super().encode(node, env)
 
     def _encode(self, node: ir.Node, env) -> z3.ExprRef:
-        if isinstance(node, ir.ObjField) and node.name in MOVED_FIELDS:
+        if isinstance(node, ir.ObjField) and node.name in MOVED_FIELDS and level(env) == 0:
             self.moving.add(env[node.var])
         return super()._encode(node, env)
+
+    def _earlier_const(self, at: int, who: str | int, name: str) -> z3.ExprRef:
+        """An earlier state's field: the one symbol of x_t for what the one-step model carries over (class,
+        lane, a_brake, an object's presence: the same objects at every state), a fresh one otherwise."""
+        if who == "ego" and name in carried(self.program.ego, EGO_MOVING):
+            return self.ego[name]
+        if who != "ego" and (name == "valid" or name in carried(self.program.objects, STEP_FIELDS)):
+            return self.objects[int(who)][name]
+        return super()._earlier_const(at, who, name)
 
     def add_object(self) -> int:
         """A symbolic object whose carried fields (class, lane, a_brake...) are one symbol at t and t+dt:
@@ -598,8 +610,19 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         stops = [("ego stops", halt), ("ego moves", z3.Not(halt))]
     cases = [(f"x_t: {a}; x_t+dt: {b}; {c}" if next_command else f"x_t: {a}; {c}", z3.And(ca, cb, cc))
              for (a, ca), (b, cb), (c, cc) in itertools.product(now, later, stops)]
-    if generic:
-        enc.close()
+    history = _History(enc, step, dt, ctrl, lemma)
+    while True:  # earlier states read (by the statement, a controller at an earlier state, a witness)
+        known = (len(enc.earlier_fields), len(enc.objects))
+        connected = history.connect()
+        if generic:
+            enc.close()
+        if not connected and known == (len(enc.earlier_fields), len(enc.objects)):
+            break
+    facts += history.facts
+    if enc.pos is not None:
+        if lemma.kind == "invariant" and part in ("init", "bmc"):  # x_0 of a realization: its first state
+            facts.append(enc.pos == 0)
+        described.append(history.describe(lemma.kind == "invariant" and part in ("init", "bmc")))
     # every symbolic object whose motion is read (witnesses included) takes the step; the others' next
     # fields occur nowhere, so their step facts could only be satisfied
     for j, obj in enumerate(enc.objects):
@@ -611,6 +634,60 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     n_cited = sum(usable is None or name in usable for name in lemma.cites) if generic else 0
     return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, n_cited,
                       statement, definedness, list(enc.hazards))
+
+
+class _History:
+    """The one-step model over the earlier states a lemma reads (`prev`): where the state `at` (< 0) exists
+    (x_t's index time.pos >= -at), it reaches the state at `at` + 1 by one step of the model: ego.v >= 0
+    there, ego.a is the controller's command at that state (ground-truth perception), each object's d and v
+    move with an arbitrary acceleration, every other field is held (the encoder's carried symbols). So a
+    proof covers every history the model allows; states more than MAX_HISTORY steps back stay arbitrary."""
+
+    def __init__(self, enc: LemmaEncoder, step: StepModel, dt, ctrl: ir.DefRef, lemma: ir.LemmaIR):
+        self.enc, self.step, self.dt, self.ctrl, self.lemma = enc, step, dt, ctrl, lemma
+        self.done: set[tuple[int, str | int]] = set()
+        self.facts: list[z3.BoolRef] = []
+        self.beyond = False  # some state read lies more than MAX_HISTORY steps back
+
+    def connect(self) -> bool:
+        """Step facts for every earlier state read since the last call; whether there was any."""
+        enc = self.enc
+        pending = [key for key in list(enc.earlier_fields) if key not in self.done]
+        for at, who in pending:
+            self.done.add((at, who))
+            if -at > MAX_HISTORY:
+                self.beyond = True
+                continue
+            if self.dt is None:
+                raise RulebookError("`rulebook check` needs a parameter `dt` (the control period) for a lemma about "
+                                    "earlier states (prev)", self.lemma.span)
+            exists = enc.position() >= -at
+            if who == "ego":
+                v, a, travel = (enc.earlier(at, "ego", n) for n in ("v", "a", "travel"))
+                command = enc.encode(self.ctrl, {AT: at})
+                v_next, s = self.step.z3_step(v, a, self.dt, enc.fresh, enc.definitions)
+                after = enc.earlier(at + 1, "ego", "v")
+                self.facts.append(z3.Implies(exists, z3.And(v >= 0, a == command, after == v_next, travel == s)))
+            else:
+                d, v, acc, travel = (enc.earlier(at, who, n) for n in ("d", "v", "acc", "travel"))
+                v_next, s = self.step.z3_step(v, acc, self.dt, enc.fresh, enc.definitions)
+                self.facts.append(z3.Implies(exists, z3.And(
+                    enc.earlier(at + 1, who, "v") == v_next, travel == s,
+                    enc.earlier(at + 1, who, "d") == d + travel - enc.earlier(at, "ego", "travel"))))
+        return bool(pending)
+
+    def describe(self, first: bool) -> str:
+        depth = max((-at for at, _ in self.done), default=0)
+        if first:
+            return "x_0 is the first state of its realization (time.pos = 0: prev takes its first-state value)"
+        out = (f"earlier states (prev): x_t is state n >= 0 of its realization, any n (n = 0: the first, where prev "
+               f"takes its first-state value); each of the {min(depth, MAX_HISTORY)} state(s) before x_t that exists "
+               f"(n >= k) reaches the next by one step of the `{self.step.name}` model, with ego.v >= 0, ego.a = "
+               f"{self.lemma.controller}(that state), the same objects, each object's acceleration arbitrary, every "
+               "other field held")
+        if self.beyond:
+            out += f"; states more than {MAX_HISTORY} steps before x_t are arbitrary (not constrained by the model)"
+        return out
 
 
 def _guarded(enc: LemmaEncoder, node: ir.Node, env) -> z3.BoolRef:

@@ -3,10 +3,19 @@
 The z3 model gives x_t (and the objects' accelerations); the replay recomputes the command with the
 compiled controller, takes the step with the numpy version of the same model, recomputes the next
 command, scores both states and evaluates the lemma's assumptions and conclusion numerically.
+
+A lemma over earlier states (`prev`), or a file whose rules or controller read them, is replayed as a
+realization: x_t's index n in it and the earlier states come from the model (`time.pos`,
+`ego.prevK:f`, `obj.prevK:f[j]`); the replay starts at the earliest state that exists and is read,
+min(n, K) steps before x_t, and steps forward from there with the compiled controller and the numpy
+model (the objects' accelerations from the model), so the history it scores is one the model allows,
+computed in float64; rules, controller and statement are evaluated over that time axis (time.t,
+obj.id: the objects are the same at every state).
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
@@ -92,16 +101,27 @@ def step_world(book: Rulebook, x: dict, acc: np.ndarray, step: StepModel, contro
     return nxt
 
 
+def timed(world: dict, dt: float) -> dict:
+    """The world's states as one realization sampled every dt, each object slot one object throughout."""
+    n, m = len(world["ego.v"]), world["obj.valid"].shape[1]
+    return {**world, "time.t": np.arange(n) * dt, "obj.id": np.broadcast_to(np.arange(m), (n, m)).copy()}
+
+
 def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[str, float], x: dict, nxt: dict,
-                    acc: np.ndarray, step: StepModel, exact: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                    acc: np.ndarray, step: StepModel, exact: bool = False,
+                    realization: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Per state: do the assumptions hold, and does the conclusion (for every member) hold? The conclusion
-    is judged with TOLERANCE (rounding is no violation) unless `exact`."""
+    is judged with TOLERANCE (rounding is no violation) unless `exact`. With `realization`, the rows of
+    x are consecutive states of one realization (nxt[i] is x[i + 1], the last one's the step after it):
+    temporal nodes read the rows before."""
     world = dict(x)
     world.update({f"ego.next:{k[4:]}": v for k, v in nxt.items() if k.startswith("ego.")})
     world.update({f"obj.next:{k[4:]}": v for k, v in nxt.items() if k.startswith("obj.") and k != "obj.valid"})
     world["obj.next:valid"] = nxt["obj.valid"]
     world["obj.acc"] = acc
     world["ego.travel"], world["obj.travel"] = travel(x, acc, step, params["dt"])
+    if realization:
+        world = timed(world, params["dt"])
     ev, roots = _compiled_statement(step_prog, lemma, params, exact)
     held, fine = (v.astype(bool) for v in numpy_backend.evaluate(ev, roots, world).T)
     return held, fine
@@ -200,19 +220,21 @@ def _book(program: ir.Program, params: Mapping[str, float]) -> Rulebook:
     return _BOOKS[key]
 
 
-def _scores(book: Rulebook, world: dict) -> list[float]:
-    """Every rule's score of the one state, nan included (Rulebook.score refuses a nan: a replay reports it)."""
-    world = declared(book.program, world)
+def _scores(book: Rulebook, world: dict, over_time: bool, dt: float) -> list[list[float]]:
+    """Every rule's score of each state, nan included (Rulebook.score refuses a nan: a replay reports it);
+    over the states as one realization when `over_time`, else each state alone."""
+    world = declared(book.program, timed(world, dt) if over_time else world)
     try:
-        return book.score(world)[0].tolist()
+        return book.score(world).tolist()
     except RulebookError:
-        return book._run(lambda ev: ev.rules, world, "numpy", None, 1 << 14, None)[0].tolist()
+        return book._run(lambda ev: ev.rules, world, "numpy", None, 1 << 14, None).tolist()
 
 
 def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values: Mapping[str, float],
            step: StepModel, params: Mapping[str, float], part: str = "step") -> Replay:
     """x_t from the model -> the compiled controller's command -> one step -> both states scored -> the
-    statement evaluated. A nan anywhere is reported in the note, never raised."""
+    statement evaluated. A nan anywhere is reported in the note, never raised. Over a realization when
+    the lemma or the file reads earlier states (the module's docstring)."""
     lemma = obligation(lemma, part, program)
     params = {**params, **{k[6:]: v for k, v in values.items() if k.startswith("param.") and k[6:] in params}}
     try:
@@ -220,36 +242,111 @@ def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values
     except RulebookError as e:  # the model's parameters, rounded to doubles, may sit just outside a constraint
         return Replay(False, {}, {}, float("nan"), float("nan"), f"the replay cannot use the model's parameters: "
                       f"{e.message}")
+    over_time = "time.pos" in values or reads_time(program, lemma)
     try:
         with np.errstate(all="ignore"):
-            x, _, acc = world_pair(program, values, step, params)
-            x["ego.a"] = control_si(book, x, lemma.controller)
+            if over_time:
+                rows, accs, acc = _history(book, program, values, step, params, lemma.controller)
+                x = rows[-1]
+            else:
+                x, _, acc = world_pair(program, values, step, params)
+                x["ego.a"] = control_si(book, x, lemma.controller)
+                rows, accs = [x], []
             if not np.isfinite(x["ego.a"][0]):  # the command is not a number: there is no next state
                 return Replay(True, {}, {}, float(x["ego.a"][0]), float("nan"),
                               f"the controller's command at x_t is {x['ego.a'][0]} (not a finite number)")
-            before = dict(zip(book.rule_names, _scores(book, x)))
-            nxt = step_world(book, x, acc, step, lemma.controller)
+            nxt = _step_world(x, acc, step, params["dt"])
+            nxt["ego.a"] = _command(book, [*rows, nxt], lemma.controller, over_time)
+            scores = _scores(book, _stacked([*rows, nxt]), over_time, params["dt"])
+            before = dict(zip(book.rule_names, scores[-2]))
             if not np.isfinite(nxt["ego.a"][0]):
                 return Replay(True, before, {}, float(x["ego.a"][0]), float(nxt["ego.a"][0]),
                               f"the controller's command at x_t+dt is {nxt['ego.a'][0]} (not a finite number)")
-            after = dict(zip(book.rule_names, _scores(book, nxt)))
-            held, fine = statement_holds(step_prog, lemma, params, x, nxt, acc, step)
+            after = dict(zip(book.rule_names, scores[-1]))
+            states = (_stacked(rows), _stacked([*rows[1:], nxt]), np.concatenate([*accs, acc]))
+            held, fine = (v[-1] for v in statement_holds(step_prog, lemma, params, *states, step,
+                                                         realization=over_time))
             boundary = False
-            if held[0] and fine[0]:  # within the tolerance: is it violated exactly, as the scorer computes?
-                held_exactly, fine_exactly = statement_holds(step_prog, lemma, params, x, nxt, acc, step, exact=True)
-                boundary = bool(held_exactly[0] and not fine_exactly[0])
+            if held and fine:  # within the tolerance: is it violated exactly, as the scorer computes?
+                held_exactly, fine_exactly = (v[-1] for v in statement_holds(
+                    step_prog, lemma, params, *states, step, exact=True, realization=over_time))
+                boundary = bool(held_exactly and not fine_exactly)
     except RulebookError as e:
         return Replay(False, {}, {}, float("nan"), float("nan"), f"the replay stopped: {e.message}")
     # A violation beyond the tolerance is one whatever the rounding; one within it counts when the
     # assumptions hold and the conclusion fails exactly in float64, i.e. in the language's own semantics
     # (`show ego.v > 0` at ego.v = 0: audit finding 19; z3 says the same of the model over the reals).
-    confirmed = bool(held[0] and not fine[0]) or boundary
+    confirmed = bool(held and not fine) or boundary
     note = ("the replay violates the conclusion" + (" exactly (by less than the rounding tolerance)" if boundary
                                                     else "")) if confirmed else (
-        "the replay does not meet the assumptions" if not held[0] else "the replay satisfies the conclusion")
+        "the replay does not meet the assumptions" if not held else "the replay satisfies the conclusion")
+    if len(rows) > 1:
+        note += f" (over {len(rows) - 1} earlier state(s) replayed from the model's)"
     nans = [k for k, v in {**before, **{f"next:{k}": v for k, v in after.items()}}.items() if v != v]
     if not np.isfinite(x["ego.a"][0]) or not np.isfinite(nxt["ego.a"][0]):
         nans.append("the command")
     if nans:
         note += f" (not a number: {', '.join(nans)})"
     return Replay(confirmed, before, after, float(x["ego.a"][0]), float(nxt["ego.a"][0]), note)
+
+
+# ---------------------------------------------------------------- a realization: earlier states replayed
+_EARLIER = re.compile(r"^(?:ego|obj)\.prev(\d+):")
+
+
+def reads_time(program: ir.Program, lemma: ir.LemmaIR) -> bool:
+    """Does the lemma, a rule or a controller read other states (a temporal node)?"""
+    roots = [r.body for r in program.rules] + [c.body for c in program.controllers] + [
+        a for _, a in lemma.assumptions] + [x for x in (lemma.show, lemma.init) if x is not None]
+    return any(isinstance(n, ir.TEMPORAL_KINDS) for root in roots for n in ir.walk_with_defs(root, program))
+
+
+def _stacked(rows: list[dict]) -> dict:
+    """Consecutive one-state worlds -> one world of len(rows) states."""
+    return {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+
+
+def _command(book: Rulebook, rows: list[dict], controller: str, over_time: bool) -> np.ndarray:
+    """The controller's command at the last row (over the rows as a realization when `over_time`)."""
+    if not over_time:
+        return control_si(book, rows[-1], controller)
+    return control_si(book, timed(_stacked(rows), book.params["dt"]), controller)[-1:]
+
+
+def _earlier_value(values: Mapping[str, float], key: str, depth: int) -> float:
+    """`ego.f` / `obj.f[j]` at `depth` steps before x_t: the model's value there, else the nearest later
+    state's (a field the model carries, or one nothing read at that state), else 0."""
+    part, rest = key.split(".", 1)
+    for k in range(depth, 0, -1):
+        name = f"{part}.prev{k}:{rest}"
+        if name in values:
+            return float(values[name])
+    return float(values.get(key, 1.0 if rest.startswith("valid[") else 0.0))
+
+
+def _history(book: Rulebook, program: ir.Program, values: Mapping[str, float], step: StepModel,
+             params: Mapping[str, float], controller: str) -> tuple[list[dict], list[np.ndarray], np.ndarray]:
+    """The earlier states that exist and are read, then x_t, each with its command; the objects'
+    accelerations of each earlier step; and of the step from x_t."""
+    depth = max((int(m.group(1)) for k in values if (m := _EARLIER.match(k))), default=0)
+    p = min(int(values.get("time.pos", 0)), depth)
+    x, _, acc_now = world_pair(program, values, step, params)
+    m = x["obj.valid"].shape[1]
+    if p:
+        start = {}
+        for k, v in x.items():  # the state p steps before x_t: the model's values there
+            if k.startswith("ego."):
+                start[k] = np.array([_earlier_value(values, k, p)], dtype=v.dtype)
+            else:
+                start[k] = np.array([[_earlier_value(values, f"{k}[{j}]", p) for j in range(m)]], dtype=v.dtype)
+        start["obj.valid"] = x["obj.valid"]  # the same objects at every state
+        x = start
+    rows: list[dict] = [x]
+    accs: list[np.ndarray] = []
+    for k in range(p, 0, -1):
+        rows[-1]["ego.a"] = _command(book, rows, controller, True)
+        acc = np.array([[float(values.get(f"obj.prev{k}:acc[{j}]", 0.0)) for j in range(m)]])
+        accs.append(acc)
+        rows.append(_step_world(rows[-1], acc, step, params["dt"]))
+    rows[-1]["ego.a"] = _command(book, rows, controller, True)
+    return rows, accs, acc_now

@@ -295,8 +295,9 @@ def test_backends_without_time_refuse_temporal_nodes_by_name(kind):
     program = book(f"rule r unproved = {TEMPORAL_SOURCES[kind]}\n").program
     body = program.rules[0].body
     node = next(n for n in ir.walk(body) if type(n).__name__ == kind)
-    with pytest.raises(BackendError, match=kind if kind != "Temporal" else "temporal op `once`"):
-        z3_backend.Z3Encoder(program, {p.name: p.default for p in program.params}, 1).encode(node, {})
+    if kind != "PrevValue":  # z3 encodes prev(x) over an earlier state (tests/rulebook/test_check_temporal.py)
+        with pytest.raises(BackendError, match=kind if kind != "Temporal" else "temporal op `once`"):
+            z3_backend.Z3Encoder(program, {p.name: p.default for p in program.params}, 1).encode(node, {})
     with pytest.raises(BackendError, match=kind if kind != "Temporal" else "temporal op `once`"):
         sympy_backend.SympyTranslator(program, {}, 1).translate(node)
     # the display form shows it, and refuses to evaluate it on one state
