@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.check.models import StepModel
-from rulebook.check.replay import control_si, statement_holds, step_world
+from rulebook.check.replay import command_at, control_si, reads_time, stack_states, statement_holds, step_world
 from rulebook.world import required_fields
 
 A_OBJ_MAX = 2.0  # m/s^2, the largest acceleration an adversarial object uses
@@ -100,17 +100,39 @@ def run_trajectory(book: Rulebook, step_prog: ir.Program, lemma: ir.LemmaIR, ste
         if not (held[0] and fine[0]):
             return 0, None  # not a state the invariant speaks of
         lemma = obligation_each_state(lemma, book.program)
+    # a lemma or file that reads earlier states (prev) is judged over the trajectory as one realization
+    over_time = reads_time(book.program, lemma)
+    temporal_controller = over_time and any(
+        isinstance(n, ir.TEMPORAL_KINDS) for c in book.program.controllers if c.name == lemma.controller
+        for n in ir.walk_with_defs(c.body, book.program))
+    rows: list[tuple[dict, dict, np.ndarray]] = []  # (x_t, x_t+dt, the objects' accelerations)
     for t, u in enumerate(accs):
         # u in [-1, 1] -> acceleration in [-a_brake_i, A_OBJ_MAX]; pedestrians stay where they are
         acc = np.where(np.asarray(u)[None] < 0, np.asarray(u)[None] * a_brake, np.asarray(u)[None] * A_OBJ_MAX)
         if "obj.vehicle" in x:
             acc = np.where(x["obj.vehicle"], acc, 0.0)
         nxt = step_world(book, x, acc, step, lemma.controller)
+        if over_time:
+            if temporal_controller:
+                nxt["ego.a"] = command_at(book, [*(r[0] for r in rows), x, nxt], lemma.controller, True)
+            rows.append((x, nxt, acc))
+            x = nxt
+            continue
         held, fine = statement_holds(step_prog, lemma, book.params, x, nxt, acc, step)
         checked += int(held[0])
         if held[0] and not fine[0]:
             return checked, {"step": t, "x_t": _plain(x), "x_t+dt": _plain(nxt), "acc": acc[0].tolist()}
         x = nxt
+    if over_time and rows:
+        held, fine = statement_holds(step_prog, lemma, book.params, stack_states([r[0] for r in rows]),
+                                     stack_states([r[1] for r in rows]), np.concatenate([r[2] for r in rows]), step,
+                                     realization=True)
+        bad = np.flatnonzero(held & ~fine)
+        if len(bad):
+            t = int(bad[0])
+            return int(held[:t + 1].sum()), {"step": t, "x_t": _plain(rows[t][0]), "x_t+dt": _plain(rows[t][1]),
+                                             "acc": rows[t][2][0].tolist()}
+        return int(held.sum()), None
     return checked, None
 
 

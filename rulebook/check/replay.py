@@ -256,14 +256,14 @@ def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values
                 return Replay(True, {}, {}, float(x["ego.a"][0]), float("nan"),
                               f"the controller's command at x_t is {x['ego.a'][0]} (not a finite number)")
             nxt = _step_world(x, acc, step, params["dt"])
-            nxt["ego.a"] = _command(book, [*rows, nxt], lemma.controller, over_time)
-            scores = _scores(book, _stacked([*rows, nxt]), over_time, params["dt"])
+            nxt["ego.a"] = command_at(book, [*rows, nxt], lemma.controller, over_time)
+            scores = _scores(book, stack_states([*rows, nxt]), over_time, params["dt"])
             before = dict(zip(book.rule_names, scores[-2]))
             if not np.isfinite(nxt["ego.a"][0]):
                 return Replay(True, before, {}, float(x["ego.a"][0]), float(nxt["ego.a"][0]),
                               f"the controller's command at x_t+dt is {nxt['ego.a'][0]} (not a finite number)")
             after = dict(zip(book.rule_names, scores[-1]))
-            states = (_stacked(rows), _stacked([*rows[1:], nxt]), np.concatenate([*accs, acc]))
+            states = (stack_states(rows), stack_states([*rows[1:], nxt]), np.concatenate([*accs, acc]))
             held, fine = (v[-1] for v in statement_holds(step_prog, lemma, params, *states, step,
                                                          realization=over_time))
             boundary = False
@@ -301,16 +301,16 @@ def reads_time(program: ir.Program, lemma: ir.LemmaIR) -> bool:
     return any(isinstance(n, ir.TEMPORAL_KINDS) for root in roots for n in ir.walk_with_defs(root, program))
 
 
-def _stacked(rows: list[dict]) -> dict:
+def stack_states(rows: list[dict]) -> dict:
     """Consecutive one-state worlds -> one world of len(rows) states."""
     return {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
 
 
-def _command(book: Rulebook, rows: list[dict], controller: str, over_time: bool) -> np.ndarray:
+def command_at(book: Rulebook, rows: list[dict], controller: str, over_time: bool) -> np.ndarray:
     """The controller's command at the last row (over the rows as a realization when `over_time`)."""
     if not over_time:
         return control_si(book, rows[-1], controller)
-    return control_si(book, timed(_stacked(rows), book.params["dt"]), controller)[-1:]
+    return control_si(book, timed(stack_states(rows), book.params["dt"]), controller)[-1:]
 
 
 def _earlier_value(values: Mapping[str, float], key: str, depth: int) -> float:
@@ -344,9 +344,9 @@ def _history(book: Rulebook, program: ir.Program, values: Mapping[str, float], s
     rows: list[dict] = [x]
     accs: list[np.ndarray] = []
     for k in range(p, 0, -1):
-        rows[-1]["ego.a"] = _command(book, rows, controller, True)
+        rows[-1]["ego.a"] = command_at(book, rows, controller, True)
         acc = np.array([[float(values.get(f"obj.prev{k}:acc[{j}]", 0.0)) for j in range(m)]])
         accs.append(acc)
         rows.append(_step_world(rows[-1], acc, step, params["dt"]))
-    rows[-1]["ego.a"] = _command(book, rows, controller, True)
+    rows[-1]["ego.a"] = command_at(book, rows, controller, True)
     return rows, accs, acc_now
