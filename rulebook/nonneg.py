@@ -35,7 +35,7 @@ import z3
 from rulebook import ir
 from rulebook.backends.reference import BINARY as REF_BINARY
 from rulebook.backends.reference import Interpreter, State
-from rulebook.backends.z3_backend import AT, Z3Encoder, level, level_env, value_of
+from rulebook.backends.z3_backend import AT, Z3Encoder, level, level_env, refusal, value_of
 from rulebook.errors import BackendError, NonNegativityError, WorldError
 
 TIMEOUT_MS = 5000  # the proof for any number of objects
@@ -137,10 +137,10 @@ class _RealEncoder(Z3Encoder):
     # the other temporal numbers: refused by name (visit_ is the Z3Encoder's refusal; the hazard pass too)
 
     def hazard_WindowAggregate(self, node: ir.WindowAggregate, env) -> Hazard:
-        raise ir.unsupported(NAME, "node kind `WindowAggregate` (it reads other states)")
+        raise refusal(node, NAME)
 
     def hazard_Robustness(self, node: ir.Robustness, env) -> Hazard:
-        raise ir.unsupported(NAME, "node kind `Robustness` (it reads other states)")
+        raise refusal(node, NAME)
 
     def infinity(self, positive: bool) -> z3.ArithRef:
         v = self.fresh("inf" if positive else "neginf")

@@ -55,7 +55,7 @@ def level_env(env: Mapping[str, int]) -> dict[str, int]:
     return {AT: at} if at else {}
 
 
-def refusal(node: ir.Node) -> BackendError:
+def refusal(node: ir.Node, backend: str = NAME) -> BackendError:
     """Why a temporal node has no z3 term: a proof over x_t, its earlier states and one step cannot
     decide what reads the future (or a window's states not yet encoded)."""
     if isinstance(node, ir.Temporal):
@@ -64,15 +64,15 @@ def refusal(node: ir.Node) -> BackendError:
                    "one step does not have")
         else:
             why = "it reads a window of earlier states, which the z3 encoding does not unroll yet; `prev` it does"
-        return ir.unsupported(NAME, f"the temporal op `{node.op}` ({why})")
+        return ir.unsupported(backend, f"the temporal op `{node.op}` ({why})")
     if isinstance(node, ir.WindowAggregate):
         why = ("it reads states after x_t: a proof over one step cannot decide it" if node.future else
                "it reads a window of earlier states, which the z3 encoding does not unroll yet; `prev` it does")
-        return ir.unsupported(NAME, f"node kind `WindowAggregate` ({why})")
+        return ir.unsupported(backend, f"node kind `WindowAggregate` ({why})")
     if isinstance(node, ir.Robustness):
-        return ir.unsupported(NAME, "node kind `Robustness` (a signed distance over the realization, +-inf at "
+        return ir.unsupported(backend, "node kind `Robustness` (a signed distance over the realization, +-inf at "
                               "its ends: a proof over one step cannot decide it)")
-    return ir.unsupported(NAME, type(node))
+    return ir.unsupported(backend, type(node))
 
 
 class Z3Encoder(ir.Visitor[z3.ExprRef]):
@@ -372,7 +372,7 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
     # in both semantics (`refusal` says why): a lemma or a nonneg proof that meets one is "not proved".
     def visit_Temporal(self, node: ir.Temporal, env: Env) -> z3.ExprRef:
         if node.op != "prev":
-            raise refusal(node)
+            raise refusal(node, self.backend)
         before = {**env, AT: level(env) - 1}
         return z3.Or(z3.Not(self.earlier_exists(node.args[0], env)), self.encode(node.args[0], before))
 
@@ -382,14 +382,14 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         return z3.If(self.earlier_exists(node.operand, env), self.encode(node.operand, before), fallback)
 
     def visit_WindowAggregate(self, node: ir.WindowAggregate, env: Env) -> z3.ExprRef:
-        raise refusal(node)
+        raise refusal(node, self.backend)
 
     def visit_Robustness(self, node: ir.Robustness, env: Env) -> z3.ExprRef:
-        raise refusal(node)
+        raise refusal(node, self.backend)
 
     def defined_Temporal(self, node: ir.Temporal, env: Env) -> z3.BoolRef:
         if node.op != "prev":
-            raise refusal(node)
+            raise refusal(node, self.backend)
         before = {**env, AT: level(env) - 1}  # true where there is no earlier state, whatever c is
         return z3.Or(z3.Not(self.earlier_exists(node.args[0], env)), self.defined(node.args[0], before))
 
@@ -399,10 +399,10 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         return z3.If(self.earlier_exists(node.operand, env), self.defined(node.operand, before), fallback)
 
     def defined_WindowAggregate(self, node: ir.WindowAggregate, env: Env) -> z3.BoolRef:
-        raise refusal(node)
+        raise refusal(node, self.backend)
 
     def defined_Robustness(self, node: ir.Robustness, env: Env) -> z3.BoolRef:
-        raise refusal(node)
+        raise refusal(node, self.backend)
 
     def defined_Aggregate(self, node: ir.Aggregate, env: Env) -> z3.BoolRef:
         return self._defined_aggregate(node, env)

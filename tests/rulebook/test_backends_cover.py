@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
+import z3
 
 import rulebook
 from rulebook import ir
@@ -244,3 +245,55 @@ def test_a_new_node_kind_declares_its_children_by_its_fields_types():
     node = Sign(FLOAT, _ego_v())
     assert node.children() == (_ego_v(),)
     assert ir.map_children(node, lambda c: ir.Const(FLOAT, 0.0)) == Sign(FLOAT, ir.Const(FLOAT, 0.0))
+
+
+# ---------------------------------------------------------------- temporal kinds in the proof backends
+def _temporal_nodes() -> dict[str, ir.Node]:
+    """One node per temporal kind and op, over ego.v (the cover program's world)."""
+    x, zero, one = _ego_v(), ir.Const(FLOAT, 0.0), ir.Const(FLOAT, 1.0)
+    cond = ir.Binary(BOOL, "gt", x, zero)
+    out: dict[str, ir.Node] = {f"Temporal `{op}`": ir.Temporal(BOOL, op, (cond,) * (2 if op in ("since", "until")
+                                                                                   else 1), zero,
+                                                                zero if op in ("prev", "next") else one)
+                               for op in ir.TEMPORAL_OPS}
+    out["PrevValue (hold)"] = ir.PrevValue(FLOAT, x, zero, True)
+    out["PrevValue (initial)"] = ir.PrevValue(FLOAT, x, one, False)
+    out["WindowAggregate (past)"] = ir.WindowAggregate(FLOAT, "max", x, zero, one, False)
+    out["WindowAggregate (future)"] = ir.WindowAggregate(FLOAT, "max", x, zero, one, True)
+    out["Robustness"] = ir.Robustness(FLOAT, cond)
+    return out
+
+
+# What each proof backend encodes (issue 16): z3 has terms for prev over earlier states; the nonneg proof
+# adds every temporal condition as a fresh Boolean. Everything else is refused by name, with the reason.
+PROOF_COVERS = {
+    "z3": {"Temporal `prev`", "PrevValue (hold)", "PrevValue (initial)"},
+    "nonneg": {"PrevValue (hold)", "PrevValue (initial)", *(f"Temporal `{op}`" for op in ir.TEMPORAL_OPS)},
+}
+
+
+@pytest.mark.parametrize("name", sorted(PROOF_COVERS))
+@pytest.mark.parametrize("kind", sorted(_temporal_nodes()))
+def test_proof_backends_cover_the_temporal_kinds_they_handle_and_refuse_the_rest_by_name(name, kind):
+    from rulebook import nonneg
+    from rulebook.backends import z3_backend
+
+    node = _temporal_nodes()[kind]
+    program = _program(ir.Const(FLOAT, 0.0))
+    if name == "z3":
+        enc = z3_backend.Z3Encoder(program, {"k": 2.0}, 1)
+        passes = [enc.encode, enc.defined]
+        backend = "z3 backend"
+    else:
+        enc = nonneg._AbstractEncoder(program, {"k": 2.0}, 1)
+        passes = [enc.encode, enc.hazard]
+        backend = "nonneg proof"
+    for semantics in passes:
+        if kind in PROOF_COVERS[name]:
+            assert isinstance(semantics(node), z3.ExprRef)
+            continue
+        with pytest.raises(BackendError) as refused:
+            semantics(node)
+        message = str(refused.value)
+        word = f"`{node.op}`" if isinstance(node, ir.Temporal) else type(node).__name__
+        assert message.startswith(f"{backend}: ") and word in message and "(" in message, message
