@@ -282,3 +282,15 @@ def test_nonneg_sees_the_hazard_of_a_first_state_infinity():
     program = rulebook.loads(LINT + "rule r unproved = max(0, 0 * prev(ego.v / 1 [m/s], 1))\n",
                              verify=False).program
     assert nonneg._prove_any_objects(program, program.rules[0]) == "unsat"
+
+
+def test_proofs_temporal_rb_has_its_expected_verdicts():
+    """proofs/temporal.rb (docs/check.md): each lemma over CTRL's earlier states has its expected verdict under
+    the exact model (the CLI checks all three; each row's verdict is the same under every model)."""
+    rows = {r["lemma"]: r for r in check_file("proofs/temporal.rb", "exact", timeout_s=10)}
+    assert set(rows) == {"speed_rise_bounded", "speed_drop_bounded", "comfortable_drop", "slows_down_over_the_limit",
+                         "slows_down_held", "two_steps_over_the_limit"}
+    for name, row in rows.items():
+        assert verdict_ok(row), (name, row["status"], row["reason"])
+    assert rows["slows_down_held"]["counterexample"]["time.pos"] == 0  # false only at the first state
+    assert rows["comfortable_drop"]["counterexample"]["time.pos"] >= 1
