@@ -219,8 +219,9 @@ class LemmaEncoder(Z3Encoder):
             value = z3.Bool(f"{node.op}!{self._fresh}")
         else:
             value = z3.Real(f"{node.op}!{self._fresh}")
-        # an aggregate over (a subset of) a set known to be empty takes its empty-set identity
-        empty = node.var == "o1" and any(s <= set(node.conds) for s in self.empty_sets)
+        # an aggregate over (a subset of) a set known to be empty takes its empty-set identity; the set is
+        # empty at x_t and x_t+dt, not at an earlier state (a filter such as o.d < 30 m may hold there)
+        empty = node.var == "o1" and level(env) == 0 and any(s <= set(node.conds) for s in self.empty_sets)
         if empty and node.op in ("sum", "count"):
             self.side.append(value == 0)
         elif empty and node.op in ("all", "any"):

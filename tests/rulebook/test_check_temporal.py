@@ -294,3 +294,24 @@ def test_proofs_temporal_rb_has_its_expected_verdicts():
         assert verdict_ok(row), (name, row["status"], row["reason"])
     assert rows["slows_down_held"]["counterexample"]["time.pos"] == 0  # false only at the first state
     assert rows["comfortable_drop"]["counterexample"]["time.pos"] >= 1
+
+
+def test_an_empty_set_is_empty_now_not_at_the_earlier_states(tmp_path):
+    """A `for o in near` lemma is also checked with `near` empty at x_t; `near` (o.d < 30 m) may have had a
+    member a step ago, when the controller braked for it. (The empty set's identity was once applied to the
+    controller's aggregate at the earlier state too, and this false lemma was proved.)"""
+    path = tmp_path / "near.rb"
+    path.write_text("""
+param a_brake = 3.0 m/s^2 where a_brake > 0
+param dt = 0.1 s where dt > 0
+world { ego { v: float m/s  a: float m/s^2 } object { d: float m  v: float m/s } }
+set near = objects where o.d < 30 [m]
+controller c = if empty(near) then 1 [m/s^2] else -a_brake
+lemma l "wrong: an object near a step ago made the ego brake" expect counterexample {
+  for o in near
+  show not empty(near) or ego.v >= prev(ego.v)
+}
+""")
+    row = check_file(str(path), "exact", timeout_s=10)[0]
+    _refuted(row)
+    assert row["case"].startswith("near is empty") and row["counterexample"]["time.pos"] >= 1
