@@ -374,18 +374,26 @@ def to_next(node: Node) -> Node:
     `o.acc` (an object's acceleration during the step) and `travel` (the distance a body covers during
     the step) belong to the step, not to a state: unchanged. `prev(x)` and `prev(c)` at x_{t+dt} are x and
     c at x_t: in the checker's step model x_{t+dt} always has x_t before it, with the same objects (so
-    neither the first-state value nor an object's absence applies). Other temporal nodes are mapped
-    child by child; the z3 encoder refuses them by name.
+    neither the first-state value nor an object's absence applies). Inside another temporal node (a
+    window) fields are shifted and prev is kept: such a node reads `next:` fields, by which the z3
+    encoder knows it is at x_{t+dt} (and refuses it by name).
     """
-    if isinstance(node, EgoField | ObjField) and node.name in STEP_QUANTITIES:
-        return node
     if isinstance(node, PrevValue):
         return node.operand
     if isinstance(node, Temporal) and node.op == "prev":
         return node.args[0]
+    if isinstance(node, TEMPORAL_KINDS):  # inside a window, prev is read at the window's samples: kept
+        return map_children(node, _shifted)
+    return _shifted(node, to_next)
+
+
+def _shifted(node: Node, inner: Callable[[Node], Node] | None = None) -> Node:
+    """`node` with its fields and definitions at the next state (`next:`), its children by `inner`."""
+    if isinstance(node, EgoField | ObjField) and node.name in STEP_QUANTITIES:
+        return node
     if isinstance(node, EgoField | ObjField | DefRef):
         return replace(node, name=_next(node.name))
-    return map_children(node, to_next)
+    return map_children(node, inner or _shifted)
 
 
 def _next(name: str) -> str:

@@ -55,6 +55,11 @@ def level_env(env: Mapping[str, int]) -> dict[str, int]:
     return {AT: at} if at else {}
 
 
+WINDOW_WITHOUT_STEP = ("it reads a window of earlier states, window/dt of them, and this encoding has no step: "
+                       "`rulebook check` unrolls one with dt and the bounds fixed (--param dt=...); `prev` needs none")
+PAST_WINDOWS = ("once", "historically", "since")
+
+
 def refusal(node: ir.Node, backend: str = NAME) -> BackendError:
     """Why a temporal node has no z3 term: a proof over x_t, its earlier states and one step cannot
     decide what reads the future (or a window's states not yet encoded)."""
@@ -63,11 +68,11 @@ def refusal(node: ir.Node, backend: str = NAME) -> BackendError:
             why = ("it reads states after x_t: a bounded-future operator is decided by states a proof over "
                    "one step does not have")
         else:
-            why = "it reads a window of earlier states, which the z3 encoding does not unroll yet; `prev` it does"
+            why = WINDOW_WITHOUT_STEP
         return ir.unsupported(backend, f"the temporal op `{node.op}` ({why})")
     if isinstance(node, ir.WindowAggregate):
-        why = ("it reads states after x_t: a proof over one step cannot decide it" if node.future else
-               "it reads a window of earlier states, which the z3 encoding does not unroll yet; `prev` it does")
+        future = "it reads states after x_t: a proof over one step cannot decide it"
+        why = future if node.future else WINDOW_WITHOUT_STEP
         return ir.unsupported(backend, f"node kind `WindowAggregate` ({why})")
     if isinstance(node, ir.Robustness):
         return ir.unsupported(backend, "node kind `Robustness` (a signed distance over the realization, +-inf at "
@@ -368,9 +373,60 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
             out = z3.And(self.defined(cond, env), z3.If(self.encode(cond, env), self.defined(value, env), out))
         return out
 
-    # Temporal nodes: `prev` over earlier states (see the module's docstring); the others refused by name
-    # in both semantics (`refusal` says why): a lemma or a nonneg proof that meets one is "not proved".
+    # Temporal nodes: `prev` over earlier states (see the module's docstring), past windows over the
+    # samples `window_offsets` gives; the others refused by name in both semantics (`refusal` says why):
+    # a lemma or a nonneg proof that meets one is "not proved".
+    def window_offsets(self, node: ir.Temporal | ir.WindowAggregate) -> tuple[int, int]:
+        """(lo, hi): the window's samples k = lo..hi states before the one it is read at. The number of
+        states is window/dt with dt the realization's step, which this encoder does not have: refused
+        (check/engine.py's LemmaEncoder has it: the control period, fixed)."""
+        raise refusal(node, self.backend)
+
+    def _samples(self, node: ir.Temporal | ir.WindowAggregate, env: Env, hi: int) -> list[tuple[z3.BoolRef, dict]]:
+        """For k = 0..hi: (the sample k states before `env`'s exists, and where an operand's bound object is
+        present there; the env at it)."""
+        operands = node.args if isinstance(node, ir.Temporal) else (node.operand,)
+        read = [n for a in operands for n in ir.walk_with_defs(a, self.program)
+                if isinstance(n, ir.EgoField | ir.ObjField | ir.DefRef)]
+        if any(n.name.startswith(ir.NEXT) for n in read):  # to_next keeps a window's fields shifted
+            raise ir.unsupported(self.backend, f"`{text(node)}` at x_t+dt (a window at the next state is not "
+                                 "encoded; the window at x_t is)")
+        if not any(isinstance(n, ir.EgoField | ir.ObjField) and n.name not in ir.STEP_QUANTITIES for n in read):
+            raise ir.unsupported(self.backend, f"`{text(node)}` (a window over no field of a state)")
+        at = level(env)
+        free = ir.free_object_vars(node)
+        if len(free) > 1:
+            raise ir.unsupported(self.backend, f"a temporal operator over two objects ({', '.join(sorted(free))})")
+        j = env[next(iter(free))] if free else None
+        out = []
+        for k in range(hi + 1):
+            there = {**env, AT: at - k} if at - k else {v: i for v, i in env.items() if v != AT}
+            conds = [self.position() >= k - at] if k else []
+            if k and j is not None:
+                conds.append(self.earlier(at - k, j, "valid"))
+            out.append((z3.And(*conds), there))
+        return out
+
+    def _past_temporal(self, node: ir.Temporal, env: Env, semantics: Callable) -> z3.BoolRef:
+        """once / historically / since over the window's samples (`semantics`: encode, or defined)."""
+        lo, hi = self.window_offsets(node)
+        samples = self._samples(node, env, hi)
+        window = samples[lo:]
+        if semantics == self.defined:  # computed from finite values: each sample's operands (conservative)
+            read = samples if node.op == "since" else window  # since reads p after q's sample, below lo too
+            return z3.And(*[z3.Implies(e, semantics(a, there)) for e, there in read for a in node.args])
+        if node.op == "once":
+            return z3.Or(*[z3.And(e, self.encode(node.args[0], there)) for e, there in window])
+        if node.op == "historically":
+            return z3.And(*[z3.Implies(e, self.encode(node.args[0], there)) for e, there in window])
+        p, q = node.args  # p since q: q at some sample d of the window, p at every sample after it
+        return z3.Or(*[z3.And(e, self.encode(q, there), *[z3.Implies(e2, self.encode(p, there2))
+                                                           for e2, there2 in samples[:d]])
+                       for d, (e, there) in enumerate(samples) if d >= lo])
+
     def visit_Temporal(self, node: ir.Temporal, env: Env) -> z3.ExprRef:
+        if node.op in PAST_WINDOWS:
+            return self._past_temporal(node, env, self.encode)
         if node.op != "prev":
             raise refusal(node, self.backend)
         before = {**env, AT: level(env) - 1}
@@ -382,12 +438,22 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         return z3.If(self.earlier_exists(node.operand, env), self.encode(node.operand, before), fallback)
 
     def visit_WindowAggregate(self, node: ir.WindowAggregate, env: Env) -> z3.ExprRef:
-        raise refusal(node, self.backend)
+        if node.future:
+            raise refusal(node, self.backend)
+        lo, hi = self.window_offsets(node)
+        window = self._samples(node, env, hi)[lo:]
+        values = [self.encode(node.operand, there) for _, there in window]
+        if node.op == "sum":
+            return z3.Sum([z3.If(e, v, 0) for (e, _), v in zip(window, values)]) if window else z3.RealVal(0)
+        rule = ir.rule_for({"max": "max", "min": "min"}, node.op, self.backend, "the window aggregate")
+        return self.extreme(rule, [e for e, _ in window], values)  # a fresh +-inf where no sample exists
 
     def visit_Robustness(self, node: ir.Robustness, env: Env) -> z3.ExprRef:
         raise refusal(node, self.backend)
 
     def defined_Temporal(self, node: ir.Temporal, env: Env) -> z3.BoolRef:
+        if node.op in PAST_WINDOWS:
+            return self._past_temporal(node, env, self.defined)
         if node.op != "prev":
             raise refusal(node, self.backend)
         before = {**env, AT: level(env) - 1}  # true where there is no earlier state, whatever c is
@@ -399,7 +465,16 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         return z3.If(self.earlier_exists(node.operand, env), self.defined(node.operand, before), fallback)
 
     def defined_WindowAggregate(self, node: ir.WindowAggregate, env: Env) -> z3.BoolRef:
-        raise refusal(node, self.backend)
+        if node.future:
+            raise refusal(node, self.backend)
+        lo, hi = self.window_offsets(node)
+        window = self._samples(node, env, hi)[lo:]
+        every = z3.And(*[z3.Implies(e, self.defined(node.operand, there)) for e, there in window])
+        if node.op == "sum":
+            return every
+        nonempty = z3.Or(*[e for e, _ in window])  # an empty max / min is -inf / +inf
+        self.hazards.append((z3.Not(nonempty), f"empty {node.op} in `{text(node)}`"))
+        return z3.And(every, nonempty)
 
     def defined_Robustness(self, node: ir.Robustness, env: Env) -> z3.BoolRef:
         raise refusal(node, self.backend)
@@ -484,8 +559,9 @@ _LEAVES_REALS: dict[type, Callable[[ir.Program, Any], bool]] = {
     # prev itself is finite where its operand (or initial value, a child) is; the other temporal kinds
     # are refused here as in visit_ (a definedness pass never passes them as total)
     ir.PrevValue: lambda program, node: False,
-    ir.Temporal: lambda program, node: node.op != "prev" and _refused(node),
-    ir.WindowAggregate: lambda program, node: _refused(node),
+    # a window: its definedness is asked of the encoder (which refuses it without a step)
+    ir.Temporal: lambda program, node: node.op != "prev" and (node.op in PAST_WINDOWS or _refused(node)),
+    ir.WindowAggregate: lambda program, node: _refused(node) if node.future else True,
     ir.Robustness: lambda program, node: _refused(node),
 }
 

@@ -28,11 +28,13 @@ step (bounded model checking to depth 1). A failed induction step with no such t
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Callable, Collection, Hashable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import z3
 
 from rulebook import ir
@@ -41,6 +43,7 @@ from rulebook.check.models import StepModel
 from rulebook.check.program import STEP_FIELDS, empty_case, free_vars
 from rulebook.check.solver import Answer, Session
 from rulebook.errors import RulebookError
+from rulebook.temporal.timeline import Timeline
 from rulebook.units import LENGTH, TIME
 
 EGO_MOVING = ("v", "a")  # the ego's fields a step changes (next(ego.a) is the controller's next command)
@@ -57,7 +60,8 @@ BMC_TIMEOUT_S = 2.0  # per case of the trace search: a trace z3 finds at all, it
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
 # Earlier states (`prev`) more steps before x_t than this are left arbitrary: a controller that reads
 # prev would otherwise need the state before every earlier state, without end (sound: fewer facts).
-MAX_HISTORY = 8
+MAX_HISTORY = 16
+MAX_WINDOW = 16  # a past window of more states (window/dt) is refused by name: each is a copy of the state
 _SPEED = LENGTH / TIME
 NEEDED_DIMS = {("ego", "v"): (_SPEED, "a speed (m/s)"), ("ego", "a"): (_SPEED / TIME, "an acceleration (m/s^2)"),
                ("object", "d"): (LENGTH, "a length (m)"), ("object", "v"): (_SPEED, "a speed (m/s)")}
@@ -158,6 +162,33 @@ class LemmaEncoder(Z3Encoder):
         if isinstance(node, ir.ObjField) and node.name in MOVED_FIELDS and level(env) == 0:
             self.moving.add(env[node.var])
         return super()._encode(node, env)
+
+    def window_offsets(self, node: ir.Temporal | ir.WindowAggregate) -> tuple[int, int]:
+        """A past window's samples: k with lo <= k dt <= hi, dt the control period (the realization's step,
+        as the scorers read a window from the world's step); dt and the bounds must be numbers (fixed
+        parameters), so that the window is a fixed number of states."""
+        what = f"`{text(node)}`"
+
+        def number(bound: ir.Node, name: str) -> float:
+            value = bound.value if isinstance(bound, ir.Const) else self.params.get(getattr(bound, "name", ""))
+            if isinstance(value, z3.ExprRef) or value is None:
+                raise ir.unsupported(self.backend, f"{what} (a window of earlier states is window/dt states: fix "
+                                     f"{name} with --param, so that it is a fixed number)")
+            return float(value)
+
+        dt = number(ir.Param(ir.FloatT(TIME), "dt"), "dt")
+        lo, hi = number(node.lo, "its bounds"), number(node.hi, "its bounds")
+        if math.isinf(hi):
+            raise ir.unsupported(self.backend, f"{what} (an unbounded past window reads every earlier state)")
+        try:
+            k_lo, k_hi = Timeline(np.array([0, 2], dtype=np.int64), dt).samples(lo, hi, what)
+        except RulebookError as e:
+            raise ir.unsupported(self.backend, f"{what} ({e.message})") from None
+        assert k_hi is not None  # hi is finite
+        if k_hi > MAX_WINDOW:
+            raise ir.unsupported(self.backend, f"{what} (a window of {k_hi} states at dt = {dt:g} s: more than "
+                                 f"{MAX_WINDOW})")
+        return k_lo, k_hi
 
     def _earlier_const(self, at: int, who: str | int, name: str) -> z3.ExprRef:
         """An earlier state's field: the one symbol of x_t for what the one-step model carries over (class,
@@ -681,11 +712,12 @@ class _History:
         depth = max((-at for at, _ in self.done), default=0)
         if first:
             return "x_0 is the first state of its realization (time.pos = 0: prev takes its first-state value)"
-        out = (f"earlier states (prev): x_t is state n >= 0 of its realization, any n (n = 0: the first, where prev "
-               f"takes its first-state value); each of the {min(depth, MAX_HISTORY)} state(s) before x_t that exists "
-               f"(n >= k) reaches the next by one step of the `{self.step.name}` model, with ego.v >= 0, ego.a = "
-               f"{self.lemma.controller}(that state), the same objects, each object's acceleration arbitrary, every "
-               "other field held")
+        states = min(depth, MAX_HISTORY)
+        out = ("earlier states (prev, past windows): x_t is state n >= 0 of its realization, any n (n = 0: the "
+               f"first, where prev takes its first-state value); each of the {states} state(s) before x_t that "
+               f"exists (n >= k) reaches the next by one step of the `{self.step.name}` model, with ego.v >= 0, "
+               f"ego.a = {self.lemma.controller}(that state), the same objects, each object's acceleration "
+               "arbitrary, every other field held")
         if self.beyond:
             out += f"; states more than {MAX_HISTORY} steps before x_t are arbitrary (not constrained by the model)"
         return out

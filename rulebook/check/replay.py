@@ -120,11 +120,11 @@ def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[st
     world["obj.next:valid"] = nxt["obj.valid"]
     world["obj.acc"] = acc
     world["ego.travel"], world["obj.travel"] = travel(x, acc, step, params["dt"])
-    if realization:
-        world = timed(world, params["dt"])
+    if realization:  # one more state after the last: a window needs the step even of a one-state history
+        world = timed(stack_states([world, {k: v[-1:] for k, v in world.items()}]), params["dt"])
     ev, roots = _compiled_statement(step_prog, lemma, params, exact)
     held, fine = (v.astype(bool) for v in numpy_backend.evaluate(ev, roots, world).T)
-    return held, fine
+    return (held[:-1], fine[:-1]) if realization else (held, fine)
 
 
 _COMPILED: dict[tuple, tuple] = {}
@@ -310,7 +310,9 @@ def command_at(book: Rulebook, rows: list[dict], controller: str, over_time: boo
     """The controller's command at the last row (over the rows as a realization when `over_time`)."""
     if not over_time:
         return control_si(book, rows[-1], controller)
-    return control_si(book, timed(stack_states(rows), book.params["dt"]), controller)[-1:]
+    # with a copy of the last row after it: a window needs the step even at a realization's first state (the
+    # controller reads no future: the copy changes nothing before it)
+    return control_si(book, timed(stack_states([*rows, rows[-1]]), book.params["dt"]), controller)[-2:-1]
 
 
 def _earlier_value(values: Mapping[str, float], key: str, depth: int) -> float:

@@ -160,17 +160,106 @@ def test_falsification_judges_a_prev_lemma_over_the_trajectory(tmp_path):
 
 
 # ---------------------------------------------------------------------------- refused by name
-@pytest.mark.parametrize("statement, words", [
-    ("show once[0, 1 [s]](ego.v > 1 [m/s])", ("temporal op `once`", "window of earlier states")),
-    ("show eventually[0, 1 [s]](ego.v > 1 [m/s])", ("temporal op `eventually`", "bounded-future")),
-    ("show max(ego.v over last 1 [s]) >= ego.v", ("WindowAggregate", "window of earlier states")),
-    ("show max(ego.v over next 1 [s]) >= ego.v", ("WindowAggregate", "after x_t")),
-    ("show robustness(ego.v > 1 [m/s]) <= 0 [m/s]", ("Robustness", "cannot decide")),
+@pytest.mark.parametrize("statement, fixed, words", [
+    ("show once[0, 1 [s]](ego.v > 1 [m/s])", {}, ("`once[0, 1]", "fix dt with --param")),
+    ("show max(ego.v over last 1 [s]) >= ego.v", {}, ("`max(ego.v over last [0, 1])`", "fix dt")),
+    ("show once(ego.v > 1 [m/s])", {"dt": 0.1}, ("once[0, inf]", "unbounded past window")),
+    ("show once[0, 2 [s]](ego.v > 1 [m/s])", {"dt": 0.1}, ("window of 20 states", "more than 16")),
+    ("show next(once[0, 0.2 [s]](ego.v > 1 [m/s]))", {"dt": 0.1}, ("at x_t+dt", "window at the next state")),
+    ("show once[0, 0.2 [s]](true)", {"dt": 0.1}, ("no field of a state",)),
+    ("show eventually[0, 1 [s]](ego.v > 1 [m/s])", {"dt": 0.1}, ("temporal op `eventually`", "bounded-future")),
+    ("show max(ego.v over next 1 [s]) >= ego.v", {"dt": 0.1}, ("WindowAggregate", "after x_t")),
+    ("show robustness(ego.v > 1 [m/s]) <= 0 [m/s]", {"dt": 0.1}, ("Robustness", "cannot decide")),
 ])
-def test_other_temporal_nodes_are_refused_by_name_with_the_reason(tmp_path, statement, words):
+def test_other_temporal_nodes_are_refused_by_name_with_the_reason(tmp_path, statement, fixed, words):
     with pytest.raises(BackendError) as refused:
-        _rows(tmp_path, f"lemma l {{ {statement} }}")
+        _rows(tmp_path, f"lemma l {{ {statement} }}", params=fixed)
     assert all(w in str(refused.value) for w in words), str(refused.value)
+
+
+# ---------------------------------------------------------------------------- past windows (dt fixed)
+def test_past_windows_with_dt_fixed_are_proved_or_refuted(tmp_path):
+    """With dt fixed (--param dt=0.1) a past window is window/dt + 1 states, each reached by the model."""
+    rows = _rows(tmp_path, """
+lemma least "brake: the speed is the least of the last 0.3 s" { show ego.v <= min(ego.v over last 0.3 [s]) }
+lemma never_faster "brake: over the last 0.3 s the speed never grew" {
+  show historically[0, 0.3 [s]](ego.v <= prev(ego.v))
+}
+lemma three_samples "go: each of the (up to) 3 samples of the last 0.2 s is at most the speed now" {
+  using go
+  show sum(ego.v over last 0.2 [s]) <= 3 * ego.v
+}
+lemma accelerating "go: the command was positive since some state of the last 0.3 s" {
+  using go
+  show (ego.a > 0 [m/s^2]) since[0, 0.3 [s]] (ego.v >= 0 [m/s])
+}
+lemma went_faster "wrong: go was slower before" expect counterexample {
+  using go
+  show ego.v <= max(ego.v over last [0.1 [s], 0.3 [s]])
+}
+lemma two_samples "wrong: the last 0.2 s may hold 3 samples" expect counterexample {
+  using go
+  show sum(ego.v over last 0.2 [s]) <= 2 * ego.v
+}
+lemma since_needs_a_past "wrong: at the first state the window [0.1 s, 0.3 s] is empty" expect counterexample {
+  using go
+  show (ego.v > 1 [m/s]) since[0.1 [s], 0.3 [s]] (ego.v >= 0 [m/s])
+}
+""", params={"dt": 0.1})
+    for name in ("least", "never_faster", "three_samples", "accelerating"):
+        assert rows[name]["status"] == "proved", (name, rows[name]["reason"])
+    for name in ("went_faster", "two_samples", "since_needs_a_past"):
+        _refuted(rows[name])
+    assert rows["two_samples"]["counterexample"]["time.pos"] >= 2
+    assert rows["since_needs_a_past"]["counterexample"]["time.pos"] == 0
+    assert "3 state(s)" in next(a for a in rows["least"]["assumptions"] if a.startswith("earlier states"))
+
+
+WINDOWS = """
+param dt = 1 s where dt > 0
+world { ego { v: float m/s  a: float m/s^2 } object { d: float m  v: float m/s } }
+controller once_ = if once[1 [s], 2 [s]](ego.v > 0 [m/s]) then 1 [m/s^2] else 0 [m/s^2]
+controller hist = if historically[0, 1 [s]](ego.v > 0 [m/s]) then 1 [m/s^2] else 0 [m/s^2]
+controller since_ = if (ego.v > 0 [m/s]) since[1 [s], 3 [s]] (ego.v < 0 [m/s]) then 1 [m/s^2] else 0 [m/s^2]
+controller since2 = if (ego.v > 1 [m/s]) since[1 [s], 2 [s]] (ego.v < 1 [m/s]) then 1 [m/s^2] else 0 [m/s^2]
+controller sum_ = sum(ego.v over last 1 [s]) * 1 [1/s]
+controller max_ = max(ego.v over last [1 [s], 2 [s]]) * 1 [1/s]
+controller min_ = min(prev(ego.v) over last 2 [s]) * 1 [1/s]
+"""
+
+
+def test_z3_windows_equal_the_reference_at_every_state_of_a_realization():
+    """docs/language.md's worked table (x = [1, 2, 0, -1, 3], here ego.v, a field the step moves; dt = 1 s)
+    through the checker's encoder: each window's term with x_t = row i and the earlier states' fields the
+    rows before equals the reference; an empty max is the encoding's +-inf stand-in, undefined
+    (definedness false) exactly there."""
+    from rulebook.check.engine import LemmaEncoder
+    from rulebook.check.program import step_program
+
+    book = rulebook.loads(WINDOWS, verify=False)
+    n = len(X)
+    world = {"ego.v": np.array(X), "ego.a": np.zeros(n), "obj.d": np.zeros((n, 0)),
+             "obj.v": np.zeros((n, 0)), "obj.valid": np.zeros((n, 0), bool), "time.t": np.arange(n, dtype=float)}
+    program = step_program(book.program)
+    for c in book.program.controllers:
+        expected = np.asarray(book.control(world, c.name, backend="reference"))
+        enc = LemmaEncoder(program, {"dt": 1.0}, 0, generic=False)
+        term, defined = enc.encode(c.body), enc.defined(c.body)
+        for i in range(n):
+            subst = [(enc.position(), z3.IntVal(i)), (enc.ego["v"], z3.RealVal(X[i]))]
+            subst += [(sym, z3.RealVal(X[i + at] if i + at >= 0 else 99.0))
+                      for (at, who), fields in enc.earlier_fields.items() for name, sym in fields.items()
+                      if name == "v"]
+            solver = z3.Solver()
+            solver.add(*enc.side, *(a == b for a, b in subst))
+            assert solver.check() == z3.sat
+            model = solver.model()
+            if not np.isfinite(expected[i]):  # an empty window: not a number of the encoding
+                assert z3.is_false(model.eval(defined, model_completion=True)), (c.name, i)
+                continue
+            assert z3.is_true(model.eval(defined, model_completion=True)), (c.name, i)
+            got = model.eval(term, model_completion=True)
+            assert float(got.as_fraction()) == expected[i], (c.name, i)
 
 
 def test_prev_of_next_is_an_error_at_its_place(tmp_path):
