@@ -264,10 +264,13 @@ def _temporal_nodes() -> dict[str, ir.Node]:
     return out
 
 
-# What each proof backend encodes (issue 16): z3 has terms for prev over earlier states; the nonneg proof
-# adds every temporal condition as a fresh Boolean. Everything else is refused by name, with the reason.
+# What each proof backend encodes (issue 16): z3 has terms for prev over earlier states, and `rulebook
+# check`'s encoder (dt fixed) for the past windows too; the nonneg proof adds every temporal condition as a
+# fresh Boolean. Everything else is refused by name, with the reason.
+PREV = {"Temporal `prev`", "PrevValue (hold)", "PrevValue (initial)"}
 PROOF_COVERS = {
-    "z3": {"Temporal `prev`", "PrevValue (hold)", "PrevValue (initial)"},
+    "z3": PREV,
+    "check": PREV | {"Temporal `once`", "Temporal `historically`", "Temporal `since`", "WindowAggregate (past)"},
     "nonneg": {"PrevValue (hold)", "PrevValue (initial)", *(f"Temporal `{op}`" for op in ir.TEMPORAL_OPS)},
 }
 
@@ -282,6 +285,13 @@ def test_proof_backends_cover_the_temporal_kinds_they_handle_and_refuse_the_rest
     program = _program(ir.Const(FLOAT, 0.0))
     if name == "z3":
         enc = z3_backend.Z3Encoder(program, {"k": 2.0}, 1)
+        passes = [enc.encode, enc.defined]
+        backend = "z3 backend"
+    elif name == "check":  # the checker's encoder, over the step program, with the control period fixed
+        from rulebook.check.engine import LemmaEncoder
+        from rulebook.check.program import step_program
+
+        enc = LemmaEncoder(step_program(program), {"k": 2.0, "dt": 0.1}, 1, generic=False)
         passes = [enc.encode, enc.defined]
         backend = "z3 backend"
     else:
