@@ -404,3 +404,21 @@ lemma l "wrong: an object near a step ago made the ego brake" expect counterexam
     row = check_file(str(path), "exact", timeout_s=10)[0]
     _refuted(row)
     assert row["case"].startswith("near is empty") and row["counterexample"]["time.pos"] >= 1
+
+
+def test_falsification_finds_a_false_prev_lemma_over_the_realization(tmp_path):
+    """A lemma false only where a previous state exists (prev(v) == v under brake, which brakes near an object)
+    fails on some trajectory; each state judged alone (prev = v there) would never fail."""
+    pytest.importorskip("hypothesis")
+    from rulebook.api import Rulebook
+    from rulebook.check.falsify import falsify
+    from rulebook.check.models import model
+    from rulebook.check.program import step_program
+
+    path = tmp_path / "f.rb"
+    path.write_text(HEAD + "lemma same { show prev(ego.v) == ego.v }\n")
+    program = rulebook.compile_file(str(path))
+    sp = step_program(program)
+    book = Rulebook(program, {p.name: p.default for p in program.params})
+    found = falsify(book, sp, sp.lemmas[0], model("exact"), 50)
+    assert found.failure is not None and found.failure["step"] >= 1
