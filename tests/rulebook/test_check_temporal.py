@@ -376,7 +376,8 @@ def test_nonneg_sees_the_hazard_of_a_first_state_infinity():
 def test_proofs_temporal_rb_has_its_expected_verdicts():
     """proofs/temporal.rb (docs/check.md): each lemma over CTRL's earlier states has its expected verdict under
     the exact model (the CLI checks all three; each row's verdict is the same under every model)."""
-    rows = {r["lemma"]: r for r in check_file("proofs/temporal.rb", "exact", timeout_s=10)}
+    # 30 s per query: on a loaded machine a query that takes 1 s alone has run past 10 s
+    rows = {r["lemma"]: r for r in check_file("proofs/temporal.rb", "exact", timeout_s=30)}
     assert set(rows) == {"speed_rise_bounded", "speed_drop_bounded", "comfortable_drop", "slows_down_over_the_limit",
                          "slows_down_held", "two_steps_over_the_limit"}
     for name, row in rows.items():
