@@ -201,12 +201,18 @@ lemma two_samples "wrong: the last 0.2 s may hold 3 samples" expect counterexamp
   using go
   show sum(ego.v over last 0.2 [s]) <= 2 * ego.v
 }
-lemma since_needs_a_past "wrong: at the first state the window [0.1 s, 0.3 s] is empty" expect counterexample {
+lemma since_needs_a_past "wrong at the first state only, where the window [0.1 s, 0.3 s] is empty"
+    expect counterexample {
   using go
-  show (ego.v > 1 [m/s]) since[0.1 [s], 0.3 [s]] (ego.v >= 0 [m/s])
+  show (ego.v >= 0 [m/s]) since[0.1 [s], 0.3 [s]] (ego.v >= 0 [m/s])
+}
+lemma since_with_a_past "true where a state 0.1 s back exists (prev(v, 0) > 0 says one does)" {
+  using go
+  assume prev(ego.v, 0 [m/s]) > 0 [m/s]
+  show (ego.v >= 0 [m/s]) since[0.1 [s], 0.3 [s]] (ego.v >= 0 [m/s])
 }
 """, params={"dt": 0.1})
-    for name in ("least", "never_faster", "three_samples", "accelerating"):
+    for name in ("least", "never_faster", "three_samples", "accelerating", "since_with_a_past"):
         assert rows[name]["status"] == "proved", (name, rows[name]["reason"])
     for name in ("went_faster", "two_samples", "since_needs_a_past"):
         _refuted(rows[name])
