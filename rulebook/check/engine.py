@@ -28,19 +28,22 @@ step (bounded model checking to depth 1). A failed induction step with no such t
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Callable, Collection, Hashable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import z3
 
 from rulebook import ir
-from rulebook.backends.z3_backend import Z3Encoder, text
+from rulebook.backends.z3_backend import AT, Z3Encoder, level, text
 from rulebook.check.models import StepModel
 from rulebook.check.program import STEP_FIELDS, empty_case, free_vars
 from rulebook.check.solver import Answer, Session
 from rulebook.errors import RulebookError
+from rulebook.temporal.timeline import Timeline
 from rulebook.units import LENGTH, TIME
 
 EGO_MOVING = ("v", "a")  # the ego's fields a step changes (next(ego.a) is the controller's next command)
@@ -55,6 +58,10 @@ MOVED_FIELDS = (ir.NEXT + "d", ir.NEXT + "v", "travel")  # an object's fields th
 BMC_OBJECTS: tuple[int | None, ...] = (1, 2, None)
 BMC_TIMEOUT_S = 2.0  # per case of the trace search: a trace z3 finds at all, it finds fast (2 s: a margin for load)
 NEEDED_FIELDS = (("ego", "v"), ("ego", "a"), ("object", "d"), ("object", "v"))  # what the one-step model moves
+# Earlier states (`prev`) more steps before x_t than this are left arbitrary: a controller that reads
+# prev would otherwise need the state before every earlier state, without end (sound: fewer facts).
+MAX_HISTORY = 16
+MAX_WINDOW = 16  # a past window of more states (window/dt) is refused by name: each is a copy of the state
 _SPEED = LENGTH / TIME
 NEEDED_DIMS = {("ego", "v"): (_SPEED, "a speed (m/s)"), ("ego", "a"): (_SPEED / TIME, "an acceleration (m/s^2)"),
                ("object", "d"): (LENGTH, "a length (m)"), ("object", "v"): (_SPEED, "a speed (m/s)")}
@@ -152,9 +159,45 @@ class LemmaEncoder(Z3Encoder):
         return super().encode(node, env)
 
     def _encode(self, node: ir.Node, env) -> z3.ExprRef:
-        if isinstance(node, ir.ObjField) and node.name in MOVED_FIELDS:
+        if isinstance(node, ir.ObjField) and node.name in MOVED_FIELDS and level(env) == 0:
             self.moving.add(env[node.var])
         return super()._encode(node, env)
+
+    def window_offsets(self, node: ir.Temporal | ir.WindowAggregate) -> tuple[int, int]:
+        """A past window's samples: k with lo <= k dt <= hi, dt the control period (the realization's step,
+        as the scorers read a window from the world's step); dt and the bounds must be numbers (fixed
+        parameters), so that the window is a fixed number of states."""
+        what = f"`{text(node)}`"
+
+        def number(bound: ir.Node, name: str) -> float:
+            value = bound.value if isinstance(bound, ir.Const) else self.params.get(getattr(bound, "name", ""))
+            if isinstance(value, z3.ExprRef) or value is None:
+                raise ir.unsupported(self.backend, f"{what} (a window of earlier states is window/dt states: fix "
+                                     f"{name} with --param, so that it is a fixed number)")
+            return float(value)
+
+        dt = number(ir.Param(ir.FloatT(TIME), "dt"), "dt")
+        lo, hi = number(node.lo, "its bounds"), number(node.hi, "its bounds")
+        if math.isinf(hi):
+            raise ir.unsupported(self.backend, f"{what} (an unbounded past window reads every earlier state)")
+        try:
+            k_lo, k_hi = Timeline(np.array([0, 2], dtype=np.int64), dt).samples(lo, hi, what)
+        except RulebookError as e:
+            raise ir.unsupported(self.backend, f"{what} ({e.message})") from None
+        assert k_hi is not None  # hi is finite
+        if k_hi > MAX_WINDOW:
+            raise ir.unsupported(self.backend, f"{what} (a window of {k_hi} states at dt = {dt:g} s: more than "
+                                 f"{MAX_WINDOW})")
+        return k_lo, k_hi
+
+    def _earlier_const(self, at: int, who: str | int, name: str) -> z3.ExprRef:
+        """An earlier state's field: the one symbol of x_t for what the one-step model carries over (class,
+        lane, a_brake, an object's presence: the same objects at every state), a fresh one otherwise."""
+        if who == "ego" and name in carried(self.program.ego, EGO_MOVING):
+            return self.ego[name]
+        if who != "ego" and (name == "valid" or name in carried(self.program.objects, STEP_FIELDS)):
+            return self.objects[int(who)][name]
+        return super()._earlier_const(at, who, name)
 
     def add_object(self) -> int:
         """A symbolic object whose carried fields (class, lane, a_brake...) are one symbol at t and t+dt:
@@ -207,8 +250,9 @@ class LemmaEncoder(Z3Encoder):
             value = z3.Bool(f"{node.op}!{self._fresh}")
         else:
             value = z3.Real(f"{node.op}!{self._fresh}")
-        # an aggregate over (a subset of) a set known to be empty takes its empty-set identity
-        empty = node.var == "o1" and any(s <= set(node.conds) for s in self.empty_sets)
+        # an aggregate over (a subset of) a set known to be empty takes its empty-set identity; the set is
+        # empty at x_t and x_t+dt, not at an earlier state (a filter such as o.d < 30 m may hold there)
+        empty = node.var == "o1" and level(env) == 0 and any(s <= set(node.conds) for s in self.empty_sets)
         if empty and node.op in ("sum", "count"):
             self.side.append(value == 0)
         elif empty and node.op in ("all", "any"):
@@ -598,8 +642,19 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
         stops = [("ego stops", halt), ("ego moves", z3.Not(halt))]
     cases = [(f"x_t: {a}; x_t+dt: {b}; {c}" if next_command else f"x_t: {a}; {c}", z3.And(ca, cb, cc))
              for (a, ca), (b, cb), (c, cc) in itertools.product(now, later, stops)]
-    if generic:
-        enc.close()
+    history = _History(enc, step, dt, ctrl, lemma)
+    while True:  # earlier states read (by the statement, a controller at an earlier state, a witness)
+        known = (len(enc.earlier_fields), len(enc.objects))
+        connected = history.connect()
+        if generic:
+            enc.close()
+        if not connected and known == (len(enc.earlier_fields), len(enc.objects)):
+            break
+    facts += history.facts
+    if enc.pos is not None:
+        if lemma.kind == "invariant" and part in ("init", "bmc"):  # x_0 of a realization: its first state
+            facts.append(enc.pos == 0)
+        described.append(history.describe(lemma.kind == "invariant" and part in ("init", "bmc")))
     # every symbolic object whose motion is read (witnesses included) takes the step; the others' next
     # fields occur nowhere, so their step facts could only be satisfied
     for j, obj in enumerate(enc.objects):
@@ -611,6 +666,61 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
     n_cited = sum(usable is None or name in usable for name in lemma.cites) if generic else 0
     return enc, Query([*facts, *enc.side, *enc.world_constraints()], goal, cases, described, enc.definitions, n_cited,
                       statement, definedness, list(enc.hazards))
+
+
+class _History:
+    """The one-step model over the earlier states a lemma reads (`prev`): where the state `at` (< 0) exists
+    (x_t's index time.pos >= -at), it reaches the state at `at` + 1 by one step of the model: ego.v >= 0
+    there, ego.a is the controller's command at that state (ground-truth perception), each object's d and v
+    move with an arbitrary acceleration, every other field is held (the encoder's carried symbols). So a
+    proof covers every history the model allows; states more than MAX_HISTORY steps back stay arbitrary."""
+
+    def __init__(self, enc: LemmaEncoder, step: StepModel, dt, ctrl: ir.DefRef, lemma: ir.LemmaIR):
+        self.enc, self.step, self.dt, self.ctrl, self.lemma = enc, step, dt, ctrl, lemma
+        self.done: set[tuple[int, str | int]] = set()
+        self.facts: list[z3.BoolRef] = []
+        self.beyond = False  # some state read lies more than MAX_HISTORY steps back
+
+    def connect(self) -> bool:
+        """Step facts for every earlier state read since the last call; whether there was any."""
+        enc = self.enc
+        pending = [key for key in list(enc.earlier_fields) if key not in self.done]
+        for at, who in pending:
+            self.done.add((at, who))
+            if -at > MAX_HISTORY:
+                self.beyond = True
+                continue
+            if self.dt is None:
+                raise RulebookError("`rulebook check` needs a parameter `dt` (the control period) for a lemma about "
+                                    "earlier states (prev)", self.lemma.span)
+            exists = enc.position() >= -at
+            if who == "ego":
+                v, a, travel = (enc.earlier(at, "ego", n) for n in ("v", "a", "travel"))
+                command = enc.encode(self.ctrl, {AT: at})
+                v_next, s = self.step.z3_step(v, a, self.dt, enc.fresh, enc.definitions)
+                after = enc.earlier(at + 1, "ego", "v")
+                self.facts.append(z3.Implies(exists, z3.And(v >= 0, a == command, after == v_next, travel == s)))
+            else:
+                d, v, acc, travel = (enc.earlier(at, who, n) for n in ("d", "v", "acc", "travel"))
+                v_next, s = self.step.z3_step(v, acc, self.dt, enc.fresh, enc.definitions)
+                self.facts.append(z3.Implies(exists, z3.And(
+                    enc.earlier(at + 1, who, "v") == v_next, travel == s,
+                    enc.earlier(at + 1, who, "d") == d + travel - enc.earlier(at, "ego", "travel"))))
+        return bool(pending)
+
+    def describe(self, first: bool) -> str:
+        depth = max((-at for at, _ in self.done), default=0)
+        if first:
+            return "x_0 is the first state of its realization (time.pos = 0: prev takes its first-state value)"
+        states = min(depth, MAX_HISTORY)
+        out = ("earlier states (prev, past windows): x_t is state n >= 0 of its realization, any n (n = 0: the "
+               f"first, where prev takes its first-state value); each of the {states} state(s) before x_t that "
+               f"exists (n >= k) reaches the next by one step of the `{self.step.name}` model, with ego.v >= 0, "
+               f"ego.a = {self.lemma.controller}(that state), the same objects, each object's acceleration "
+               "arbitrary, every other field held")
+        if self.beyond:
+            out += f"; states more than {MAX_HISTORY} steps before x_t are arbitrary (not constrained by the model)"
+        return out
 
 
 def _guarded(enc: LemmaEncoder, node: ir.Node, env) -> z3.BoolRef:
