@@ -8,7 +8,8 @@ neither api.py nor cli.py names a backend. Three roles:
   module to it (the module stays a plain IR -> arrays translator). Modules load on first use: torch
   and numba are heavy, and a missing optional dependency is an error only for its own backend.
 - a *symbolic* backend translates IR to another language (sympy for `show`, z3 for proofs); `proof`
-  is the non-negativity pass (nonneg.py) built on z3. They do not score worlds.
+  is the non-negativity pass (nonneg.py) built on z3 (its encoders: backends/z3_real.py). They do not
+  score worlds.
 
 `coverage(name)` lists a backend's dispatch: its visitor classes (one `<semantics>_<Node>` method per
 node kind) and its op tables; tests/rulebook/test_backends_cover.py checks them against the IR's lists.
@@ -190,9 +191,9 @@ def _z3_coverage() -> Coverage:
 
 
 def _nonneg_coverage() -> Coverage:
-    from rulebook import nonneg as m
+    from rulebook.backends import z3_real as m  # the proof's encoders (nonneg.py drives them)
 
-    return Coverage((m._RealEncoder, m._AbstractEncoder),
+    return Coverage((m.RealEncoder, m.AbstractEncoder),
                     {"unary": (m.UNARY_HAZARD,), "binary": (m.BINARY_HAZARD,), "call": (m.CALL_HAZARD,),
                      "aggregate": (m.AGGREGATE_HAZARD, m.ABSTRACT_AGGREGATE, m.ABSTRACT_AGGREGATE_HAZARD)})
 

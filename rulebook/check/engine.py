@@ -37,6 +37,7 @@ import z3
 
 from rulebook import ir
 from rulebook.backends.z3_backend import Z3Encoder, text
+from rulebook.backends.z3_real import AbstractEncoder, param_symbols, solve
 from rulebook.check.models import StepModel
 from rulebook.check.program import STEP_FIELDS, empty_case, free_vars
 from rulebook.check.solver import Answer, Session
@@ -308,13 +309,11 @@ def carried(fields: tuple[ir.FieldInfo, ...], moving: tuple[str, ...]) -> list[s
 
 
 def _terms_nonnegative(program: ir.Program, node: ir.Aggregate) -> bool:
-    from rulebook.nonneg import _AbstractEncoder, _check, _param_symbols
-
-    symbols, facts = _param_symbols(program)
+    symbols, facts = param_symbols(program)
     outer = sorted(free_vars(node.body) - {node.var})  # an enclosing lemma's member read inside the sum
-    enc = _AbstractEncoder(program, symbols, 1 + len(outer))
+    enc = AbstractEncoder(program, symbols, 1 + len(outer))
     value = enc.encode(node.body, {node.var: 0, **{v: i + 1 for i, v in enumerate(outer)}})
-    verdict, _ = _check([*facts, *enc.side], value < 0)
+    verdict, _ = solve([*facts, *enc.side], value < 0)
     return verdict == "unsat"
 
 

@@ -125,3 +125,105 @@ def test_the_cli_backend_choices_come_from_the_registry(name):
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     backend = next(a for a in sub.choices["score"]._actions if a.dest == "backend")
     assert tuple(backend.choices) == registry.names("scorer") and name in backend.choices
+
+
+# ---------------------------------------------------------------- no module reaches into another's privates
+PACKAGE = ROOT / "rulebook"
+# Private names still read across modules, each with its reason; an entry that no longer occurs fails the
+# test (the list only shrinks). The shared z3 encoder is not here: it is backends/z3_real.py, public.
+KNOWN_PRIVATE_READS = {
+    ("rulebook/backends/reference.py", "rulebook.temporal.stl._Reference"),  # the oracle's STL evaluator
+    ("rulebook/backends/registry.py", "rulebook.backends.fused._Generator"),  # fused's visitor, for coverage
+    ("rulebook/backends/sympy_backend.py", "rulebook.backends.numpy_backend._pow"),  # the lambdified pow
+    ("rulebook/cli.py", "rulebook.logs._pa"),  # pyarrow, imported on demand
+    ("rulebook/temporal/windows_torch.py", "rulebook.temporal.windows._episode_layout"),  # numpy's twin
+    ("rulebook/temporal/windows_torch.py", "rulebook.temporal.windows._reverse_offsets"),
+}
+
+
+def _module_of(dotted: str) -> Path | None:
+    path = ROOT.joinpath(*dotted.split("."))
+    for candidate in (path.with_suffix(".py"), path / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _top_level_names(path: Path) -> set[str]:
+    import ast
+
+    names: set[str] = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign | ast.AnnAssign):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            names |= {t.id for t in targets if isinstance(t, ast.Name)}
+        elif isinstance(node, ast.Import | ast.ImportFrom):
+            names |= {(a.asname or a.name).split(".")[0] for a in node.names}
+    return names
+
+
+def private_reads(path: Path, source: str | None = None) -> set[tuple[str, str]]:
+    """(file, module.name) for every `_name` (not dunder) of another rulebook module that `path` (its text,
+    or `source`) imports (`from rulebook.m import _x`) or reads through a module it imported (`m._x`)."""
+    import ast
+
+    here = str(path.relative_to(ROOT))
+    own = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    tree = ast.parse(path.read_text() if source is None else source)
+    modules: dict[str, set[str]] = {}  # a local name -> the rulebook modules it is bound to somewhere
+    out: set[tuple[str, str]] = set()
+
+    def private(name: str) -> bool:
+        return name.startswith("_") and not name.startswith("__")
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "rulebook":
+            for a in node.names:
+                if _module_of(f"{node.module}.{a.name}") is not None:
+                    modules.setdefault(a.asname or a.name, set()).add(f"{node.module}.{a.name}")
+                elif private(a.name) and node.module != own:
+                    out.add((here, f"{node.module}.{a.name}"))
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] == "rulebook" and a.asname:
+                    modules.setdefault(a.asname, set()).add(a.name)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and private(node.attr):
+            for dotted in modules.get(node.value.id, ()):
+                source = _module_of(dotted)
+                if dotted != own and source is not None and node.attr in _top_level_names(source):
+                    out.add((here, f"{dotted}.{node.attr}"))
+    return out
+
+
+def test_the_scan_sees_both_ways_of_reaching_a_private_name():
+    """The scan below finds `from rulebook.m import _x` and `m._x` (so an empty result means something),
+    and not a module's own private names or a dunder."""
+    source = ("from rulebook.nonneg import _probe\nfrom rulebook import nonneg\nnonneg._describe({}, 0.0)\n"
+              "from rulebook.check.engine import _unfold\nnonneg.__doc__\n")
+    assert private_reads(PACKAGE / "check" / "engine.py", source) == {
+        ("rulebook/check/engine.py", "rulebook.nonneg._probe"),
+        ("rulebook/check/engine.py", "rulebook.nonneg._describe")}
+
+
+def test_no_module_reads_another_modules_private_names():
+    """The checker and the non-negativity proof share the z3 encoder through backends/z3_real.py's public
+    names: check/engine.py no longer imports nonneg's `_AbstractEncoder`, `_check`, `_param_symbols`."""
+    found = set().union(*(private_reads(p) for p in sorted(PACKAGE.rglob("*.py"))))
+    assert found - KNOWN_PRIVATE_READS == set(), "new reads of another module's private names"
+    assert KNOWN_PRIVATE_READS - found == set(), "no longer read: remove from KNOWN_PRIVATE_READS"
+    assert not any(name.startswith("rulebook.nonneg.") for _, name in found)
+
+
+def test_the_checker_and_the_proof_share_one_public_encoder():
+    from rulebook import nonneg
+    from rulebook.backends import registry, z3_real
+    from rulebook.check import engine
+
+    assert "rulebook.nonneg" not in (PACKAGE / "check" / "engine.py").read_text()
+    assert engine.AbstractEncoder is z3_real.AbstractEncoder and engine.solve is z3_real.solve
+    assert nonneg.AbstractEncoder is z3_real.AbstractEncoder and nonneg.RealEncoder is z3_real.RealEncoder
+    assert registry.BACKENDS["nonneg"].coverage().visitors == (z3_real.RealEncoder, z3_real.AbstractEncoder)
+    assert all(not hasattr(nonneg, name) for name in ("_RealEncoder", "_AbstractEncoder", "_check", "_param_symbols"))
