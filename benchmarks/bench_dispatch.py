@@ -50,7 +50,7 @@ def main() -> None:
     world["obj.valid"] = rng.integers(2, size=(n, m)).astype(bool)
 
     def prove() -> None:
-        nonneg._prove_cached.cache_clear()
+        nonneg.PROOFS.clear()
         nonneg.prove_nonnegative(program)
 
     reference = best(lambda: rulebook.api.Rulebook(program).score(world, backend="reference"), 5)

@@ -61,6 +61,9 @@ AGGREGATE_OPS = ("sum", "min", "max", "all", "any", "count")
 @dataclass(frozen=True)
 class Node:
     ty: Type
+    # the structural hash, computed on first use (_cached_hash); not an argument, not compared, not copied
+    # by `replace` (a rewritten node has other content)
+    _hash: int | None = field(default=None, init=False, compare=False, repr=False)
 
     def children(self) -> tuple[Node, ...]:
         """The direct subexpressions, in field order (a Piecewise's cases flattened, then `otherwise`)."""
@@ -422,10 +425,10 @@ def max_depth(roots: Iterable[Node]) -> int:
 def _cached_hash(self: Node) -> int:
     """A node's hash, computed once: the generated one rehashes the whole subtree at every call, which
     is exponential on the shared subtrees of inlined functions and deep on long sums."""
-    h = self.__dict__.get("_hash")
+    h = self._hash
     if h is None:
         h = hash((type(self).__name__, *(getattr(self, name) for name in _HASHED[type(self)])))
-        object.__setattr__(self, "_hash", h)
+        object.__setattr__(self, "_hash", h)  # frozen: the one write, to the declared field
     return h
 
 
@@ -540,6 +543,9 @@ class Priority:
     levels: tuple[tuple[str, ...], ...] = ()  # groups as declared, for display
     chains: tuple[tuple[tuple[str, ...], ...], ...] = ()  # `a > b; c > d`: each chain's groups, for display
 
+    def __hash__(self) -> int:  # `above` is a dict: hashed as its sorted items (equality is the dataclass's)
+        return hash((self.name, tuple(sorted(self.above.items())), self.levels, self.chains))
+
 
 @dataclass(frozen=True)
 class LemmaIR:
@@ -578,6 +584,17 @@ class Program:
     priority: Priority
     source: str  # the root file
     lemmas: tuple[LemmaIR, ...] = ()
+    # content-based identity: equal programs (built apart, from the same text) are equal and hash alike,
+    # so a memo keyed by a Program is keyed by what it says, never by id(); the hash is computed once
+    _hash: int | None = field(default=None, init=False, compare=False, repr=False)
+
+    def __hash__(self) -> int:
+        h = self._hash
+        if h is None:
+            h = hash((self.params, self.ego, self.objects, self.defs, self.rules, self.controllers, self.priority,
+                      self.source, self.lemmas))
+            object.__setattr__(self, "_hash", h)
+        return h
 
     def param(self, name: str) -> ParamInfo:
         return next(p for p in self.params if p.name == name)

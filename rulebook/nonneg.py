@@ -27,8 +27,8 @@ check/engine.py); this module holds the three steps, the verdicts and their cach
 
 from __future__ import annotations
 
-import functools
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import z3
@@ -175,26 +175,51 @@ def prove_rule(program: ir.Program, rule: ir.RuleIR) -> NonnegResult:
                         f"{SEARCH_MAX_OBJECTS} objects")
 
 
-@functools.lru_cache(maxsize=64)
-def _prove_cached(key: tuple, program_ref: tuple) -> tuple[NonnegResult, ...]:
-    program = program_ref[0]
-    return tuple(prove_rule(program, rule) for rule in program.rules)
+def proof_key(program: ir.Program) -> tuple:
+    """What the proof reads of a program, by content: its rules, definitions, parameters (defaults and
+    constraints) and world. Equal keys, equal verdicts; the controllers, lemmas and priorities play no part
+    (so a file's lemma variants share one proof)."""
+    return program.rules, program.defs, program.params, program.ego, program.objects
 
 
-class _Ref(tuple):
-    """Carries the program through lru_cache without making it part of the key."""
+class ProofCache:
+    """The verdicts of the programs proved so far, by `proof_key` (content, never id()): equal programs built
+    apart share an entry, different ones never do (a dict: equal hashes are told apart by equality). Bounded:
+    past `size` programs the least recently used goes. `PROOFS` is the one `load` and `lint` share."""
 
-    def __hash__(self):
-        return 0
+    def __init__(self, size: int = 64):
+        self.size = size
+        self._verdicts: OrderedDict[tuple, tuple[NonnegResult, ...]] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
 
-    def __eq__(self, other):
-        return True
+    def __len__(self) -> int:
+        return len(self._verdicts)
+
+    def clear(self) -> None:
+        self._verdicts.clear()
+
+    def verdicts(self, program: ir.Program) -> tuple[NonnegResult, ...]:
+        key = proof_key(program)
+        found = self._verdicts.get(key)
+        if found is not None:
+            self.hits += 1
+            self._verdicts.move_to_end(key)
+            return found
+        self.misses += 1
+        found = tuple(prove_rule(program, rule) for rule in program.rules)
+        self._verdicts[key] = found
+        if len(self._verdicts) > self.size:
+            self._verdicts.popitem(last=False)
+        return found
 
 
-def prove_nonnegative(program: ir.Program) -> tuple[NonnegResult, ...]:
-    """One result per rule; cached per program content."""
-    key = (program.rules, program.defs, program.params, program.ego, program.objects)
-    return _prove_cached(key, _Ref((program,)))
+PROOFS = ProofCache()
+
+
+def prove_nonnegative(program: ir.Program, cache: ProofCache | None = None) -> tuple[NonnegResult, ...]:
+    """One result per rule; cached per program content (in `cache`, by default the shared PROOFS)."""
+    return (PROOFS if cache is None else cache).verdicts(program)
 
 
 def require_nonnegative(program: ir.Program) -> tuple[NonnegResult, ...]:

@@ -38,7 +38,7 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
     become z3 constants named like the world dict keys: `ego.v`, `obj.d[0]`, `obj.valid[0]`.
     Two semantics, one method per node kind each: `visit_<Node>` (the term) and `defined_<Node>` (the
     condition under which the term is the node's IEEE value); the op tables follow the class.
-    Subclasses (nonneg.py, check/engine.py) override `_encode` (every node), `_aggregate` and
+    Subclasses (z3_real.py, check/engine.py) override `_encode` (every node), `_aggregate` and
     `_defined_aggregate` (the aggregates), `divide` and `sqrt`.
     """
 
@@ -58,6 +58,12 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         self._defs: dict[str, z3.ExprRef] = {}
         self.hazards: list[tuple[z3.BoolRef, str]] = []  # (a place leaves the reals here, what it is)
         self._defined_memo: dict[tuple, tuple[ir.Node, z3.BoolRef]] = {}
+        # encode's memos: (id(node), binding) -> (node, term), the node kept so that its id stays its own
+        # (the fast path: the same node objects are encoded again and again), and (node, binding) -> term,
+        # by structure (equal subtrees share terms); `_may_be_undefined`'s static test, by node id likewise
+        self._memo_by_id: dict[tuple, tuple[ir.Node, z3.ExprRef]] = {}
+        self._memo: dict[tuple, z3.ExprRef] = {}
+        self._leaves_reals: dict[int, tuple[ir.Node, bool]] = {}
         self.ego = {f.name: self._const(f"ego.{f.name}", f.ty) for f in program.ego}
         self.objects: list[dict[str, z3.ExprRef]] = []
         for _ in range(n_objects):
@@ -103,11 +109,11 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         node objects are encoded again and again (every rule, definition and lemma reuses them)."""
         env = env or {}
         bound = tuple(sorted(env.items()))
-        by_id = self.__dict__.setdefault("_memo_by_id", {})
+        by_id = self._memo_by_id
         hit = by_id.get((id(node), bound))
         if hit is not None and hit[0] is node:
             return hit[1]
-        cache = self.__dict__.setdefault("_memo", {})
+        cache = self._memo
         key = (node, bound)
         if key not in cache:
             cache[key] = self._encode(node, env)
@@ -227,8 +233,8 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         hit = self._defined_memo.get(key)
         if hit is not None and hit[0] is node:
             return hit[1]
-        value = z3.simplify(self.dispatch("defined", node, env)) if _may_be_undefined(self.program, node) \
-            else z3.BoolVal(True)
+        value = z3.simplify(self.dispatch("defined", node, env)) \
+            if _may_be_undefined(self.program, node, self._leaves_reals) else z3.BoolVal(True)
         self._defined_memo[key] = (node, value)
         return value
 
@@ -361,31 +367,32 @@ def _call_leaves_reals(program: ir.Program, node: ir.Call) -> bool:
 
 # node class -> can this node itself (its children aside) leave the reals: a division by a non-constant,
 # an inf, an empty min. `_may_be_undefined` adds the children.
-_LEAVES_REALS: dict[type, Callable[[ir.Program, Any], bool]] = {
-    ir.Const: lambda program, node: isinstance(node.value, float) and not math.isfinite(node.value),
-    ir.Param: lambda program, node: not _finite_default(program, node.name),
-    ir.EgoField: lambda program, node: False,
-    ir.ObjField: lambda program, node: False,
-    ir.DefRef: lambda program, node: _may_be_undefined(program, program.def_body(node.name)),
-    ir.Unary: _unary_leaves_reals,
-    ir.Binary: lambda program, node: ir.rule_for(LEAVES_REALS_BINARY, node.op, NAME, "the binary op")(node),
-    ir.Call: _call_leaves_reals,
-    ir.Piecewise: lambda program, node: False,
-    ir.Aggregate: lambda program, node: ir.rule_for(NEEDS_MEMBER, node.op, NAME, "the aggregate"),
+_LEAVES_REALS: dict[type, Callable[[ir.Program, Any, dict], bool]] = {
+    ir.Const: lambda program, node, memo: isinstance(node.value, float) and not math.isfinite(node.value),
+    ir.Param: lambda program, node, memo: not _finite_default(program, node.name),
+    ir.EgoField: lambda program, node, memo: False,
+    ir.ObjField: lambda program, node, memo: False,
+    ir.DefRef: lambda program, node, memo: _may_be_undefined(program, program.def_body(node.name), memo),
+    ir.Unary: lambda program, node, memo: _unary_leaves_reals(program, node),
+    ir.Binary: lambda program, node, memo: ir.rule_for(LEAVES_REALS_BINARY, node.op, NAME, "the binary op")(node),
+    ir.Call: lambda program, node, memo: _call_leaves_reals(program, node),
+    ir.Piecewise: lambda program, node, memo: False,
+    ir.Aggregate: lambda program, node, memo: ir.rule_for(NEEDS_MEMBER, node.op, NAME, "the aggregate"),
 }
 
 
-def _may_be_undefined(program: ir.Program, node: ir.Node) -> bool:
+def _may_be_undefined(program: ir.Program, node: ir.Node, memo: dict[int, tuple[ir.Node, bool]]) -> bool:
     """Can `node` leave the reals at all (a division by a non-constant, an inf, an empty min)?
-    A static test that spares the definedness condition of most nodes."""
-    memo = program.__dict__.setdefault("_z3_may_be_undefined", {})
+    A static test that spares the definedness condition of most nodes. `memo` is the caller's (an
+    encoder's `_leaves_reals`): id(node) -> (node, answer), the node kept so that its id stays its own."""
     key = id(node)
-    if key in memo and memo[key][0] is node:
-        return memo[key][1]
+    hit = memo.get(key)
+    if hit is not None and hit[0] is node:
+        return hit[1]
     rule = _LEAVES_REALS.get(type(node))
     if rule is None:
         raise ir.unsupported(NAME, type(node))
-    out = rule(program, node) or any(_may_be_undefined(program, c) for c in node.children())
+    out = rule(program, node, memo) or any(_may_be_undefined(program, c, memo) for c in node.children())
     memo[key] = (node, out)
     return out
 

@@ -107,16 +107,16 @@ def statement_holds(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[st
     return held, fine
 
 
-_COMPILED: dict[tuple, tuple] = {}
+_COMPILED: dict[tuple, tuple] = {}  # (step program, lemma, params, exact) -> (evaluator, roots), by content
 
 
 def _compiled_statement(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mapping[str, float],
                         exact: bool = False) -> tuple:
     """(evaluator, [premise holds for some member, statement holds]) compiled once per lemma and params;
     falsification evaluates it at every step of every trajectory."""
-    key = (id(step_prog), lemma, tuple(sorted(params.items())), exact)
+    key = (step_prog, lemma, tuple(sorted(params.items())), exact)  # a Program hashes by content, once
     if key in _COMPILED:
-        return _COMPILED[key][:2]
+        return _COMPILED[key]
     t = ir.BoolT()
     premise: ir.Node = ir.Const(t, True)
     for _, a in lemma.assumptions:
@@ -135,8 +135,8 @@ def _compiled_statement(step_prog: ir.Program, lemma: ir.LemmaIR, params: Mappin
     roots = [intern(r, table) for r in roots]
     if len(_COMPILED) > 64:
         _COMPILED.clear()
-    _COMPILED[key] = (numpy_backend.compile_program(step_prog, params), roots, step_prog)  # keeps id(step_prog)
-    return _COMPILED[key][:2]
+    _COMPILED[key] = (numpy_backend.compile_program(step_prog, params), roots)
+    return _COMPILED[key]
 
 
 def relax(node: ir.Node, tol: float = TOLERANCE) -> ir.Node:
@@ -187,13 +187,13 @@ def obligation(lemma: ir.LemmaIR, part: str, program: ir.Program) -> ir.LemmaIR:
     return replace(lemma, kind="lemma", assumptions=carried, show=show)
 
 
-_BOOKS: dict[tuple, Rulebook] = {}
+_BOOKS: dict[tuple, Rulebook] = {}  # (program, params) -> its compiled Rulebook, by content
 
 
 def _book(program: ir.Program, params: Mapping[str, float]) -> Rulebook:
     """One compiled Rulebook per program and parameters: a run replays many counterexamples of one file."""
-    key = (id(program), tuple(sorted(params.items())))
-    if key not in _BOOKS or _BOOKS[key].program is not program:
+    key = (program, tuple(sorted(params.items())))  # equal programs are one program (ir.Program's hash)
+    if key not in _BOOKS:
         if len(_BOOKS) > 16:
             _BOOKS.clear()
         _BOOKS[key] = Rulebook(program, params)
