@@ -9,8 +9,8 @@ a unit (`o.d > 2 [km]`) are drawn too. Rules are wrapped so that they score >= 0
 finite (`max(0, e)`, `abs(e)`); controllers carry the raw expression (`e * 1 [m/s^2]`), so negative,
 infinite and NaN values are compared as well.
 
-Example counts come from a hypothesis profile, chosen by environment: `RULEBOOK_PROGRAMS=dev|ci|full`,
-else `ci` where CI is set and `dev` otherwise.
+Example counts come from a hypothesis profile: the suite's (tests/profiles.py: `dev`, or `ci` where CI is
+set) at ten times its per-test count, unless `RULEBOOK_PROGRAMS=dev|ci|full` chooses one for these alone.
 """
 
 from __future__ import annotations
@@ -21,19 +21,22 @@ from dataclasses import dataclass
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
+from tests import profiles
+
 FLOAT_UNITS = ("m", "m/s", "s", "1", "km/h", "km", "m/s^2", "min")
-# examples per agreement test; the array backends' test alone runs 1,000 programs under `ci`
-COUNTS = {"dev": 0.1, "ci": 1.0, "full": 10.0}
+# examples per agreement test: ten times the suite's per-test count (the array backends' test alone runs
+# 1,000 programs under `ci`, 100 under `dev`, 10,000 under `full`)
+PROGRAMS_PER_EXAMPLE = 10
 _common = dict(deadline=None, suppress_health_check=list(HealthCheck), print_blob=True)
 # `ci` draws a fixed sample (derandomized), so a CI run is reproducible; dev and full explore anew each
 # run. Known open difference they can find: the functions min/max of 0.0 and -0.0 break the tie differently in the
 # reference (first), numpy (second) and torch, which shows through 1/min(0, -0) (docs/language.md).
-for _name, _scale in COUNTS.items():
-    settings.register_profile(f"programs-{_name}", max_examples=max(1, int(1000 * _scale)),
+for _name, _count in profiles.EXAMPLES.items():
+    settings.register_profile(f"programs-{_name}", max_examples=PROGRAMS_PER_EXAMPLE * _count,
                               derandomize=_name == "ci", **_common)
-PROFILE = os.environ.get("RULEBOOK_PROGRAMS") or ("ci" if os.environ.get("CI") else "dev")
-if PROFILE not in COUNTS:
-    raise ValueError(f"RULEBOOK_PROGRAMS must be one of {', '.join(COUNTS)}, got {PROFILE!r}")
+PROFILE = os.environ.get("RULEBOOK_PROGRAMS") or profiles.PROFILE
+if PROFILE not in profiles.EXAMPLES:
+    raise ValueError(f"RULEBOOK_PROGRAMS must be one of {', '.join(profiles.EXAMPLES)}, got {PROFILE!r}")
 
 
 def program_settings(share: float = 1.0) -> settings:

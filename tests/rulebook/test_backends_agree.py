@@ -15,15 +15,17 @@ from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.backends import sympy_backend, z3_backend
 from rulebook.backends.reference import states_from_world
+from tests.profiles import examples
 from tests.rulebook.worlds import params, worlds
 
 RULE_FILES = sorted(str(p) for p in Path("rules").rglob("*.rb"))
-# The paper's rules get the full 1000 examples per backend; the examples fewer, to keep CI short.
-EXAMPLES = {f: 1000 if f.endswith("paper.rb") else 150 for f in RULE_FILES}
+# The paper's rules get ten times the profile's examples per backend (1,000 under `ci`); the examples
+# fewer, to keep CI short (tests/profiles.py).
+WEIGHTS = {f: 10 if f.endswith("paper.rb") else 1.5 for f in RULE_FILES}
 
 
 def _run(path, test):
-    settings(max_examples=EXAMPLES[path])(given(data=st.data())(test))()
+    settings(max_examples=examples(WEIGHTS[path]))(given(data=st.data())(test))()
 PROGRAMS = {f: rulebook.compile_file(f) for f in RULE_FILES}
 # Files with temporal operators (rules/examples/interstate.rb) read other states: the symbolic backends
 # below refuse them by name (tests/rulebook/test_temporal_language.py checks that), so they take only

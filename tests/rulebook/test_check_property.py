@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 from rulebook.api import Rulebook, compile_file
 from rulebook.backends.reference import Interpreter, states_from_world
 from rulebook.check.run import check_file
+from tests.profiles import examples
 
 ROOT = Path(__file__).resolve().parents[2]
 STATES = 10_000
@@ -79,8 +80,9 @@ def _random_world(rng: np.random.Generator, n: int, m: int) -> dict:
     }
 
 
-@settings(max_examples=12, deadline=None, database=None, derandomize=True, phases=[Phase.generate],
-          suppress_health_check=list(HealthCheck))
+# at least 12 in every profile: the test below needs this derandomized sample to meet both verdicts
+@settings(max_examples=examples(0.12, minimum=12), deadline=None, database=None, derandomize=True,
+          phases=[Phase.generate], suppress_health_check=list(HealthCheck))
 @given(lemma_files())
 def test_what_the_checker_proves_holds_on_random_states(files):
     """A proved lemma is violated by no state of 10,000 (reference interpreter, 0-5 objects)."""

@@ -18,6 +18,7 @@ from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.backends import fused
 from rulebook.errors import BackendError, EvaluationError, RulebookError
+from tests.profiles import examples
 from tests.rulebook.worlds import params, worlds
 
 pytest.importorskip("numba")  # the extra `rulebook-av[fast]`; CI installs it (Makefile)
@@ -48,7 +49,7 @@ def test_fused_equals_reference_on_shipped_files(path):
     """Per-state scores and controller commands equal the oracle's (serial kernel), any parameters."""
     base = BOOKS[path]
 
-    @settings(max_examples=150 if path.endswith("paper.rb") else 60, deadline=None)
+    @settings(max_examples=examples(1.5 if path.endswith("paper.rb") else 0.6), deadline=None)
     @given(data=st.data())
     def check(data):
         book = base.with_params(data.draw(params(base.program)))

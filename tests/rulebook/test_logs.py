@@ -12,6 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.profiles import examples
+
 pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
@@ -186,7 +188,7 @@ def test_a_log_in_two_files_is_refused(tmp_path):
 # ---------------------------------------------------------------- totals, ranking, streaming
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(2), deadline=None)
 @given(st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=0, max_size=60),
        st.integers(1, 7))
 def test_exact_sums_are_correctly_rounded_whatever_the_batching(values, pieces):

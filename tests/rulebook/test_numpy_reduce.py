@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from rulebook.backends.numpy_backend import _reduce, _reduce_with_where
+from tests.profiles import examples
 
 # evaluate() silences floating-point warnings around these calls; inf * 0 is expected here too
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
@@ -29,7 +30,7 @@ def same_sum(a, b, values, mask) -> bool:
             and np.array_equal(a[~finite], b[~finite], equal_nan=True))
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(4), deadline=None)
 @given(data=st.data(), n=st.integers(1, 6), m=st.integers(0, 9), op=st.sampled_from(["sum", "min", "max"]))
 def test_float_reductions_match_where_form(data, n, m, op):
     values = data.draw(arrays(np.float64, (n, m), elements=FLOATS))
@@ -38,7 +39,7 @@ def test_float_reductions_match_where_form(data, n, m, op):
     assert same_sum(fast, plain, values, mask) if op == "sum" else same(fast, plain)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(2), deadline=None)
 @given(data=st.data(), n=st.integers(1, 6), m=st.integers(0, 9), op=st.sampled_from(["all", "any", "count"]))
 def test_bool_reductions_match_where_form(data, n, m, op):
     values = data.draw(arrays(np.bool_, (n, m)))

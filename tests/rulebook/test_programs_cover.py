@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 import rulebook
 from rulebook import ir
+from tests.profiles import examples
 from tests.rulebook.programs import rule_files
 
 # every op, function and aggregate of the IR, and every node kind (read from ir.py: a new one that the
@@ -21,7 +22,7 @@ def test_the_generator_reaches_every_construct():
     seen: set[str] = set()
 
     # derandomized: a fixed sample, so the assertion is about the strategy, not one lucky draw
-    @settings(max_examples=200, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+    @settings(max_examples=examples(2), deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
     @given(st.one_of(rule_files(), rule_files(temporal=True)))
     def collect(text):
         program = rulebook.loads(text, verify=False).program  # every generated file type-checks

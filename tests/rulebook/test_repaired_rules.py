@@ -10,6 +10,7 @@ from hypothesis import given, settings
 import rulebook
 from rulebook.api import compile_file
 from rulebook.errors import RulebookError
+from tests.profiles import examples
 from tests.rulebook.worlds import worlds
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,7 +35,7 @@ def test_shared_parameters_and_world_are_the_papers():
     assert REPAIRED.priority.above == PAPER.priority.above
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(2), deadline=None)
 @given(worlds(PAPER, max_states=6, max_objects=4).map(
     lambda w: {**w, "obj.a_brake": np.abs(w["obj.a_brake"]) + 0.5}))
 def test_r1_to_r3_score_as_the_papers(world):

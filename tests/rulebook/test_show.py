@@ -16,6 +16,7 @@ from rulebook.api import Rulebook
 from rulebook.backends.reference import states_from_world
 from rulebook.backends.sympy_backend import display, evaluate_display, latex
 from rulebook.world import validate_world
+from tests.profiles import examples
 from tests.rulebook.worlds import params, worlds
 
 RULE_FILES = sorted(str(p) for p in [*Path("rules").rglob("*.rb"), *Path("proofs").rglob("*.rb")])
@@ -71,7 +72,7 @@ def test_the_display_form_of_every_rule_evaluates_to_the_scored_value(path):
     from the sympy tree alone, equals the reference interpreter on random worlds and parameters."""
     program = PROGRAMS[path]
 
-    @settings(max_examples=60, deadline=None)
+    @settings(max_examples=examples(0.6), deadline=None)
     @given(data=st.data())
     def check(data):
         book = Rulebook(program, data.draw(params(program)))

@@ -13,6 +13,7 @@ from hypothesis.extra.lark import from_lark
 
 import rulebook
 from rulebook.syntax import _parser, parse_file, parse_text
+from tests.profiles import examples
 
 POSITION = re.compile(r"^\S+:\d+:\d+: ", re.M)
 
@@ -72,7 +73,7 @@ def _must_fail_cleanly(text: str) -> None:
 GRAMMAR = _parser()
 
 
-@settings(max_examples=300)
+@settings(max_examples=examples(3))
 @given(from_lark(GRAMMAR, start="start"))
 def test_generated_programs_never_raise_a_traceback(text):
     """Programs drawn from the grammar itself parse, or are rejected with a positioned error."""
@@ -82,7 +83,7 @@ def test_generated_programs_never_raise_a_traceback(text):
 REAL = [p.read_text() for p in sorted(Path("rules").rglob("*.rb"))]
 
 
-@settings(max_examples=400)
+@settings(max_examples=examples(4))
 @given(st.sampled_from(REAL), st.data())
 def test_mutated_rule_files_never_raise_a_traceback(source, data):
     """Real rule files with characters deleted, inserted or swapped: errors, never tracebacks."""

@@ -32,6 +32,7 @@ from rulebook.temporal.stl import (
     Var,
 )
 from rulebook.temporal.timeline import Timeline, timeline_of
+from tests.profiles import examples
 from tests.rulebook.temporal_strategies import batches, formulas
 
 X = Var("x")
@@ -154,7 +155,7 @@ def ragged(draw, max_length=40):
     return offsets, rng.normal(size=int(offsets[-1]))
 
 
-@settings(max_examples=200)
+@settings(max_examples=examples(2))
 @given(ragged(), st.integers(0, 12), st.one_of(st.none(), st.integers(0, 50)),
        st.sampled_from(["max", "min", "sum"]), st.booleans())
 def test_window_kernels_match_brute_force(batch, lo, span, op, future):
@@ -166,7 +167,6 @@ def test_window_kernels_match_brute_force(batch, lo, span, op, future):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
-@settings(max_examples=100)
 @given(ragged(), st.integers(0, 5), st.integers(0, 12), st.booleans(), st.integers(0, 30))
 def test_window_sums_on_a_run_suffix_round_as_offline(batch, lo, span, future, cut):
     """Evaluating the suffix of a run with `phase` = its start gives the offline sums bit for bit
@@ -278,7 +278,7 @@ def _present_rows(present, shape):
     return np.ones(shape, dtype=bool) if present is None else np.broadcast_to(present, shape)
 
 
-@settings(max_examples=300)
+@settings(max_examples=examples(3))
 @given(formulas(), batches())
 def test_vectorized_robustness_equals_reference(phi, batch):
     """The vectorized evaluator equals the per-sample oracle on random formulas x ragged batches."""
@@ -288,7 +288,7 @@ def test_vectorized_robustness_equals_reference(phi, batch):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
-@settings(max_examples=200)
+@settings(max_examples=examples(2))
 @given(formulas(), batches(objects=True))
 def test_vectorized_equals_reference_with_absent_objects(phi, batch):
     """Objects that come and go: at every sample where the object is present both evaluators agree
@@ -303,7 +303,7 @@ def test_vectorized_equals_reference_with_absent_objects(phi, batch):
     assert np.array_equal(sat[mask], stl.reference_satisfied(phi, signals, timeline, present)[mask])
 
 
-@settings(max_examples=200)
+@settings(max_examples=examples(2))
 @given(formulas(), batches())
 def test_boolean_semantics_equals_reference_and_robustness_is_sound(phi, batch):
     """satisfied == the oracle's, exactly; and rho > 0 => satisfied, rho < 0 => violated."""
@@ -325,7 +325,7 @@ def test_held_prev_reads_the_current_sample_at_the_start():
     assert stl.future_horizon(PrevValue(ahead, 0.0), tl) == 0
 
 
-@settings(max_examples=300)
+@settings(max_examples=examples(3))
 @given(formulas(), batches())
 def test_horizons_bound_what_a_sample_reads(phi, batch):
     """Changing samples after i + future_horizon or before i - past_depth never changes the value at i
@@ -351,7 +351,6 @@ def test_horizons_bound_what_a_sample_reads(phi, batch):
 
 
 # ------------------------------------------------------------------------------------------- torch
-@settings(max_examples=100)
 @given(formulas(), batches(objects=True))
 def test_torch_equals_numpy(phi, batch):
     """windows_torch gives the numpy values, objects and absences included."""
@@ -382,7 +381,7 @@ def _brute_torch_window(x, offsets, lo, hi, op, future):
     return torch.stack(rows)
 
 
-@settings(max_examples=60)
+@settings(max_examples=examples(0.6))
 @given(ragged(max_length=15), st.integers(0, 4), st.integers(0, 8), st.sampled_from(["max", "min", "sum"]),
        st.booleans())
 def test_torch_window_gradients_match_brute_force(batch, lo, span, op, future):

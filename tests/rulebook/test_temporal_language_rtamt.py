@@ -13,6 +13,7 @@ from hypothesis import given, settings
 
 import rulebook
 from rulebook.temporal import stl
+from tests.profiles import examples
 from tests.rulebook.test_temporal_rtamt import FORMULAS, rtamt_robustness, signals, to_rtamt
 
 SCHEMA = "world { ego { x: float m  y: float m } object { d: float m } }\n"
@@ -53,7 +54,7 @@ def _world(timeline, x, y) -> dict:
             "time.t": timeline.t + 50.0 * episode, "time.episode": episode}
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=examples(1.2), deadline=None)
 @given(FORMULAS, signals())
 def test_language_robustness_equals_rtamt(phi, batch):
     timeline, x, y = batch

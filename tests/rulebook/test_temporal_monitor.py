@@ -15,6 +15,7 @@ from rulebook.temporal.monitor import Monitor
 from rulebook.temporal.objects import OnlineIdTracker, evaluate_on_world
 from rulebook.temporal.stl import Always, Compare, Const, Eventually, Interval, Once, Var
 from rulebook.temporal.timeline import Timeline
+from tests.profiles import examples
 from tests.rulebook.temporal_strategies import DT, formulas
 
 X = Var("x")
@@ -39,7 +40,7 @@ def run_online(monitor: Monitor, x: np.ndarray, y: np.ndarray, present=None):
     return got, decided_at
 
 
-@settings(max_examples=150)
+@settings(max_examples=examples(1.5))
 @given(formulas(), st.integers(1, 20), st.integers(1, 3), st.booleans(), st.integers(0, 2**32 - 1))
 def test_online_equals_offline(phi, length, runs, objects, seed):
     """Every sample of every run is decided exactly once, at step i + horizon (or at finish), with the
@@ -130,7 +131,7 @@ def _shuffled_runs(rng, runs, length, universe, slots, here_p=0.6):
     return ids, valid, d
 
 
-@settings(max_examples=60)
+@settings(max_examples=examples(0.6))
 @given(formulas(names=("obj.d", "y"), max_leaves=5), st.integers(1, 15), st.integers(1, 3), st.integers(0, 2**32 - 1),
        st.booleans())
 def test_online_tracking_by_id_equals_offline(phi, length, runs, seed, tight):

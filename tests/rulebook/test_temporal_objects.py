@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from rulebook.errors import WorldError
@@ -78,7 +78,6 @@ def test_ids_are_per_episode():
     assert out[:, 0].tolist() == [0.0, 1.0, 0.0, 3.0]
 
 
-@settings(max_examples=100)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 3), st.integers(1, 4))
 def test_tracking_equals_evaluating_each_object_alone(seed, episodes, slots):
     """Shuffled slots + tracking == evaluating each object's own trace (its present samples) alone."""

@@ -22,6 +22,7 @@ from rulebook.errors import WorldError
 from rulebook.temporal import stl
 from rulebook.temporal.stl import Always, Compare, Const, Eventually, Interval, Once, Until, Var
 from rulebook.temporal.timeline import Timeline, timeline_of
+from tests.profiles import examples
 
 logging.getLogger().setLevel(logging.ERROR)  # rtamt warns about implicitly declared outputs
 
@@ -106,7 +107,7 @@ def signals(draw):
     return Timeline.from_lengths(lengths, 1.0), x, y
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(3), deadline=None)
 @given(FORMULAS, signals())
 def test_robustness_equals_rtamt(phi, batch):
     """Our robustness over a ragged batch equals rtamt's discrete-time offline robustness of each

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from safeperc.detector.model import DetectorConfig, Pix2SeqDetector
 from safeperc.detector.policy import DecodingRules, DetectorPolicy
 from safeperc.detector.tokenizer import Tokenizer
+from tests.profiles import examples
 
 TOK = Tokenizer(("car", "van", "pedestrian"), image_size=32, n_bins=32)
 
@@ -41,7 +42,7 @@ def assert_well_formed(tokens: np.ndarray, max_objects: int, allow_noise: bool) 
     assert np.all((objects[:, 4] >= TOK.class_offset) & (objects[:, 4] <= top))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(0.25), deadline=None)
 @given(st.integers(0, 10_000), st.sampled_from([0.0, 0.5, 1.0, 2.0]), st.sampled_from([0.0, 8.0]),
        st.booleans())
 def test_sampling_never_emits_an_ill_formed_sequence(seed, temperature, bias_scale, allow_noise):

@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from safeperc.detector.tokenizer import Tokenizer
+from tests.profiles import examples
 
 CLASSES = ("car", "van", "truck", "motorbike", "pedestrian")
 
@@ -19,7 +20,7 @@ def boxes_and_classes(draw, size: int = 96):
     return boxes, classes
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(2), deadline=None)
 @given(boxes_and_classes(), st.sampled_from([96, 48, 200]))
 def test_round_trip_within_half_a_bin(data, n_bins):
     """decode(encode(boxes)) returns every box within half a bin and every class exactly, in order."""
