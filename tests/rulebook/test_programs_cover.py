@@ -21,8 +21,10 @@ EXPECTED = {*ir.UNARY_OPS, *ir.BINARY_OPS, *ir.CALL_OPS, *ir.AGGREGATE_OPS, *ir.
 def test_the_generator_reaches_every_construct():
     seen: set[str] = set()
 
-    # derandomized: a fixed sample, so the assertion is about the strategy, not one lucky draw
-    @settings(max_examples=examples(2), deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+    # derandomized: a fixed sample, so the assertion is about the strategy, not one lucky draw (at least 200
+    # in every profile: a smaller sample misses constructs)
+    @settings(max_examples=examples(2, minimum=200), deadline=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
     @given(st.one_of(rule_files(), rule_files(temporal=True)))
     def collect(text):
         program = rulebook.loads(text, verify=False).program  # every generated file type-checks
