@@ -278,8 +278,7 @@ PROOF_COVERS = {
 @pytest.mark.parametrize("name", sorted(PROOF_COVERS))
 @pytest.mark.parametrize("kind", sorted(_temporal_nodes()))
 def test_proof_backends_cover_the_temporal_kinds_they_handle_and_refuse_the_rest_by_name(name, kind):
-    from rulebook import nonneg
-    from rulebook.backends import z3_backend
+    from rulebook.backends import z3_backend, z3_real
 
     node = _temporal_nodes()[kind]
     program = _program(ir.Const(FLOAT, 0.0))
@@ -295,7 +294,7 @@ def test_proof_backends_cover_the_temporal_kinds_they_handle_and_refuse_the_rest
         passes = [enc.encode, enc.defined]
         backend = "z3 backend"
     else:
-        enc = nonneg._AbstractEncoder(program, {"k": 2.0}, 1)
+        enc = z3_real.AbstractEncoder(program, {"k": 2.0}, 1)
         passes = [enc.encode, enc.hazard]
         backend = "nonneg proof"
     for semantics in passes:

@@ -21,6 +21,7 @@ from rulebook import logs  # noqa: E402
 from rulebook.api import Rulebook  # noqa: E402
 from rulebook.errors import EvaluationError  # noqa: E402
 from rulebook.logs import LogError, LogFile  # noqa: E402
+from tests.profiles import examples  # noqa: E402
 from tests.rulebook.programs import rule_files  # noqa: E402
 from tests.rulebook.worlds import worlds  # noqa: E402
 
@@ -122,7 +123,7 @@ def test_random_temporal_programs_on_logs_equal_in_memory(tmp_path_factory):
     """Random temporal programs (programs.py) on random logs: the log scorer's per-state rows and totals
     equal book.score / episode_totals of the file's data as one world (or both raise the same error)."""
 
-    @settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck))
+    @settings(max_examples=examples(0.3, minimum=5), deadline=None, suppress_health_check=list(HealthCheck))
     @given(data=st.data())
     def check(data):
         text = data.draw(rule_files(temporal=True), label="program")
