@@ -19,6 +19,7 @@ PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 IMPORT_NAME = {"z3-solver": "z3", "pillow": "PIL", "ray": "ray"}
 # declared yet imported by no module of the packages, each for a reason
 NOT_IMPORTED = {"aiohttp": "Ray Data's fsspec needs it at run time", "pytest": "dev", "ruff": "dev",
+                "pytest-xdist": "dev: `make test` runs the suite on both cores (-n 2)",
                 "mypy": "dev", "rtamt": "dev: the temporal operators' reference in tests/"}
 
 
