@@ -319,9 +319,9 @@ def _write_per_state(path: str, scores: np.ndarray, rules: Sequence[str]) -> Non
             with open(tmp, "wb") as f:  # a file handle: savez would append `.npz` to a path
                 np.savez(f, scores=scores, rules=np.array(list(rules)))
         else:
-            from rulebook.logs import _pa
+            from rulebook.logs import pyarrow_modules
 
-            pa, pq = _pa()
+            pa, pq = pyarrow_modules()
             pq.write_table(pa.table({name: scores[:, k] for k, name in enumerate(rules)}), tmp)
 
 

@@ -46,7 +46,9 @@ class LogError(RulebookError, ValueError):
     """A log file that does not fit the format or the rule file's schema; names the file, column, log, row."""
 
 
-def _pa():
+def pyarrow_modules():
+    """(pyarrow, pyarrow.parquet), imported on demand: the extra `rulebook-av[logs]`; a LogError naming
+    it when it is not installed (the CLI's `score` and `fleet` use this too)."""
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -56,7 +58,7 @@ def _pa():
 
 
 def _arrow_type(ty: ir.Type):
-    pa, _ = _pa()
+    pa, _ = pyarrow_modules()
     if isinstance(ty, ir.BoolT):
         return pa.bool_()
     if isinstance(ty, ir.EnumT):
@@ -81,7 +83,7 @@ def log_schema(program: ir.Program, m: int, object_ids: bool = False):
     little-endian array, so a column decodes from Parquet as one plain buffer and becomes an (N, M)
     numpy array without a copy (a fixed_size_list column, also accepted, decodes ~10x slower: Parquet
     stores it as a nested list with repetition levels). The field metadata names the slot type."""
-    pa, _ = _pa()
+    pa, _ = pyarrow_modules()
     cols = [pa.field(LOG_ID, pa.string(), nullable=False), pa.field(TIME, pa.float64(), nullable=False)]
     units = field_units(program)
     for key, ty in required_fields(program).items():
@@ -116,7 +118,7 @@ def table_from_world(program: ir.Program, world: Mapping[str, Any], log_id: str 
     (default 0, 1, ..., N-1). This is the function a simulator calls with a realization's world.
     `log_id` may also be one id per state (several logs, each contiguous, `t` increasing within each).
     A world with `obj.id` (N, M) ints gets the optional `obj.id` column (temporal rules follow objects by it)."""
-    pa, _ = _pa()
+    pa, _ = pyarrow_modules()
     from rulebook.world import validate_world
 
     checked = validate_world(program, world)  # the same checks as scoring: shapes, types, NaN in valid slots
@@ -148,7 +150,7 @@ def table_from_world(program: ir.Program, world: Mapping[str, Any], log_id: str 
 def write_logs(path: str | Path, program: ir.Program, logs: Iterable[tuple[str, Mapping[str, Any], Any]],
                row_group_size: int = 1 << 16) -> int:
     """Write realizations `(log_id, world, t or None)` to one Parquet file (atomically); returns rows."""
-    _, pq = _pa()
+    _, pq = pyarrow_modules()
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     writer, rows, seen = None, 0, set()
@@ -220,7 +222,7 @@ class LogFile:
     """One Parquet log file, checked against a program's schema on open (columns and their types)."""
 
     def __init__(self, path: str | Path, program: ir.Program, needed: set[str] | None = None):
-        pa, pq = _pa()
+        pa, pq = pyarrow_modules()
         self.path = str(path)
         self.program = program
         if not Path(path).is_file():
@@ -268,7 +270,7 @@ class LogFile:
         """A record batch (or table) of this file's columns as world arrays."""
         if hasattr(record, "combine_chunks"):  # a Table: one contiguous record batch
             batches = record.combine_chunks().to_batches()
-            pa, _ = _pa()
+            pa, _ = pyarrow_modules()
             record = batches[0] if batches else pa.RecordBatch.from_pylist([], schema=record.schema)
         return self._decode(record, first)
 
@@ -284,7 +286,7 @@ class LogFile:
                            f"{written.decode()}")
 
     def _check_type(self, key: str, ty, field_ty: ir.Type | None) -> None:
-        pa, _ = _pa()
+        pa, _ = pyarrow_modules()
         where = f"{self.path}: column `{key}`"
         if key == LOG_ID:
             if not (pa.types.is_string(ty) or pa.types.is_large_string(ty) or pa.types.is_integer(ty)
@@ -343,7 +345,7 @@ class LogFile:
             first += record.num_rows
 
     def _decode(self, record, first: int) -> Batch:
-        pa, _ = _pa()
+        pa, _ = pyarrow_modules()
         fields = required_fields(self.program)
         n = record.num_rows
         log_col = record.column(LOG_ID)
@@ -400,7 +402,7 @@ class LogFile:
         return arr
 
     def _values(self, key: str, arr, ty: ir.Type, log_ids, first: int) -> np.ndarray:
-        pa, _ = _pa()
+        pa, _ = pyarrow_modules()
         if isinstance(ty, ir.EnumT) and (pa.types.is_string(arr.type) or pa.types.is_dictionary(arr.type)):
             names = np.asarray(arr.cast(pa.string()).to_numpy(zero_copy_only=False), dtype=object)
             codes = np.full(len(names), -1, dtype=np.int64)
@@ -882,7 +884,7 @@ def write_table_atomic(table, path: str | Path, row_group_size: int = 1 << 16) -
     """Write a table to Parquet through a temporary file and a rename: readers never see half a file."""
     import os
 
-    _, pq = _pa()
+    _, pq = pyarrow_modules()
     path = Path(path)
     tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
     # Only log ids are dictionary-encoded (a few distinct strings); the value columns decode fastest PLAIN.
@@ -897,7 +899,7 @@ def write_table_atomic(table, path: str | Path, row_group_size: int = 1 << 16) -
 
 def totals_table(book, totals: LogTotals, order: list[int] | None = None):
     """One row per log: `log_id`, then one float64 column per rule (its total over the log)."""
-    pa, _ = _pa()
+    pa, _ = pyarrow_modules()
     ids = list(totals.logs)
     values = [totals.totals(i) for i in ids]
     if order is None:
@@ -921,7 +923,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
     import shutil
     import time
 
-    pa, pq = _pa()
+    pa, pq = pyarrow_modules()
     start = time.perf_counter()
     files = log_files(inputs)
     out = Path(out)
@@ -1022,13 +1024,13 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
 
 def states_schema(rules: Sequence[str]):
     """The --per-state file's columns: `log_id`, `t`, one float64 per rule."""
-    pa, _ = _pa()
+    pa, _ = pyarrow_modules()
     return pa.schema([(LOG_ID, pa.string()), (TIME, pa.float64()), *((name, pa.float64()) for name in rules)])
 
 
 def states_table(batch: Batch, scores: np.ndarray, rules: Sequence[str]):
     """One decoded batch's per-state rows (both engines write these, batch by batch)."""
-    pa, _ = _pa()
+    pa, _ = pyarrow_modules()
     cols = [pa.array(batch.log_ids.tolist(), pa.string()), pa.array(batch.t, pa.float64()),
             *(pa.array(scores[:, k], pa.float64()) for k in range(len(rules)))]
     return pa.Table.from_arrays(cols, schema=states_schema(rules))

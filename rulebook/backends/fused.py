@@ -158,7 +158,7 @@ class KernelSource:
     outputs: int
 
 
-class _Generator:
+class KernelGenerator:
     """IR roots -> the Python source of one numba kernel. One method per node kind."""
 
     def __init__(self, program: ir.Program, defs: Mapping[str, ir.Node], roots: Sequence[ir.Node]):
@@ -547,7 +547,7 @@ def _typed(source: str, ty: ir.Type) -> str:
 def generate(program: ir.Program, roots: Sequence[ir.Node], defs: Mapping[str, ir.Node] | None = None
              ) -> KernelSource:
     """The source of the kernel computing `roots` (nodes of `program`, or their interned copies)."""
-    return _Generator(program, dict(program.defs) if defs is None else defs, roots).kernel()
+    return KernelGenerator(program, dict(program.defs) if defs is None else defs, roots).kernel()
 
 
 # ---------------------------------------------------------------- compiled programs

@@ -109,7 +109,7 @@ def _fold_columns(f: np.ufunc, x: np.ndarray) -> np.ndarray:
     return out
 
 
-def _pow(a, b):
+def ieee_pow(a, b):
     if np.ndim(b) == 0 and b == 2:  # the common case (v^2): a multiply, not the general power
         return np.multiply(a, a, dtype=np.float64)
     a = np.asarray(a, dtype=np.float64)
@@ -144,7 +144,7 @@ NUMPY_OPS = ArrayOps(
     unary={"neg": np.negative, "not": np.logical_not},
     binary={
         "add": np.add, "sub": np.subtract, "mul": np.multiply, "div": np.true_divide,
-        "pow": lambda a, b: _pow(a, b),
+        "pow": lambda a, b: ieee_pow(a, b),
         "lt": np.less, "le": np.less_equal, "gt": np.greater, "ge": np.greater_equal,
         "eq": np.equal, "ne": np.not_equal, "and": np.logical_and, "or": np.logical_or,
     },

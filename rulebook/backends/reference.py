@@ -208,7 +208,7 @@ class Interpreter(ir.Visitor[Value]):
     # A temporal node at state i reads the other states of i's episode: its atoms (language.lower) are
     # evaluated here at every state j of the episode, each with that state's cache, following a bound
     # object by its `id` (present at j where a valid object of j has that id), and stl.py's pure-Python
-    # `_Reference` applies the definitions sample by sample. Without a bound trace a state is its own
+    # `STLReference` applies the definitions sample by sample. Without a bound trace a state is its own
     # one-state realization (like an untimed world).
     trace: Sequence[State] | None = None
     timeline: Timeline | None = None
@@ -293,7 +293,7 @@ class Interpreter(ir.Visitor[Value]):
                     signals[name].append((1.0 if v else -1.0) if kind == "bool" else float(v))
             t = None if timeline.t is None else timeline.t[start:stop]
             one = Timeline(np.array([0, stop - start], dtype=np.int64), timeline.dt, t)
-            oracle = oracles[key] = (stl._Reference(signals, one, present, lowered.sign), lowered)
+            oracle = oracles[key] = (stl.STLReference(signals, one, present, lowered.sign), lowered)
         ref, lowered = oracle
         value = ref.at(lowered.formula, row - start)
         return value > 0 if lowered.is_condition else value

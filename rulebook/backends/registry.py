@@ -176,7 +176,7 @@ def _array_coverage(module: str, ops_name: str) -> Callable[[], Coverage]:
 def _fused_coverage() -> Coverage:
     from rulebook.backends import fused as m
 
-    return Coverage((m._Generator,), {"unary": (m.UNARY,), "binary": (m.BINARY,), "call": (m.CALL,),
+    return Coverage((m.KernelGenerator,), {"unary": (m.UNARY,), "binary": (m.BINARY,), "call": (m.CALL,),
                                       "aggregate": (m.AGGREGATE,)}, node_methods=lambda kind: f"expr_{kind}")
 
 

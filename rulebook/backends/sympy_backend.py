@@ -706,9 +706,9 @@ def lambdify_rule(program: ir.Program, node: ir.Node,
     tr = SympyTranslator(program, None, n_objects)
     expr = tr.translate(node)
     symbols = sorted(expr.free_symbols, key=lambda s: s.name)
-    from rulebook.backends.numpy_backend import _pow
+    from rulebook.backends.numpy_backend import ieee_pow
 
-    fn = sp.lambdify(symbols, expr, modules=[{"functools": functools, "language_pow": _pow}, "numpy"],
+    fn = sp.lambdify(symbols, expr, modules=[{"functools": functools, "language_pow": ieee_pow}, "numpy"],
                      printer=_NumpyPrinter)
 
     def run(world: Mapping[str, np.ndarray], params: Mapping[str, float]) -> np.ndarray:

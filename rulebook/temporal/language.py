@@ -6,7 +6,7 @@ Data flow: a backend meets a temporal IR node (ir.Temporal / PrevValue / WindowA
 atoms -> the backend evaluates each atom at every state of the chunk with its own semantics (an atom
 may itself hold temporal nodes: they are evaluated the same way, bottom up) -> `evaluate` runs stl.py's
 vectorized evaluator (numpy or torch kernels) on the atoms' arrays over the chunk's Timeline, or the
-reference backend runs stl.py's pure-Python `_Reference` (the oracle).
+reference backend runs stl.py's pure-Python `STLReference` (the oracle).
 
 Atoms: a condition atom is passed as +1 / -1 (true / false) and read through `atom > 0`, so the
 Boolean semantics of stl.py (every comparison +1 or -1) evaluates the operator exactly. Inside

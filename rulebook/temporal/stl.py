@@ -513,7 +513,7 @@ def violated(phi: Formula, signals: Mapping[str, Any], timeline: Timeline, prese
 
 
 # ------------------------------------------------------------------------------ the reference oracle
-class _Reference:
+class STLReference:
     """The definitions above, one sample at a time, for one column of objects (pure Python)."""
 
     def __init__(self, signals: dict[str, list[float]], timeline: Timeline, present: list[bool], sign: bool):
@@ -639,7 +639,7 @@ def _reference(phi: Formula, signals: Mapping[str, Any], timeline: Timeline, pre
             alive = [True] * n
         else:
             alive = [bool(x) for x in (mask[:, m] if mask.ndim == 2 else mask)]
-        ref = _Reference(column, timeline, alive, sign)
+        ref = STLReference(column, timeline, alive, sign)
         out[:, m] = [ref.at(phi, i) for i in range(n)]
     return out if columns else out[:, 0]
 

@@ -27,7 +27,7 @@ import numpy as np
 _INF = np.inf
 
 
-def _episode_layout(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def episode_layout(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(lengths (E,), episode of each row (N,), position in episode (N,))."""
     lengths = np.diff(offsets)
     episode = np.repeat(np.arange(len(lengths)), lengths)
@@ -35,7 +35,7 @@ def _episode_layout(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     return lengths, episode, position
 
 
-def _reverse_offsets(offsets: np.ndarray) -> np.ndarray:
+def reverse_offsets(offsets: np.ndarray) -> np.ndarray:
     return (offsets[-1] - offsets[::-1]).astype(np.int64)
 
 
@@ -43,7 +43,7 @@ def _blocks(values: np.ndarray, offsets: np.ndarray, w: int, pad: float, phase: 
     """Scatter each episode into blocks of w rows whose boundaries sit at run positions that are
     multiples of w (position + phase); (blocks (B, w, *rest), slot (N,), q = run position (N,),
     blocks of each row's episode (N,))."""
-    lengths, episode, position = _episode_layout(offsets)
+    lengths, episode, position = episode_layout(offsets)
     lead = phase % w  # identity pads before the episode's first row, so blocks align with the run
     blocks_per_episode = -(-(lengths + lead) // w)
     base = (np.cumsum(blocks_per_episode) - blocks_per_episode) * w
@@ -99,7 +99,7 @@ def _window(values, offsets, lo: int, hi: int | None, op: str, future: bool, pha
     if n == 0:
         return values.copy()
     identity = {"max": -_INF, "min": _INF, "sum": 0.0}[op]
-    lengths, episode, position = _episode_layout(offsets)
+    lengths, episode, position = episode_layout(offsets)
     longest = int(lengths.max())
     width = longest if hi is None else hi - lo + 1  # _running clips it to the longest episode offline
     running = _running(values, offsets, width, op, future, phase)
@@ -142,7 +142,7 @@ def shift(values, offsets, k: int, fill) -> np.ndarray:
                                    values.shape))
     if k == 0:
         return values.copy()
-    lengths, episode, position = _episode_layout(offsets)
+    lengths, episode, position = episode_layout(offsets)
     has = position >= k if k > 0 else position < lengths[episode] + k
     rows = np.flatnonzero(has)
     out[rows] = values[rows - k]
@@ -162,7 +162,7 @@ def unbounded_since(phi1, phi2, offsets) -> np.ndarray:
     offsets = np.asarray(offsets, dtype=np.int64)
     if a.shape[0] == 0:
         return b
-    _, _, position = _episode_layout(offsets)
+    _, _, position = episode_layout(offsets)
     longest = int(np.diff(offsets).max())
     tail = (slice(None),) + (None,) * (a.ndim - 1)
     s = 1
@@ -202,4 +202,4 @@ def until(phi1, phi2, offsets, lo: int, hi: int | None) -> np.ndarray:
     phi1 = np.asarray(phi1, dtype=np.float64)
     phi2 = np.asarray(phi2, dtype=np.float64)
     offsets = np.asarray(offsets, dtype=np.int64)
-    return since(phi1[::-1], phi2[::-1], _reverse_offsets(offsets), lo, hi)[::-1]
+    return since(phi1[::-1], phi2[::-1], reverse_offsets(offsets), lo, hi)[::-1]

@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from rulebook.temporal.windows import _episode_layout, _reverse_offsets
+from rulebook.temporal.windows import episode_layout, reverse_offsets
 
 _INF = float("inf")
 
@@ -45,7 +45,7 @@ def _trailing(values: torch.Tensor, offsets: np.ndarray, w: int, op: str) -> tor
     n = values.shape[0]
     if n == 0 or w == 1:
         return values.clone()
-    lengths, episode, position = _episode_layout(offsets)
+    lengths, episode, position = episode_layout(offsets)
     w = min(w, int(lengths.max()))
     if w == 1:
         return values.clone()
@@ -76,7 +76,7 @@ def _past_window(values, offsets, lo, hi, op):
     trailing = _trailing(values, offsets, width, op)
     if lo == 0:
         return trailing
-    _, _, position = _episode_layout(offsets)
+    _, _, position = episode_layout(offsets)
     has = position >= lo
     source = np.where(has, np.arange(n) - lo, 0)
     fill = torch.full_like(values, identity)
@@ -86,7 +86,7 @@ def _past_window(values, offsets, lo, hi, op):
 def _future_window(values, offsets, lo, hi, op):
     offsets = np.asarray(offsets, dtype=np.int64)
     flipped = torch.flip(values, dims=[0])
-    return torch.flip(_past_window(flipped, _reverse_offsets(offsets), lo, hi, op), dims=[0])
+    return torch.flip(_past_window(flipped, reverse_offsets(offsets), lo, hi, op), dims=[0])
 
 
 def _no_phase(phase) -> None:
@@ -119,7 +119,7 @@ def shift(values, offsets, k, fill):
         fill = torch.full_like(values, fill) if values.dtype != torch.bool else torch.full_like(values, bool(fill))
     if k == 0 or n == 0:
         return values.clone()
-    lengths, episode, position = _episode_layout(offsets)
+    lengths, episode, position = episode_layout(offsets)
     has = position >= k if k > 0 else position < lengths[episode] + k
     source = np.where(has, np.arange(n) - k, 0)
     fill = torch.broadcast_to(fill, values.shape)
@@ -131,7 +131,7 @@ def unbounded_since(phi1, phi2, offsets):
     a, b = phi1, phi2
     if a.shape[0] == 0:
         return b
-    _, _, position = _episode_layout(offsets)
+    _, _, position = episode_layout(offsets)
     longest = int(np.diff(offsets).max())
     s = 1
     while s < longest:
@@ -158,7 +158,7 @@ def since(phi1, phi2, offsets, lo, hi):
 def until(phi1, phi2, offsets, lo, hi):
     offsets = np.asarray(offsets, dtype=np.int64)
     flip = lambda x: torch.flip(x, dims=[0])  # noqa: E731
-    return flip(since(flip(phi1), flip(phi2), _reverse_offsets(offsets), lo, hi))
+    return flip(since(flip(phi1), flip(phi2), reverse_offsets(offsets), lo, hi))
 
 
 # pointwise ops the evaluator in stl.py needs

@@ -131,14 +131,7 @@ def test_the_cli_backend_choices_come_from_the_registry(name):
 PACKAGE = ROOT / "rulebook"
 # Private names still read across modules, each with its reason; an entry that no longer occurs fails the
 # test (the list only shrinks). The shared z3 encoder is not here: it is backends/z3_real.py, public.
-KNOWN_PRIVATE_READS = {
-    ("rulebook/backends/reference.py", "rulebook.temporal.stl._Reference"),  # the oracle's STL evaluator
-    ("rulebook/backends/registry.py", "rulebook.backends.fused._Generator"),  # fused's visitor, for coverage
-    ("rulebook/backends/sympy_backend.py", "rulebook.backends.numpy_backend._pow"),  # the lambdified pow
-    ("rulebook/cli.py", "rulebook.logs._pa"),  # pyarrow, imported on demand
-    ("rulebook/temporal/windows_torch.py", "rulebook.temporal.windows._episode_layout"),  # numpy's twin
-    ("rulebook/temporal/windows_torch.py", "rulebook.temporal.windows._reverse_offsets"),
-}
+KNOWN_PRIVATE_READS: set[tuple[str, str]] = set()  # none left: each shared name is public
 
 
 def _module_of(dotted: str) -> Path | None:
