@@ -248,6 +248,15 @@ def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values
             if over_time:
                 rows, accs, acc = _history(book, program, values, step, params, lemma.controller)
                 x = rows[-1]
+                # A proof covers the histories of the model's states (ego.v >= 0 at every state, x_t's and
+                # each earlier one's): one that leaves them is no counterexample. A state more than
+                # MAX_HISTORY steps back is arbitrary in the query, so its model may start the replay there
+                # (audit: prev^17(ego.v) >= 0 was "refuted" from ego.v = -1 17 states back).
+                slow = [i for i, r in enumerate(rows) if not (r["ego.v"][0] >= 0)]
+                if slow:
+                    return Replay(False, {}, {}, float("nan"), float("nan"),
+                                  f"the replayed history leaves the model's states: ego.v < 0 at "
+                                  f"{len(rows) - 1 - slow[0]} state(s) before x_t")
             else:
                 x, _, acc = world_pair(program, values, step, params)
                 x["ego.a"] = control_si(book, x, lemma.controller)
