@@ -3,6 +3,7 @@
 # (it reads prev: at the first state prev(ego.a, 0) is 0, so it never starts braking).
 param a_brake = 3.0 m/s^2 where a_brake > 0
 param dt = 0.1 s where dt > 0
+param dneg "a gap before the first state" = -1.0 m where dneg < 0
 param x0v = 5.0 m/s where x0v > 0
 param vneg "a speed no state has (ego.v >= 0): prev(ego.v, vneg) >= 0 says a state before exists" = -1.0 m/s where vneg < 0
 world { ego { v: float m/s  a: float m/s^2 } object { d: float m  v: float m/s  in_path: bool } }
