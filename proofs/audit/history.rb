@@ -19,6 +19,8 @@ lemma f_deep_17 "wrong under go at n >= 17: 17 states back is not 16 states back
   show prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(ego.v))))))))))))))))) == prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(ego.v))))))))))))))))
 }
 # True (every state has ego.v >= 0, and hold gives a later state's speed), but needs state 17 constrained.
+# Verdict unknown (correct: state 17 is arbitrary). Before the audit's replay fix it was a "confirmed"
+# counterexample replayed from ego.v = -1 at 17 states back, a state outside the model's.
 lemma t_deep_17 "true: 17 states back the speed was >= 0 (not provable past MAX_HISTORY: unknown is fine, a counterexample is not)" {
   using go
   show prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(prev(ego.v))))))))))))))))) >= 0 [m/s]

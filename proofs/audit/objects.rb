@@ -36,7 +36,10 @@ lemma t_obj_rest "true: at rest now and a step ago, brake: the gap did not grow"
 }
 # The checker's record: "the same objects at every state", "every other field held". The scorers'
 # realizations can have an object that enters O (a cut-in: in_path false, then true) or that appears (a
-# new id): the reference gives prev(o.in_path) false at the cut-in's state. See the audit report.
+# new id). Both lemmas below are PROVED, and both are false of such realizations, as the reference scorer
+# computes them (tests/rulebook/test_soundness_temporal.py): t = [0, 0.1], ego at rest, object 0 at 10 m
+# with in_path [false, true]: prev(o.in_path) is false at t = 0.1; object 0 absent at t = 0 and present at
+# 5 m, at rest, at t = 0.1: prev(o.d, dneg) is dneg = -1 m < 5 m. A gap of the documented assumption.
 lemma lane_kept_cutin "proved under 'the same objects, every other field held'; false of a cut-in realization" {
   for o in O
   show prev(o.in_path)
@@ -46,4 +49,22 @@ lemma appeared "proved under 'the same objects'; false of a realization where o 
   assume prev(ego.v, vneg) >= 0 [m/s]
   assume o.d > 0 [m] and o.v == 0 [m/s] and prev(o.v, 0 [m/s]) == 0 [m/s]
   show prev(o.d, dneg) >= o.d
+}
+lemma f_agg_eq "wrong: the nearest gap changed" expect counterexample {
+  show prev(nearest) == nearest
+}
+lemma f_agg_any "wrong: an object nearer than 1 m now may have been further a step ago" expect counterexample {
+  assume any(o.d < 1 [m] for o in O)
+  show prev(any(o.d < 1 [m] for o in O))
+}
+lemma t_agg_rest "true: nothing moved (ego and objects at rest now and a step ago): the nearest gap is the same" {
+  assume all(o.v == 0 [m/s] and prev(o.v, 0 [m/s]) == 0 [m/s] for o in O)
+  assume ego.v == 0 [m/s] and prev(ego.v, 0 [m/s]) == 0 [m/s]
+  assume not empty(O)
+  show prev(nearest) == nearest
+}
+# Verdict unknown (a proof needs the count of the same objects at two states: the abstraction does not give it).
+# Were it proved, it would be false of a realization where an object enters O (see lane_kept_cutin).
+lemma same_count "under the same objects the count of O is the same a step ago" {
+  show prev(count(O)) == count(O)
 }

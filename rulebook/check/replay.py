@@ -252,7 +252,7 @@ def replay(program: ir.Program, step_prog: ir.Program, lemma: ir.LemmaIR, values
                 # each earlier one's): one that leaves them is no counterexample. A state more than
                 # MAX_HISTORY steps back is arbitrary in the query, so its model may start the replay there
                 # (audit: prev^17(ego.v) >= 0 was "refuted" from ego.v = -1 17 states back).
-                slow = [i for i, r in enumerate(rows) if not (r["ego.v"][0] >= 0)]
+                slow = [i for i, r in enumerate(rows) if not (r["ego.v"][0] >= -TOLERANCE)]  # rounding is no exit
                 if slow:
                     return Replay(False, {}, {}, float("nan"), float("nan"),
                                   f"the replayed history leaves the model's states: ego.v < 0 at "
