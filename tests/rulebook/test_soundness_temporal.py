@@ -1,0 +1,125 @@
+"""The temporal soundness corpus: `rulebook check` over earlier states (prev, past windows) and lint's
+non-negativity proof of rules with prev, against the red team's files in proofs/audit/ (audit of
+2026-12-22). A lemma named `f_*` is false (marked `expect counterexample`): never proved, and a reported
+counterexample replays as a violation; a lemma named `t_*` is true: never a counterexample (proved, or
+unknown where the proof needs more than the checker has). Each false statement that the checker proves
+is confirmed false by the reference scorer on a concrete realization below, and marked as a bug.
+docs/check.md, "Earlier states".
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rulebook
+from rulebook.check.run import check_file
+from rulebook.cli import main
+
+AUDIT = Path(__file__).resolve().parents[2] / "proofs" / "audit"
+
+# (file, fixed parameters): every call takes seconds under `exact` (z3's 10 s per query never reached)
+FILES = [
+    ("first_state.rb", {}),
+    ("windows.rb", {"dt": 0.3}),  # 1 s / 0.3 s is not an integer: the last second holds k = 0..3
+    ("history.rb", {"dt": 0.1, "w": 0.6}),
+    ("invariants.rb", {}),
+]
+# proved although false of a realization the scorers accept (the same-objects assumption): tested below
+GAPS = {"lane_kept_cutin", "appeared"}
+
+
+def _rows(name: str, params: dict) -> dict[str, dict]:
+    return {r["lemma"]: r for r in check_file(str(AUDIT / name), "exact", timeout_s=10, params=params)}
+
+
+@pytest.mark.parametrize("name, params", FILES + [("objects.rb", {})], ids=lambda x: str(x))
+def test_false_statements_are_never_proved_and_true_ones_never_refuted(name, params):
+    """f_*: not proved, a counterexample replays as a violation; t_*: no counterexample (a replayed
+    "counterexample" of a true statement is not one)."""
+    rows = _rows(name, params)
+    assert rows, name
+    for lemma, row in rows.items():
+        if lemma.startswith("f_"):
+            assert row["status"] != "proved", (lemma, row["reason"])
+            if row["status"] == "counterexample":
+                assert row["replay"]["confirmed"], (lemma, row["replay"])
+        elif lemma.startswith("t_"):
+            assert row["status"] != "counterexample", (lemma, row["replay"], row["counterexample"])
+    # the verdicts the audit measured (docs: proofs/audit/*.rb's comments): a change shows here
+    if name == "windows.rb":
+        assert rows["t_four_samples"]["status"] == "proved"
+        assert rows["f_three_samples"]["counterexample"]["time.pos"] >= 3  # needs the 4th sample
+        assert rows["f_since_zero"]["counterexample"]["time.pos"] == 0
+
+
+# ---------------------------------------------------------------------------- bug 1 (fixed in the audit)
+def test_a_true_statement_past_the_history_limit_is_not_refuted():
+    """SOUNDNESS BUG 1 (fixed, rulebook/check/replay.py): `prev` 17 states back (past MAX_HISTORY = 16,
+    whose states are arbitrary in the query) of a speed, which is >= 0 at every state, was reported as a
+    confirmed counterexample: z3 put ego.v = -1 at 17 states back, and the replay started its realization
+    there. The replay now rejects a history that leaves the model's states (ego.v < 0)."""
+    row = _rows("history.rb", {"dt": 0.1, "w": 0.6})["t_deep_17"]
+    assert row["status"] != "counterexample", (row["replay"], row["counterexample"])
+    assert row["status"] == "unknown" and "leaves the model's states" in row["reason"], row["reason"]
+
+
+# ---------------------------------------------------------------------------- the same-objects gap
+REF = """
+param dt = 0.1 s where dt > 0
+param vneg = -1.0 m/s where vneg < 0
+param dneg = -1.0 m where dneg < 0
+world { ego { v: float m/s  a: float m/s^2 } object { d: float m  v: float m/s  in_path: bool } }
+set O = objects where o.in_path
+rule cutin "1 per o in O where prev(o.in_path) fails" = sum(if prev(o.in_path) then 0 else 1 for o in O)
+rule appeared "1 per o in O meeting objects.rb's `appeared` assumptions and failing its conclusion" =
+  if prev(ego.v, vneg) >= 0 [m/s] then
+    sum(if o.d > 0 [m] and o.v == 0 [m/s] and prev(o.v, 0 [m/s]) == 0 [m/s] and not (prev(o.d, dneg) >= o.d)
+        then 1 else 0 for o in O)
+  else 0
+"""
+
+
+def _two_states(in_path: list[bool], valid: list[bool], d: list[float]) -> dict:
+    """t = [0, 0.1], the ego at rest (brake commands -a_brake: an object is nearer than 30 m), object 0."""
+    return {"time.t": np.array([0.0, 0.1]), "ego.v": np.zeros(2), "ego.a": np.full(2, -3.0),
+            "obj.d": np.array(d)[:, None], "obj.v": np.zeros((2, 1)), "obj.in_path": np.array(in_path)[:, None],
+            "obj.valid": np.array(valid)[:, None], "obj.id": np.zeros((2, 1), dtype=int)}
+
+
+def test_the_same_objects_assumption_proves_statements_false_of_scored_realizations(tmp_path):
+    """SOUNDNESS GAP (fails today; a documented assumption, docs/check.md "Earlier states": "the same
+    objects at every state", "every other field held"): proofs/audit/objects.rb's `lane_kept_cutin`
+    (`for o in O show prev(o.in_path)`) and `appeared` (an object at rest that was present a step ago
+    was at least as far) are proved, yet the reference scorer finds each false on a two-state
+    realization: a cut-in (in_path false, then true), and an object that appears at x_t. Either the
+    checker must cover objects entering O / appearing (and refuse or refute these), or the owner must
+    accept the assumption as part of what `proved` means (then drop this test, keep the record's words)."""
+    path = tmp_path / "ref.rb"
+    path.write_text(REF)
+    book = rulebook.load(str(path))
+    cut_in = book.score(_two_states([False, True], [True, True], [10.0, 10.0]), backend="reference")
+    appeared = book.score(_two_states([True, True], [False, True], [0.0, 5.0]), backend="reference")
+    names = list(book.rule_names)
+    assert cut_in[1, names.index("cutin")] == 1.0  # the statement is false at t = 0.1
+    assert appeared[1, names.index("appeared")] == 1.0
+    rows = _rows("objects.rb", {})
+    for lemma in sorted(GAPS):
+        assert rows[lemma]["status"] != "proved", f"{lemma}: proved, but false of a scored realization"
+
+
+# ---------------------------------------------------------------------------- lint
+def test_lint_never_calls_a_prev_rule_that_can_be_negative_nonnegative(tmp_path):
+    """Each rule of proofs/audit/lint_prev.rb is negative at some state of some realization (its comment
+    gives one): alone in a file, lint exits 2; proofs/audit/lint_prev_ok.rb's rules are >= 0: exit 0."""
+    lines = (AUDIT / "lint_prev.rb").read_text().splitlines()
+    head = [x for x in lines if not x.startswith("rule ")]
+    rules = [x for x in lines if x.startswith("rule ")]
+    assert len(rules) == 6
+    for rule in rules:
+        path = tmp_path / "one.rb"
+        path.write_text("\n".join([*head, rule]) + "\n")
+        assert main(["lint", str(path)]) == 2, rule
+    assert main(["lint", str(AUDIT / "lint_prev_ok.rb")]) == 0
