@@ -68,3 +68,14 @@ lemma t_agg_rest "true: nothing moved (ego and objects at rest now and a step ag
 lemma same_count "under the same objects the count of O is the same a step ago" {
   show prev(count(O)) == count(O)
 }
+lemma t_member_vs_min "true: o was in O a step ago (the same objects, the lane held), so at least the least gap" {
+  for o in O
+  show prev(o.d) >= prev(nearest)
+}
+lemma f_member_vs_min "wrong: another object may have been nearer" expect counterexample {
+  for o in O
+  show prev(o.d) <= prev(nearest)
+}
+lemma f_prev_undefined "wrong where the earlier speed is 0: 1 / 0 is inf, and 0 * inf is nan" expect counterexample {
+  show prev(ego.v * (1 [m/s] / ego.v)) == prev(1 [m/s])
+}

@@ -26,6 +26,7 @@ FILES = [
     ("windows.rb", {"dt": 0.3}),  # 1 s / 0.3 s is not an integer: the last second holds k = 0..3
     ("history.rb", {"dt": 0.1, "w": 0.6}),
     ("invariants.rb", {}),
+    ("sets.rb", {}),  # a set whose filter reads prev
 ]
 # proved although false of a realization the scorers accept (the same-objects assumption): tested below
 GAPS = {"lane_kept_cutin", "appeared"}
@@ -123,3 +124,19 @@ def test_lint_never_calls_a_prev_rule_that_can_be_negative_nonnegative(tmp_path)
         path.write_text("\n".join([*head, rule]) + "\n")
         assert main(["lint", str(path)]) == 2, rule
     assert main(["lint", str(AUDIT / "lint_prev_ok.rb")]) == 0
+
+
+def test_a_window_that_is_not_a_whole_number_of_steps_has_the_scorers_samples():
+    """`over last 1 [s]` at dt = 0.3 s: the reference scorer sums 4 samples (k dt <= 1 s, k = 0..3), as
+    the checker's t_four_samples (proved) and f_three_samples (refuted at time.pos >= 3) say; `last 0.3 [s]`
+    at dt = 0.1 s (0.3 / 0.1 = 2.9999999999999996 in floats) holds 4 samples too."""
+    book = rulebook.loads("""
+world { ego { v: float m/s  a: float m/s^2 } object { d: float m } }
+rule one_second = sum(ego.v over last 1 [s]) / 1 [m/s]
+rule three_tenths = sum(ego.v over last 0.3 [s]) / 1 [m/s]
+""", verify=False)
+    n = 8
+    for dt, expected in ((0.3, [1111.0, 11.0]), (0.1, [11111111.0, 1111.0])):
+        world = {"time.t": np.arange(n) * dt, "ego.v": 10.0 ** np.arange(n - 1, -1, -1), "ego.a": np.zeros(n),
+                 "obj.d": np.zeros((n, 0)), "obj.valid": np.zeros((n, 0), bool)}
+        assert book.score(world, backend="reference")[-1].tolist() == expected, dt
