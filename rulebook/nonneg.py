@@ -79,7 +79,11 @@ def _search(program: ir.Program, rule: ir.RuleIR) -> tuple[str, dict | None, flo
             cex = {"params": {name: float(value_of(model, s)) for name, s in symbols.items()},
                    "ego": {f.name: value_of(model, enc.ego[f.name]) for f in program.ego},
                    "objects": [{k: value_of(model, v) for k, v in obj.items()} for obj in enc.objects]}
-            score = _replay(program, rule, cex)
+            try:
+                score = _replay(program, rule, cex)
+            except WorldError:  # a window the one-state replay cannot sample (it has no time.t): no refutation
+                last = "unknown" if last == "unknown" else "spurious"
+                continue
             if score < 0 or math.isnan(score):
                 return "sat", cex, score
             if last != "unknown":

@@ -140,3 +140,21 @@ rule three_tenths = sum(ego.v over last 0.3 [s]) / 1 [m/s]
         world = {"time.t": np.arange(n) * dt, "ego.v": 10.0 ** np.arange(n - 1, -1, -1), "ego.a": np.zeros(n),
                  "obj.d": np.zeros((n, 0)), "obj.valid": np.zeros((n, 0), bool)}
         assert book.score(world, backend="reference")[-1].tolist() == expected, dt
+
+
+def test_lint_of_a_narrow_window_rule_is_not_proved_at_its_line(capsys):
+    """BUG 2 (fixed, rulebook/nonneg.py `_search`): proofs/audit/lint_window.rb's rule is negative only
+    where a speed in (3.14159, 3.1416) m/s lies in its window [0.1 s, 1 s] (the reference scorer raises on
+    t = [0, 0.1], ego.v = [3.141595, 0]: -1 at state 1). z3's candidate was replayed on one state without
+    time.t and raised `a duration needs the step of the world's time.t` with no place; now it is not
+    proved, at the rule's line:column, and lint exits 2 (never ok)."""
+    path = AUDIT / "lint_window.rb"
+    book = rulebook.loads(path.read_text(), verify=False)
+    world = {"time.t": np.array([0.0, 0.1]), "ego.v": np.array([3.1416 - 5e-6, 0.0]), "ego.a": np.zeros(2),
+             "obj.d": np.zeros((2, 0)), "obj.valid": np.zeros((2, 0), bool)}
+    with pytest.raises(rulebook.RulebookError, match=r"-1 < 0 at state 1"):
+        book.score(world, backend="reference")
+    capsys.readouterr()
+    assert main(["lint", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "lint_window.rb:7:1" in err and "not proved" in err, err
