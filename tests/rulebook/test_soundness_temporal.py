@@ -27,6 +27,8 @@ FILES = [
     ("history.rb", {"dt": 0.1, "w": 0.6}),
     ("invariants.rb", {}),
     ("sets.rb", {}),  # a set whose filter reads prev
+    ("x0_fixed.rb", {}),  # with --param x0v=inf: refused by name (parameters are finite reals)
+    ("ctrl_prev.rb", {"dt": 0.1}),  # controllers reading prev or a window
 ]
 # proved although false of a realization the scorers accept (the same-objects assumption): tested below
 GAPS = {"lane_kept_cutin", "appeared"}
