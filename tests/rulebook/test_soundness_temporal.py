@@ -29,6 +29,7 @@ FILES = [
     ("sets.rb", {}),  # a set whose filter reads prev
     ("x0_fixed.rb", {}),  # with --param x0v=inf: refused by name (parameters are finite reals)
     ("ctrl_prev.rb", {"dt": 0.1}),  # controllers reading prev or a window
+    ("step_quantities.rb", {}),  # prev(o.acc): the step into x_t
 ]
 # proved although false of a realization the scorers accept (the same-objects assumption): tested below
 GAPS = {"lane_kept_cutin", "appeared"}
