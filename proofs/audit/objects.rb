@@ -4,7 +4,7 @@ include "world.rb"
 lemma f_prev_nearest "wrong: an object may have moved away (arbitrary acceleration)" expect counterexample {
   show prev(nearest) >= nearest
 }
-lemma t_prev_nearest_rest "true: every object in the lane at rest now and a step ago, the ego moving forward" {
+lemma f_prev_nearest_rest "wrong: an object nearer than all now may have left O (true only under the same-objects history)" expect counterexample {
   assume all(o.v == 0 [m/s] and prev(o.v, 0 [m/s]) == 0 [m/s] for o in O)
   assume not empty(O)
   show prev(nearest) >= nearest
@@ -16,7 +16,7 @@ lemma f_prev_empty "wrong: prev(empty(O)) needs O empty a step ago; with the sam
   assume not empty(O)
   show prev(empty(O))
 }
-lemma t_prev_empty_first "true: prev(c) is true at the first state, and O is the same set a step ago" {
+lemma f_prev_empty_left "wrong: an object may have left O during the last step (before, proved under the same-objects history)" expect counterexample {
   assume empty(O)
   show prev(empty(O))
 }
@@ -40,11 +40,11 @@ lemma t_obj_rest "true: at rest now and a step ago, brake: the gap did not grow"
 # computes them (tests/rulebook/test_soundness_temporal.py): t = [0, 0.1], ego at rest, object 0 at 10 m
 # with in_path [false, true]: prev(o.in_path) is false at t = 0.1; object 0 absent at t = 0 and present at
 # 5 m, at rest, at t = 0.1: prev(o.d, dneg) is dneg = -1 m < 5 m. A gap of the documented assumption.
-lemma lane_kept_cutin "proved under 'the same objects, every other field held'; false of a cut-in realization" {
+lemma f_lane_kept_cutin "wrong: a cut-in (was proved under 'the same objects, every other field held')" expect counterexample {
   for o in O
   show prev(o.in_path)
 }
-lemma appeared "proved under 'the same objects'; false of a realization where o appears at x_t (prev gives x0 = dneg)" {
+lemma f_appeared "wrong: o may appear at x_t, where prev gives x0 = dneg (was proved under 'the same objects')" expect counterexample {
   for o in O
   assume prev(ego.v, vneg) >= 0 [m/s]
   assume o.d > 0 [m] and o.v == 0 [m/s] and prev(o.v, 0 [m/s]) == 0 [m/s]
@@ -57,7 +57,7 @@ lemma f_agg_any "wrong: an object nearer than 1 m now may have been further a st
   assume any(o.d < 1 [m] for o in O)
   show prev(any(o.d < 1 [m] for o in O))
 }
-lemma t_agg_rest "true: nothing moved (ego and objects at rest now and a step ago): the nearest gap is the same" {
+lemma f_agg_rest "wrong: nothing moved, but O may have changed (true only under the same-objects history)" expect counterexample {
   assume all(o.v == 0 [m/s] and prev(o.v, 0 [m/s]) == 0 [m/s] for o in O)
   assume ego.v == 0 [m/s] and prev(ego.v, 0 [m/s]) == 0 [m/s]
   assume not empty(O)
@@ -68,7 +68,7 @@ lemma t_agg_rest "true: nothing moved (ego and objects at rest now and a step ag
 lemma same_count "under the same objects the count of O is the same a step ago" {
   show prev(count(O)) == count(O)
 }
-lemma t_member_vs_min "true: o was in O a step ago (the same objects, the lane held), so at least the least gap" {
+lemma f_member_vs_min_cutin "wrong: o may not have been in O a step ago (true only under the same-objects history)" expect counterexample {
   for o in O
   show prev(o.d) >= prev(nearest)
 }

@@ -190,6 +190,11 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
             raise ir.unsupported(self.backend, f"the field `{name}` at an earlier state")
         return self._const(f"ego.{EARLIER}{-at}:{name}" if who == "ego" else f"obj.{EARLIER}{-at}:{name}[{who}]", ty)
 
+    def present(self, j: int, env: Env) -> z3.BoolRef:
+        """Object j's presence (`valid`) at the state `env` is at: x_t's own symbol, or the earlier state's
+        (an aggregate inside `prev` ranges over the objects present then, not now)."""
+        return self.earlier(level(env), j, "valid")
+
     def earlier_exists(self, operand: ir.Node, env: Env) -> z3.BoolRef:
         """The state before the one `env` is at exists (and an operand's bound object was present there)."""
         at = level(env)
@@ -309,7 +314,7 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         members, bodies = [], []
         for j in range(self.n):
             inner = {**env, node.var: j}
-            member = z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
+            member = z3.And(self.present(j, env), *(self.encode(c, inner) for c in node.conds))
             members.append(member)
             bodies.append(self.encode(node.body, inner))
         return combine(self, members, bodies)
@@ -494,7 +499,7 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         conds = [self.encode(c, inner) for c in node.conds]
         ok = [self.defined(c, inner) for c in node.conds]
         ok.append(z3.Implies(z3.And(*conds), self.defined(node.body, inner)))
-        return z3.Implies(self.objects[j]["valid"], z3.And(*ok))
+        return z3.Implies(self.present(j, env), z3.And(*ok))
 
     def _defined_aggregate(self, node: ir.Aggregate, env: Env) -> z3.BoolRef:
         """Every member's part is defined; a min / max also needs a member (empty is +-inf)."""
@@ -503,7 +508,7 @@ class Z3Encoder(ir.Visitor[z3.ExprRef]):
         if not needs_member:
             return every
         inner = [{**env, node.var: j} for j in range(self.n)]
-        nonempty = z3.Or(*[z3.And(self.objects[j]["valid"], *(self.encode(c, inner[j]) for c in node.conds))
+        nonempty = z3.Or(*[z3.And(self.present(j, env), *(self.encode(c, inner[j]) for c in node.conds))
                            for j in range(self.n)])
         self.hazards.append((z3.Not(nonempty), f"empty {node.op} in `{text(node)}`"))
         return z3.And(every, nonempty)

@@ -218,10 +218,10 @@ class RealEncoder(Z3Encoder):
         members, parts, hazards = [], [], []
         for j in range(self.n):
             inner = {**env, node.var: j}
-            member = z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
+            member = z3.And(self.present(j, env), *(self.encode(c, inner) for c in node.conds))
             bp, bn, bh = self._ih(node.body, inner)
             hc = z3.Or(F, *[self._ih(c, inner)[2] for c in node.conds])
-            hazards.append(z3.And(self.objects[j]["valid"], z3.Or(hc, z3.And(member, bh))))
+            hazards.append(z3.And(self.present(j, env), z3.Or(hc, z3.And(member, bh))))
             members.append(member)
             parts.append((bp, bn))
         hz = z3.Or(F, *hazards)
@@ -367,7 +367,7 @@ class AbstractEncoder(RealEncoder):
         rule = ir.rule_for(ABSTRACT_AGGREGATE, node.op, NAME, "the aggregate")
         j = self.add_object()
         inner = {**env, node.var: j}
-        member = z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
+        member = z3.And(self.present(j, env), *(self.encode(c, inner) for c in node.conds))
         body = self.encode(node.body, inner)
         self._fresh += 1
         nonempty = z3.Bool(f"{self.prefix}nonempty!{self._fresh}")  # a witness exists (see each op)
@@ -383,10 +383,10 @@ class AbstractEncoder(RealEncoder):
         _, nonempty, sum_proved, j = self._agg_info[(node, tuple(sorted(env.items())))]
         k = self.add_object()
         inner = {**env, node.var: k}
-        member = z3.And(self.objects[k]["valid"], *(self.encode(c, inner) for c in node.conds))
+        member = z3.And(self.present(k, env), *(self.encode(c, inner) for c in node.conds))
         bp, bn, bh = self._ih(node.body, inner)
         hc = z3.Or(_F, *[self._ih(c, inner)[2] for c in node.conds])
-        hazard = z3.And(self.objects[k]["valid"], z3.Or(hc, z3.And(member, bh)))
+        hazard = z3.And(self.present(k, env), z3.Or(hc, z3.And(member, bh)))
         some_pos, some_neg = z3.And(member, bp), z3.And(member, bn)
         wp, wn, _ = self._ih(node.body, {**env, node.var: j})
         return rule(some_pos, some_neg, z3.Not(nonempty), wp, wn, hazard, sum_proved)

@@ -192,12 +192,12 @@ class LemmaEncoder(Z3Encoder):
         return k_lo, k_hi
 
     def _earlier_const(self, at: int, who: str | int, name: str) -> z3.ExprRef:
-        """An earlier state's field: the one symbol of x_t for what the one-step model carries over (class,
-        lane, a_brake, an object's presence: the same objects at every state), a fresh one otherwise."""
-        if who == "ego" and name in carried(self.program.ego, EGO_MOVING):
-            return self.ego[name]
-        if who != "ego" and (name == "valid" or name in carried(self.program.objects, STEP_FIELDS)):
-            return self.objects[int(who)][name]
+        """An earlier state's field: always a fresh symbol. The history is not held to the one-step model's
+        "same objects, other fields carried": objects may appear, leave, change lane (a cut-in) or class
+        between earlier states, as in the realizations the scorers accept; only the ego's speed and each
+        object's gap and speed are linked by the model, where the object is present at both states
+        (`_History.connect`). (Carrying them proved `prev(o.in_path)` for o in O, false for a cut-in:
+        docs/audit/2026-12-22, finding 2.)"""
         return super()._earlier_const(at, who, name)
 
     def add_object(self) -> int:
@@ -241,7 +241,7 @@ class LemmaEncoder(Z3Encoder):
 
     def member(self, node: ir.Aggregate, env, j: int) -> z3.BoolRef:
         inner = {**env, node.var: j}
-        return z3.And(self.objects[j]["valid"], *(self.encode(c, inner) for c in node.conds))
+        return z3.And(self.present(j, env), *(self.encode(c, inner) for c in node.conds))
 
     def _aggregate(self, node: ir.Aggregate, env):
         if not self.generic:
@@ -670,9 +670,10 @@ def build(program: ir.Program, lemma: ir.LemmaIR, lemmas: Mapping[str, ir.LemmaI
 class _History:
     """The one-step model over the earlier states a lemma reads (`prev`): where the state `at` (< 0) exists
     (x_t's index time.pos >= -at), it reaches the state at `at` + 1 by one step of the model: ego.v >= 0
-    there, ego.a is the controller's command at that state (ground-truth perception), each object's d and v
-    move with an arbitrary acceleration, every other field is held (the encoder's carried symbols). So a
-    proof covers every history the model allows; states more than MAX_HISTORY steps back stay arbitrary."""
+    there, ego.a is the controller's command at that state (ground-truth perception), and an object present
+    at both states moves its d and v with an arbitrary acceleration; presence and every other field are
+    each state's own (objects appear, leave, cut in). So a proof covers every such history; states more
+    than MAX_HISTORY steps back stay arbitrary."""
 
     def __init__(self, enc: LemmaEncoder, step: StepModel, dt, ctrl: ir.DefRef, lemma: ir.LemmaIR):
         self.enc, self.step, self.dt, self.ctrl, self.lemma = enc, step, dt, ctrl, lemma
@@ -702,7 +703,9 @@ class _History:
             else:
                 d, v, acc, travel = (enc.earlier(at, who, n) for n in ("d", "v", "acc", "travel"))
                 v_next, s = self.step.z3_step(v, acc, self.dt, enc.fresh, enc.definitions)
-                self.facts.append(z3.Implies(exists, z3.And(
+                # the object's gap and speed follow the model only where it is present at both states
+                both = z3.And(enc.earlier(at, who, "valid"), enc.earlier(at + 1, who, "valid"))
+                self.facts.append(z3.Implies(z3.And(exists, both), z3.And(
                     enc.earlier(at + 1, who, "v") == v_next, travel == s,
                     enc.earlier(at + 1, who, "d") == d + travel - enc.earlier(at, "ego", "travel"))))
         return bool(pending)
@@ -715,8 +718,9 @@ class _History:
         out = ("earlier states (prev, past windows): x_t is state n >= 0 of its realization, any n (n = 0: the "
                f"first, where prev takes its first-state value); each of the {states} state(s) before x_t that "
                f"exists (n >= k) reaches the next by one step of the `{self.step.name}` model, with ego.v >= 0, "
-               f"ego.a = {self.lemma.controller}(that state), the same objects, each object's acceleration "
-               "arbitrary, every other field held")
+               f"ego.a = {self.lemma.controller}(that state); objects may appear, leave or change lane or any "
+               "other field between those states, and one present at both moves by the model with any "
+               "acceleration")
         if self.beyond:
             out += f"; states more than {MAX_HISTORY} steps before x_t are arbitrary (not constrained by the model)"
         return out

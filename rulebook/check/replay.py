@@ -343,21 +343,33 @@ def _history(book: Rulebook, program: ir.Program, values: Mapping[str, float], s
     p = min(int(values.get("time.pos", 0)), depth)
     x, _, acc_now = world_pair(program, values, step, params)
     m = x["obj.valid"].shape[1]
-    if p:
-        start = {}
-        for k, v in x.items():  # the state p steps before x_t: the model's values there
-            if k.startswith("ego."):
-                start[k] = np.array([_earlier_value(values, k, p)], dtype=v.dtype)
+    now = x
+
+    def at_level(level: int, kinematics: dict | None) -> dict:
+        """The state `level` steps before x_t: the model's values there (presence, lane, class... are
+        the model's own at every earlier state: objects may appear, leave or cut in), with the ego's speed
+        and the objects' gaps and speeds from `kinematics` (the replay's own steps) where given."""
+        row = {}
+        for k, v in now.items():
+            if level == 0:
+                row[k] = v.copy()
+            elif k.startswith("ego."):
+                row[k] = np.array([_earlier_value(values, k, level)], dtype=v.dtype)
             else:
-                start[k] = np.array([[_earlier_value(values, f"{k}[{j}]", p) for j in range(m)]], dtype=v.dtype)
-        start["obj.valid"] = x["obj.valid"]  # the same objects at every state
-        x = start
-    rows: list[dict] = [x]
+                row[k] = np.array([[_earlier_value(values, f"{k}[{j}]", level) for j in range(m)]], dtype=v.dtype)
+        if kinematics is not None:  # an object's gap and speed follow the step where it is present at both
+            row["ego.v"] = kinematics["ego.v"]
+            both = row["obj.valid"] & kinematics["obj.valid"]
+            for k in ("obj.d", "obj.v"):
+                row[k] = np.where(both, kinematics[k], row[k])
+        return row
+
+    rows: list[dict] = [at_level(p, None)]
     accs: list[np.ndarray] = []
     for k in range(p, 0, -1):
         rows[-1]["ego.a"] = command_at(book, rows, controller, True)
         acc = np.array([[float(values.get(f"obj.prev{k}:acc[{j}]", 0.0)) for j in range(m)]])
         accs.append(acc)
-        rows.append(_step_world(rows[-1], acc, step, params["dt"]))
+        rows.append(at_level(k - 1, _step_world(rows[-1], acc, step, params["dt"])))
     rows[-1]["ego.a"] = command_at(book, rows, controller, True)
     return rows, accs, acc_now

@@ -53,10 +53,6 @@ lemma initial "prev(x, x0) at the first state is x0" {
   assume ego.v <= 100 [m/s]
   show prev(ego.v, 100 [m/s]) >= ego.v
 }
-lemma lane_kept "the objects are the same at every state: prev(o.in_path) holds" {
-  for o in O
-  show prev(o.in_path)
-}
 """)
     for name, row in rows.items():
         assert row["status"] == "proved", (name, row["reason"])
@@ -102,6 +98,10 @@ lemma go_no_speedup "wrong: go accelerates" expect counterexample { using go  sh
 lemma lane_left "wrong: the lane is the same one state earlier" expect counterexample {
   for o in O
   show prev(not o.in_path)
+}
+lemma lane_kept "wrong: an object may have cut in (objects change lane between earlier states)" expect counterexample {
+  for o in O
+  show prev(o.in_path)
 }
 """)
     for row in rows.values():

@@ -31,8 +31,8 @@ FILES = [
     ("ctrl_prev.rb", {"dt": 0.1}),  # controllers reading prev or a window
     ("step_quantities.rb", {}),  # prev(o.acc): the step into x_t
 ]
-# proved although false of a realization the scorers accept (the same-objects assumption): tested below
-GAPS = {"lane_kept_cutin", "appeared"}
+# were proved although false of a realization the scorers accept (the same-objects history): tested below
+GAPS = {"f_lane_kept_cutin", "f_appeared"}
 
 
 def _rows(name: str, params: dict) -> dict[str, dict]:
@@ -93,17 +93,15 @@ def _two_states(in_path: list[bool], valid: list[bool], d: list[float]) -> dict:
             "obj.valid": np.array(valid)[:, None], "obj.id": np.zeros((2, 1), dtype=int)}
 
 
-def test_the_same_objects_assumption_proves_statements_false_of_scored_realizations(tmp_path):
-    """SOUNDNESS GAP (fails today; a documented assumption, docs/check.md "Earlier states": "the same
-    objects at every state", "every other field held"): proofs/audit/objects.rb's `lane_kept_cutin`
-    (`for o in O show prev(o.in_path)`) and `appeared` (an object at rest that was present a step ago
-    was at least as far) are proved, yet the reference scorer finds each false on a two-state
-    realization: a cut-in (in_path false, then true), and an object that appears at x_t. Either the
-    checker must cover objects entering O / appearing (and refuse or refute these), or the owner must
-    accept the assumption as part of what `proved` means (then drop this test, keep the record's words)."""
-    path = tmp_path / "ref.rb"
-    path.write_text(REF)
-    book = rulebook.load(str(path))
+def test_objects_may_appear_leave_and_change_lane_between_earlier_states():
+    """SOUNDNESS BUG 3 (fixed by the lead, rulebook/check/engine.py `_earlier_const`, `_History.connect`,
+    replay.py `_history`, and `present` in the z3 encoders): the history was held to "the same objects at
+    every state, every other field held", so proofs/audit/objects.rb's `f_lane_kept_cutin` (`for o in O
+    show prev(o.in_path)`) and `f_appeared` were proved, yet the reference scorer finds each false on a
+    two-state realization: a cut-in (in_path false, then true), and an object that appears at x_t. Now an
+    earlier state's presence and fields are its own (only speeds and gaps follow the step, for an object
+    present at both states), and both are refuted by replayed realizations."""
+    book = rulebook.loads(REF, verify=False)
     cut_in = book.score(_two_states([False, True], [True, True], [10.0, 10.0]), backend="reference")
     appeared = book.score(_two_states([True, True], [False, True], [0.0, 5.0]), backend="reference")
     names = list(book.rule_names)
@@ -111,7 +109,8 @@ def test_the_same_objects_assumption_proves_statements_false_of_scored_realizati
     assert appeared[1, names.index("appeared")] == 1.0
     rows = _rows("objects.rb", {})
     for lemma in sorted(GAPS):
-        assert rows[lemma]["status"] != "proved", f"{lemma}: proved, but false of a scored realization"
+        assert rows[lemma]["status"] == "counterexample", (lemma, rows[lemma]["reason"])
+        assert rows[lemma]["replay"]["confirmed"], rows[lemma]["replay"]
 
 
 # ---------------------------------------------------------------------------- lint
