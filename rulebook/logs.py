@@ -262,6 +262,7 @@ class LogFile:
                                    f"object's fields, which follows each object by its id (`{OBJ_ID}`: "
                                    f"fixed_size_binary(M * 8), M little-endian int64 per row; docs/logs.md)")
         self.m: int | None = None
+        self.units = field_units(self.program)  # once per file, not per column
         for key in self.columns:
             self._check_type(key, schema.field(key).type, fields.get(key))
             self._check_unit(key, schema.field(key))
@@ -278,7 +279,7 @@ class LogFile:
         """A column written by rulebook records its unit; a log in another unit than the rule file's is
         refused (its numbers would be read in the wrong unit). Columns without the record (other
         writers) are read in the rule file's declared unit, as a world dict is."""
-        declared = field_units(self.program).get(key)
+        declared = self.units.get(key)
         written = (field.metadata or {}).get(UNIT_KEY)
         if declared is not None and written is not None and written.decode() != declared:
             raise LogError(f"{self.path}: column `{key}` was written in {written.decode()}, but the rule file "

@@ -90,12 +90,15 @@ class _FileScorer:
             index = int(index)
             pending: list = []
             chunks: list[bytes] = []
+            size = [0]  # bytes in `pending` (a running count: summing the list at every batch is quadratic)
 
-            def keep(batch, scores, pending=pending, chunks=chunks):
+            def keep(batch, scores, pending=pending, chunks=chunks, size=size):
                 pending.append(states_table(batch, scores, self.book.rule_names))
-                if sum(t.nbytes for t in pending) >= self.chunk_bytes:
+                size[0] += pending[-1].nbytes
+                if size[0] >= self.chunk_bytes:
                     chunks.append(_ipc_bytes(pending, schema))
                     pending.clear()
+                    size[0] = 0
 
             try:
                 totals = pa.table(score_file(self.book, str(path), self.batch_size, self.backend, self.threads,
