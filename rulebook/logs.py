@@ -579,6 +579,10 @@ class LogTotals:
                                          "max": [-np.inf] * k}
         return entry
 
+    def add_batch(self, batch: Batch, scores: np.ndarray) -> None:
+        """Fold in a read batch's (n, K) per-state scores."""
+        self.add(batch.log_ids, scores, batch.log_codes, batch.log_names)
+
     def add(self, log_ids: np.ndarray, scores: np.ndarray, codes: np.ndarray | None = None,
             names: np.ndarray | None = None) -> None:
         """Fold in the (n, K) per-state scores of rows belonging to `log_ids` (n,); `codes` into `names`
@@ -828,10 +832,11 @@ def _score_timed(book, batch: Batch, backend: str, threads: int | None, path: st
     return scores[drop:]
 
 
-def score_file(book, path: str | Path, batch_size: int, backend: str = "numpy", threads: int | None = None,
-               on_batch=None, per_state=None) -> LogTotals:
-    """Per-log totals of one log file, read in batches of `batch_size` rows; `on_batch(n)` reports
-    progress, `per_state(batch, scores)` receives each batch's per-state scores.
+def scored_batches(book, path: str | Path, batch_size: int, backend: str = "numpy", threads: int | None = None
+                   ) -> Iterator[tuple[Batch, np.ndarray]]:
+    """Each batch of one log file with its per-state scores (float64, states x rules), in file order, as it
+    is scored: read in batches of `batch_size` rows, so memory is bounded by a batch (temporal rules: by
+    the largest log plus a batch), and a consumer can pass each on before the next is read.
 
     A rule file without temporal operators scores each read batch as it comes (each state alone). One
     with them scores whole logs (`_WholeLogs`: batches cut at log boundaries), each log a realization
@@ -840,31 +845,36 @@ def score_file(book, path: str | Path, batch_size: int, backend: str = "numpy", 
     if not 1 <= batch_size <= MAX_BATCH:
         raise LogError(f"--batch-size must be from 1 to {MAX_BATCH}, got {batch_size}")
     log = LogFile(path, book.program)
-    totals = LogTotals(book.rule_names, tuple(r.over for r in book.rules))
     last: dict[str, float] = {}
     finished: set[str] = set()
     whole_logs = _WholeLogs(log) if ir.temporal_rules(book.program) else None
 
-    def scored(batch: Batch, scores: np.ndarray) -> None:
-        totals.add(batch.log_ids, scores, batch.log_codes, batch.log_names)
-        if per_state is not None:
-            per_state(batch, scores)
-        if on_batch is not None:
-            on_batch(len(batch.t))
-
-    def timed(pieces: Iterator[tuple[Batch, int]]) -> None:
+    def timed(pieces: Iterator[tuple[Batch, int]]) -> Iterator[tuple[Batch, np.ndarray]]:
         for whole, drop in pieces:
             scores = _score_timed(book, whole, backend, threads, str(path), drop)
-            scored(_rows(whole, drop) if drop else whole, scores)
+            yield (_rows(whole, drop) if drop else whole), scores
 
     for batch in log.batches(batch_size):
         check_batch(log, batch, last, finished)
         if whole_logs is None:
-            scored(batch, score_batch(book, batch, backend, threads, str(path)))
+            yield batch, score_batch(book, batch, backend, threads, str(path))
         else:
-            timed(whole_logs.add(batch))
+            yield from timed(whole_logs.add(batch))
     if whole_logs is not None:
-        timed(whole_logs.finish())
+        yield from timed(whole_logs.finish())
+
+
+def score_file(book, path: str | Path, batch_size: int, backend: str = "numpy", threads: int | None = None,
+               on_batch=None, per_state=None) -> LogTotals:
+    """Per-log totals of one log file (`scored_batches`); `on_batch(n)` reports progress,
+    `per_state(batch, scores)` receives each batch's per-state scores."""
+    totals = LogTotals(book.rule_names, tuple(r.over for r in book.rules))
+    for batch, scores in scored_batches(book, path, batch_size, backend, threads):
+        totals.add_batch(batch, scores)
+        if per_state is not None:
+            per_state(batch, scores)
+        if on_batch is not None:
+            on_batch(len(batch.t))
     return totals
 
 

@@ -2,23 +2,25 @@
 
 Data flow: a Ray Dataset of log files (`ray.data.from_items`: index and path) -> `map_batches(_FileScorer,
 batch_size=1, batch_format="numpy")` (a callable class: each worker builds the Rulebook and compiles its
-backend once, then scores each file it is given with the local engine's `logs.score_file`, row groups
-streamed in batches of `--batch-size` rows) -> per file, its exact per-log totals and, with --per-state,
+backend once, then scores each file it is given with the local engine's `logs.scored_batches`, row
+groups streamed in batches of `--batch-size` rows) -> per file, its exact per-log totals and, with --per-state,
 its per-state record batches (Arrow IPC bytes through Ray's object store) -> the driver writes the same
 partial files as the local engine -> the local engine's merge and writer.
 
 The unit of work is a whole file, not a block of rows (`ray.data.read_parquet` cuts files into blocks that
 carry no row numbers). A log lives in one file (`rulebook fleet` writes it so, and `score_logs` refuses a
 log found in two files), so:
-- a worker always holds whole logs: temporal rules are given each log whole (`score_file` cuts its
-  batches at log boundaries for them), and the order of `t` is checked across batches exactly as by the local engine;
+- a worker always holds whole logs: temporal rules are given each log whole (`scored_batches` cuts
+  its batches at log boundaries for them), and the order of `t` is checked across batches exactly as
+  by the local engine;
 - per-state rows come back in file order, cut into the same batches: the --per-state file equals the
   local engine's byte for byte, as does the totals file (each log's total is an exact sum rounded once,
   `logs.exact_sums`).
 Parallelism is therefore over files (the fleet writer puts 50 logs in a file by default); one huge log is
 scored by one worker, in bounded memory: its per-state rows, when asked for, leave the worker in chunks
-of about 64 MiB (`STATES_CHUNK_BYTES`), each its own result row, so no object nears Arrow's 2 GiB limit
-on a binary column; the driver holds one file's chunks until that file's totals arrive.
+of about 64 MiB (`STATES_CHUNK_BYTES`), each its own result row sent as soon as it is full (the worker
+holds at most one chunk), so no object nears Arrow's 2 GiB limit on a binary column; the driver holds one
+file's chunks until that file's totals arrive.
 Ray is an optional extra: pip install 'rulebook-av[ray]'.
 """
 
@@ -33,14 +35,14 @@ from typing import Any
 import numpy as np
 
 from rulebook.errors import RulebookError
-from rulebook.logs import LogError, LogFile, LogTotals, score_file, states_schema, states_table
+from rulebook.logs import LogError, LogFile, LogTotals, scored_batches, states_schema, states_table
 
 MISSING_RAY = "--engine ray needs Ray Data, which is not installed: pip install 'rulebook-av[ray]'"
 INDEX, PATH, TOTALS, STATES, ERROR = "index", "path", "totals", "states", "error"  # work items' and results' columns
 SEQ = "seq"  # a result row's place among its file's rows: per-state chunks 0..k-1, then the totals row (seq k)
 # Per-state rows leave a worker in chunks of about this many bytes, each its own result row (and block):
 # one row holding a whole file's rows would meet Arrow's 2 GiB limit on a binary column (~4e7 states of
-# paper.rb). (The worker still holds a file's chunks until the file is scored.)
+# paper.rb). A chunk leaves as soon as it is full, while the worker goes on reading the file.
 STATES_CHUNK_BYTES = 64 << 20
 
 
@@ -86,31 +88,31 @@ class _FileScorer:
         import pyarrow as pa
 
         schema = states_schema(self.book.rule_names)
+        rules, overs = self.book.rule_names, tuple(r.over for r in self.book.rules)
         for index, path in zip(items[INDEX], items[PATH]):
             index = int(index)
-            pending: list = []
-            chunks: list[bytes] = []
-            size = [0]  # bytes in `pending` (a running count: summing the list at every batch is quadratic)
-
-            def keep(batch, scores, pending=pending, chunks=chunks, size=size):
-                pending.append(states_table(batch, scores, self.book.rule_names))
-                size[0] += pending[-1].nbytes
-                if size[0] >= self.chunk_bytes:
-                    chunks.append(_ipc_bytes(pending, schema))
-                    pending.clear()
-                    size[0] = 0
-
+            totals = LogTotals(rules, overs)
+            pending: list = []  # per-state tables not yet sent
+            size = seq = 0
             try:
-                totals = pa.table(score_file(self.book, str(path), self.batch_size, self.backend, self.threads,
-                                             per_state=keep if self.per_state else None).to_columns())
+                for batch, scores in scored_batches(self.book, str(path), self.batch_size, self.backend,
+                                                    self.threads):
+                    totals.add_batch(batch, scores)
+                    if not self.per_state:
+                        continue
+                    pending.append(states_table(batch, scores, rules))
+                    size += pending[-1].nbytes  # a running count: summing the list at every batch is quadratic
+                    if size >= self.chunk_bytes:  # sent now, while the rest of the file is still being read
+                        yield self._row(index, seq, states=_ipc_bytes(pending, schema))
+                        pending, size, seq = [], 0, seq + 1
             except RulebookError as e:  # sent back as data: Ray's own wrapping would keep only its text
                 yield self._row(index, -1, error=pickle.dumps(e))
                 continue
             if pending:
-                chunks.append(_ipc_bytes(pending, schema))
-            for seq, chunk in enumerate(chunks):
-                yield self._row(index, seq, states=chunk)
-            yield self._row(index, len(chunks), totals=_ipc_bytes([totals], totals.schema))
+                yield self._row(index, seq, states=_ipc_bytes(pending, schema))
+                seq += 1
+            table = pa.table(totals.to_columns())
+            yield self._row(index, seq, totals=_ipc_bytes([table], table.schema))
 
 
 def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_size: int, backend: str,

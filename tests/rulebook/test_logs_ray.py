@@ -81,6 +81,36 @@ def test_per_state_rows_travel_in_chunks_and_come_back_in_order(local_ray, fleet
     assert len(chunks) > 2 * len(logs.log_files([fleet])) + 1  # several chunks per file, plus the totals rows
 
 
+def test_a_worker_sends_each_chunk_while_it_is_still_reading_the_file(fleet, monkeypatch):
+    """The worker's generator yields a file's first per-state chunk before it has scored the file's later
+    batches (it holds at most one chunk, not a file's worth); the chunks and totals it sends are the local
+    engine's. Called without Ray: the callable class is plain Python."""
+    import numpy as np
+    import pyarrow as pa
+
+    from rulebook import ray_engine
+
+    path = logs.log_files([fleet])[0]  # 8 logs x 150 states, read 50 rows at a time: 24 batches
+    scored = []
+    real = logs.score_batch
+    monkeypatch.setattr(logs, "score_batch", lambda *a, **k: scored.append(1) or real(*a, **k))
+    scorer = ray_engine._FileScorer(BOOK.program, BOOK.params, "numpy", None, 50, True, chunk_bytes=4096)
+    rows = scorer({ray_engine.INDEX: np.array([7]), ray_engine.PATH: np.array([str(path)], dtype=object)})
+    first = next(rows)
+    assert first[ray_engine.SEQ][0] == 0 and first[ray_engine.STATES][0] and not first[ray_engine.TOTALS][0]
+    assert 0 < len(scored) < 24  # the file's later batches are not read yet
+    rest = list(rows)
+    assert len(scored) == 24 and len(rest) > 2
+    assert [int(r[ray_engine.SEQ][0]) for r in [first, *rest]] == list(range(len(rest) + 1))
+    states = [t for r in [first, *rest[:-1]] for t in ray_engine._ipc_tables(r[ray_engine.STATES][0])]
+    local = []
+    totals = logs.score_file(BOOK, path, 50,
+                             per_state=lambda b, s: local.append(logs.states_table(b, s, BOOK.rule_names)))
+    assert [t.equals(u) for t, u in zip(states, local)] == [True] * len(local) and len(states) == len(local)
+    (sent,) = ray_engine._ipc_tables(rest[-1][ray_engine.TOTALS][0])
+    assert sent.equals(pa.table(totals.to_columns()))
+
+
 def test_a_worker_checks_time_order_across_batches(local_ray, tmp_path):
     """t falls back between two batches of one log (batch_size 3): the worker scores the whole file and
     refuses it naming the row, as the local engine does (Ray's wrapping is taken off the error)."""
