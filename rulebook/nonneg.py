@@ -97,14 +97,24 @@ def _replay(program: ir.Program, rule: ir.RuleIR, cex: dict) -> float:
 
 
 def _describe(cex: dict, score: float) -> str:
+    def shown_value(v) -> str:
+        return f"{v:.6g}" if isinstance(v, float) else str(v)
+
     parts = [f"{k} = {v:.6g}" for k, v in cex["params"].items()]
-    parts += [f"ego.{k} = {v:.6g}" if isinstance(v, float) else f"ego.{k} = {v}" for k, v in cex["ego"].items()]
     members = [obj for obj in cex["objects"] if obj.get("valid")]
-    for j, obj in enumerate(members):
-        parts += [f"obj[{j}].{k} = {v:.6g}" if isinstance(v, float) else f"obj[{j}].{k} = {v}"
-                  for k, v in obj.items() if k != "valid"]
     world = f"{len(members)} object{'s' if len(members) != 1 else ''}"
     shown = "score NaN (not >= 0: a 0/0 or inf - inf)" if math.isnan(score) else f"score {score:.6g} < 0"
+    states = cex.get("states")
+    if states is not None:  # a temporal rule: its value at one state of a realization reads other states
+        rows = "; ".join(f"state {k}: " + ", ".join(f"{name} = {shown_value(v)}" for name, v in fields.items())
+                         for k, fields in states["rows"])
+        ids = " (obj.id = its slot throughout)" if members else ""
+        at = f", at {', '.join(parts)}" if parts else ""
+        return (f"{shown} at state {states['at']} (time.pos = {states['at']}) of a realization sampled every "
+                f"{PROBE_DT:g} s with {world}{ids}{at}; the states the rule reads there: {rows}")
+    parts += [f"ego.{k} = {shown_value(v)}" for k, v in cex["ego"].items()]
+    for j, obj in enumerate(members):
+        parts += [f"obj[{j}].{k} = {shown_value(v)}" for k, v in obj.items() if k != "valid"]
     return f"{shown} with {world} at " + ", ".join(parts) if parts else f"{shown} with {world}"
 
 
@@ -152,8 +162,37 @@ def _probe(program: ir.Program, rule: ir.RuleIR) -> tuple[dict, float] | None:
             ego = {f.name: world[f"ego.{f.name}"][i].item() for f in program.ego}
             objects = [{**{f.name: world[f"obj.{f.name}"][i, j].item() for f in program.objects}, "valid": True}
                        for j in range(n)]
-            return {"params": params, "ego": ego, "objects": objects}, float(scores[i])
+            cex = {"params": params, "ego": ego, "objects": objects}
+            if ev.temporal:
+                cex["states"] = _states_read(program, rule, params, world, i, n)
+            return cex, float(scores[i])
     return None
+
+
+PROBE_DT = 0.1  # the probe realization's step (s)
+
+
+def _states_read(program: ir.Program, rule: ir.RuleIR, params: dict, world: dict, i: int, n: int) -> dict:
+    """The probe realization's states a temporal rule's value at state `i` reads (from i - P to i + H,
+    P and H its reach back and ahead in samples, the whole past when unbounded), each state's fields by
+    name, so that the message can be replayed: {"at": i, "rows": [(k, {field: value}), ...]}."""
+    import numpy as np
+
+    from rulebook.temporal.rule_monitor import horizons
+    from rulebook.temporal.timeline import Timeline
+
+    ahead, back = horizons(rule.body, dict(program.defs), params,
+                           Timeline(np.array([0, 2], dtype=np.int64), PROBE_DT))
+    first = 0 if back is None else max(0, i - back)
+    last = min(PROBE_STATES - 1, i + ahead)
+    rows = []
+    for k in range(first, last + 1):
+        fields = {"time.t": round(k * PROBE_DT, 10)}
+        fields.update({f"ego.{f.name}": world[f"ego.{f.name}"][k].item() for f in program.ego})
+        for j in range(n):
+            fields.update({f"obj[{j}].{f.name}": world[f"obj.{f.name}"][k, j].item() for f in program.objects})
+        rows.append((k, fields))
+    return {"at": i, "rows": rows}
 
 
 def prove_rule(program: ir.Program, rule: ir.RuleIR) -> NonnegResult:

@@ -174,3 +174,47 @@ def test_rounding_is_not_proved_away_lint_says_so_and_the_scorer_names_the_state
              "obj.valid": np.zeros((2, 0), bool)}
     with pytest.raises(rulebook.EvaluationError, match=r"rule `r`.*state 1|state 1.*rule `r`"):
         book.score(world)
+
+
+TEMPORAL_NEGATIVE = [
+    # (rule, the states its value at a state reads: back, ahead)
+    ("rule r = (max(0 [m/s], ego.v) - prev(max(0 [m/s], ego.v))) / 1 [m/s]", 1),
+    ("rule r = if once[0 [s], 0.2 [s]](ego.v > 5 [m/s]) then sum(o.d for o in O) / 1 [m] else 0", 2),
+    ("rule r = prev(prev(ego.v)) / 1 [m/s] - 2", 2),
+]
+
+
+@pytest.mark.parametrize("rule, back", TEMPORAL_NEGATIVE)
+def test_a_temporal_counterexample_names_the_earlier_states_and_replays_from_the_message(rule, back):
+    """Audit finding 4 (docs/audit/2026-12-22): lint printed only x_t's values for a rule that reads earlier
+    states. The message now names the state (time.pos) and gives every state the value reads, field by
+    field; replayed from the message's text alone, as a realization of its own, the rule scores the
+    reported negative value at that state."""
+    import re
+
+    import numpy as np
+
+    with pytest.raises(rulebook.NonNegativityError) as info:
+        rulebook.loads(HEAD + rule, name="neg.rb")
+    message = str(info.value).splitlines()[0]
+    head = re.search(r"score (\S+) < 0 at state (\d+) \(time\.pos = \2\)", message)
+    assert head, message
+    score, at = float(head.group(1)), int(head.group(2))
+    rows = re.findall(r"state (\d+): ([^;]+)", message.split("the states the rule reads there: ")[1])
+    states = [int(k) for k, _ in rows]
+    assert states == list(range(max(0, at - back), at + 1))  # exactly the reach back, nothing ahead
+    values = [dict(kv.split(" = ") for kv in fields.split(", ")) for _, fields in rows]
+    n = len({k.split("].")[0] for k in values[0] if k.startswith("obj[")})
+    world = {"time.t": np.array([float(v["time.t"]) for v in values]),
+             "ego.v": np.array([float(v["ego.v"]) for v in values]),
+             "obj.d": np.array([[float(v[f"obj[{j}].d"]) for j in range(n)] for v in values]).reshape(len(values), n),
+             "obj.valid": np.ones((len(values), n), dtype=bool),
+             "obj.id": np.broadcast_to(np.arange(n), (len(values), n))}
+    from rulebook.backends.reference import Interpreter, states_from_world
+    from rulebook.temporal.language import world_timeline
+
+    book = rulebook.loads(HEAD + rule, verify=False)  # the reference interpreter, no >= 0 check on its values
+    states = states_from_world(world, book.program)
+    replayed = Interpreter(book.program, book.params).trace_values(
+        [book.program.rules[0].body], states, world_timeline(world, len(states)))
+    assert float(replayed[-1][0]) == pytest.approx(score, rel=1e-5) and score < 0
