@@ -978,15 +978,28 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
         if engine == "ray":
             from rulebook.ray_engine import score_files_ray
 
-            for i, totals, states in score_files_ray(book, [files[i] for i in todo], todo, batch_size, backend,
-                                                     address, bar.advance, threads, per_state is not None):
-                if states is not None:  # the worker's batches, written as the local engine writes its own
-                    states_tmp = work / f"{part_name(i)}.states.parquet.tmp"
-                    with pq.ParquetWriter(states_tmp, states_schema(rules)) as writer:
-                        for table in states:
-                            writer.write_table(table)
-                    states_tmp.replace(work / f"{part_name(i)}.states.parquet")
-                finish(i, totals)
+            writers: dict[int, Any] = {}  # files whose per-state chunks are arriving: their open part
+
+            def writer_of(i: int):
+                if i not in writers:
+                    writers[i] = pq.ParquetWriter(work / f"{part_name(i)}.states.parquet.tmp", states_schema(rules))
+                return writers[i]
+
+            try:
+                for i, kind, payload in score_files_ray(book, [files[i] for i in todo], todo, batch_size, backend,
+                                                        address, bar.advance, threads, per_state is not None):
+                    if kind == "states":  # the worker's batches, written as they come, as the local engine does
+                        for table in payload:
+                            writer_of(i).write_table(table)
+                        continue
+                    if per_state is not None:
+                        writer_of(i).close()  # (a file without rows gets an empty part)
+                        del writers[i]
+                        (work / f"{part_name(i)}.states.parquet.tmp").replace(work / f"{part_name(i)}.states.parquet")
+                    finish(i, payload)
+            finally:
+                for w in writers.values():  # an error stopped the run: the unfinished parts stay .tmp
+                    w.close()
         elif engine == "local":
             for i in todo:
                 writer = None

@@ -19,8 +19,9 @@ log found in two files), so:
 Parallelism is therefore over files (the fleet writer puts 50 logs in a file by default); one huge log is
 scored by one worker, in bounded memory: its per-state rows, when asked for, leave the worker in chunks
 of about 64 MiB (`STATES_CHUNK_BYTES`), each its own result row sent as soon as it is full (the worker
-holds at most one chunk), so no object nears Arrow's 2 GiB limit on a binary column; the driver holds one
-file's chunks until that file's totals arrive.
+holds at most one chunk), so no object nears Arrow's 2 GiB limit on a binary column; the driver writes
+each chunk to the file's per-state part as it arrives (one held back only while an earlier one of the
+same file is still on its way).
 Ray is an optional extra: pip install 'rulebook-av[ray]'.
 """
 
@@ -118,10 +119,11 @@ class _FileScorer:
 def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_size: int, backend: str,
                     address: str | None, advance: Callable[[int], None], threads: int | None = None,
                     per_state: bool = False, chunk_bytes: int | None = None
-                    ) -> Iterator[tuple[int, LogTotals, list | None]]:
-    """(index, exact per-log totals, per-state tables or None) of each file, computed on Ray workers, in the
-    order the files finish; per-state rows travel in chunks of about `chunk_bytes` (None:
-    `STATES_CHUNK_BYTES`, read at the call)."""
+                    ) -> Iterator[tuple[int, str, Any]]:
+    """The files scored on Ray workers, as events in the order they arrive: `(index, "states", tables)`
+    for each per-state chunk of a file (with `per_state`; a file's chunks in their order, so the caller
+    can write them as they come), then `(index, "totals", exact per-log totals)` once the file is done.
+    Per-state rows travel in chunks of about `chunk_bytes` (None: `STATES_CHUNK_BYTES`, read at the call)."""
     try:
         import ray
         import ray.data
@@ -152,7 +154,8 @@ def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_s
                             fn_constructor_args=(book.program, book.params, backend, threads, batch_size, per_state,
                                                  chunk_bytes))
     rules, overs = book.rule_names, tuple(r.over for r in book.rules)
-    chunks: dict[int, dict[int, bytes]] = {}  # a file's per-state chunks until its totals row arrives
+    sent: dict[int, int] = {}  # per file: how many of its chunks have been passed on (they go in order)
+    early: dict[int, dict[int, bytes]] = {}  # chunks that arrived before one with a lower seq
     for part in scored.iter_batches(batch_format="numpy", batch_size=None):
         for index, seq, totals_bytes, states_bytes, error in zip(part[INDEX], part[SEQ], part[TOTALS], part[STATES],
                                                                  part[ERROR]):
@@ -160,14 +163,16 @@ def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_s
             if error:
                 raise pickle.loads(error)  # the worker's LogError / EvaluationError, naming file, log and row
             if not totals_bytes:
-                chunks.setdefault(index, {})[seq] = states_bytes
+                waiting = early.setdefault(index, {})
+                waiting[seq] = states_bytes
+                while sent.get(index, 0) in waiting:  # pass on every chunk whose predecessors are out
+                    yield index, "states", _ipc_tables(waiting.pop(sent.get(index, 0)))
+                    sent[index] = sent.get(index, 0) + 1
                 continue
             (table,) = _ipc_tables(totals_bytes)
             totals = LogTotals.from_columns(rules, overs, table.to_pydict())
             advance(sum(e["states"] for e in totals.logs.values()))
-            mine = chunks.pop(index, {})
-            if sorted(mine) != list(range(seq)):  # the totals row says how many chunks came before it
-                raise RulebookError(f"ray engine: file {index} sent per-state chunks {sorted(mine)}, "
-                                    f"expected 0..{seq - 1}")
-            states = [t for k in range(seq) for t in _ipc_tables(mine[k])] if per_state else None
-            yield index, totals, states
+            if sent.pop(index, 0) != seq or early.pop(index, {}):  # the totals row says how many chunks came first
+                raise RulebookError(f"ray engine: file {index}'s totals came after its per-state chunks were "
+                                    f"incomplete (expected chunks 0..{seq - 1})")
+            yield index, "totals", totals

@@ -111,6 +111,36 @@ def test_a_worker_sends_each_chunk_while_it_is_still_reading_the_file(fleet, mon
     assert sent.equals(pa.table(totals.to_columns()))
 
 
+def test_the_driver_writes_each_chunk_as_it_arrives(local_ray, fleet, tmp_path, monkeypatch):
+    """The driver gets a file's per-state chunks one event at a time, before the file's totals, and has
+    written the previous chunk into the file's open part before it takes the next: it never holds a file's
+    rows. The output is still the local engine's, byte for byte."""
+    from rulebook import ray_engine
+
+    local_states = tmp_path / "local_states.parquet"
+    logs.score_logs(BOOK, [fleet], tmp_path / "local.parquet", per_state=local_states, batch_size=50)
+    monkeypatch.setattr(ray_engine, "STATES_CHUNK_BYTES", 4096)
+    out = tmp_path / "ray.parquet"
+    events, open_parts = [], []
+    real = ray_engine.score_files_ray
+
+    def spy(*args, **kwargs):
+        for index, kind, payload in real(*args, **kwargs):
+            if kind == "states" and events.count((index, "states")) >= 1:  # the previous chunk is written by now
+                open_parts.append(len(list(out.with_name(out.name + ".partial").glob("*.states.parquet.tmp"))))
+            events.append((index, kind))
+            yield index, kind, payload
+
+    monkeypatch.setattr(ray_engine, "score_files_ray", spy)
+    ray_states = tmp_path / "ray_states.parquet"
+    logs.score_logs(BOOK, [fleet], out, engine="ray", per_state=ray_states, batch_size=50)
+    assert ray_states.read_bytes() == local_states.read_bytes()
+    for index in {i for i, _ in events}:
+        mine = [k for i, k in events if i == index]
+        assert mine[-1] == "totals" and mine.count("totals") == 1 and mine.count("states") > 2
+    assert open_parts and min(open_parts) >= 1
+
+
 def test_a_worker_checks_time_order_across_batches(local_ray, tmp_path):
     """t falls back between two batches of one log (batch_size 3): the worker scores the whole file and
     refuses it naming the row, as the local engine does (Ray's wrapping is taken off the error)."""
@@ -139,7 +169,8 @@ def test_a_worker_gets_whole_files(local_ray, fleet, tmp_path, monkeypatch):
 
     def spy(book, files, indices, *args, **kwargs):
         for item in real(book, files, indices, *args, **kwargs):
-            seen.append(item[0])
+            if item[1] == "totals":
+                seen.append(item[0])
             yield item
 
     monkeypatch.setattr(ray_engine, "score_files_ray", spy)
