@@ -8,6 +8,7 @@ safeperc/checkpoints/.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
 
@@ -27,9 +28,17 @@ class CheckpointError(ValueError):
 
 
 def save_atomic(obj: Any, path: Path) -> None:
-    """torch.save to a temporary file, then rename: a kill mid-write never leaves a torn file."""
+    """torch.save to a temporary file, then rename: a kill mid-write never leaves a torn file.
+
+    Serialized to memory first: given a path, torch names the zip archive's records after the file it
+    writes (here the temporary file, whose name holds the process id), so the same weights saved by two
+    processes, or under two names, gave files with different bytes (and different sha256, which key the
+    evaluation's cells). From a buffer the records are always `archive/...`: the bytes depend on the
+    object alone."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
     with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
+        Path(tmp).write_bytes(buffer.getvalue())
 
 
 def export_detector(model: Pix2SeqDetector, tokenizer: Tokenizer, max_objects: int, meta: dict,

@@ -22,6 +22,7 @@ import argparse
 import json
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -152,18 +153,23 @@ def _log(root: Path, **event) -> None:
         f.write(json.dumps(event) + "\n")
 
 
-def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None) -> dict:
+def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None, jobs: int = 1) -> dict:
     """Evaluate the baselines, then seed by seed train every arm and evaluate its cells, writing the
     tables of the balanced prefix after each seed (labelled partial until the last); returns the
-    summary (stats.py)."""
+    summary (stats.py).
+
+    `jobs` > 1 runs the trainings of a seed, then its cells (and the baselines' cells), in that many
+    worker processes at once (spawned; one torch thread each). Every run and cell is the one a single
+    process gives (each is deterministic under its seed and its cell key), and the tables are written
+    from the cells in the same order, so they are the same files; only the progress shown is coarser
+    (runs and cells, not epochs and steps)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from safeperc.detector.checkpoint import load_policy
-    from safeperc.rl.books import closed_loop_book
     from safeperc.rl.report import write_tables
     from safeperc.rl.stats import N_BOOT
-    from safeperc.rl.train import train
 
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"--jobs must be a whole number >= 1, got {jobs!r}")
     root, work = spec.root, Path(spec.work) / spec.name
     stored = root / "study.json"
     if stored.is_file():
@@ -175,56 +181,124 @@ def run_study(spec: StudySpec, progress: bool = True, n_boot: int | None = None)
                              "choose another --name or the same settings")
     write_json_atomic(stored, {"spec": _jsonable(asdict(spec)), "provenance": provenance(spec.init)}, indent=2)
     runs = study_order(spec)
-    config = spec.train_config(spec.arms[0], spec.seeds[0])
-    book = closed_loop_book(config.rules, config.controller_rules)
-    rule_files = [config.rules] if book.controller is book.reward else [config.rules, config.controller_rules]
-    scenarios = eval_scenarios(book, spec.episodes)
     baselines = [Model(b, b, -1, init_path(spec.init) if b == PRETRAINED else None) for b in spec.baselines]
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     cells: list[dict] = []
     summary: dict = {}
-    with Progress(*columns, disable=not progress) as bar:
-        t_runs = bar.add_task("study: runs trained", total=len(runs))
-        t_epochs = bar.add_task("  epochs of this run", total=spec.epochs)
-        t_cells = bar.add_task("study: cells evaluated", total=(len(baselines) + len(runs)) * len(spec.fogs))
-        t_steps = bar.add_task("  steps of this cell", total=spec.eval_steps)
+    pool = None
+    if jobs > 1:
+        import multiprocessing
 
-        def evaluate(model: Model) -> None:
-            for fog in spec.fogs:
-                bar.update(t_cells, description=f"study: cell {model.name} fog {fog:g}")
-                bar.reset(t_steps, total=spec.eval_steps * -(-spec.episodes // 50))  # lockstep batches of 50
-                t0 = time.perf_counter()
-                cell, driven = cached_or_driven(
-                    root, model, lambda m=model: load_policy(m.detector) if m.detector else None, book,
-                    rule_files, scenarios, fog, spec.eval_steps, on_step=lambda: bar.advance(t_steps))
-                if driven:
-                    _log(root, event="cell", name=model.name, fog=fog, seconds=round(time.perf_counter() - t0, 1))
-                cells.append(cell)
-                bar.advance(t_cells)
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_one_torch_thread)
+    try:
+        with Progress(*columns, disable=not progress) as bar:
+            t_runs = bar.add_task("study: runs trained", total=len(runs))
+            t_epochs = bar.add_task("  epochs of this run", total=spec.epochs, visible=pool is None)
+            t_cells = bar.add_task("study: cells evaluated", total=(len(baselines) + len(runs)) * len(spec.fogs))
+            t_steps = bar.add_task("  steps of this cell", total=spec.eval_steps, visible=pool is None)
 
-        for model in baselines:  # one model each: every prefix of the study needs them
-            evaluate(model)
-        for k, seed in enumerate(spec.seeds):
-            for arm in spec.arms:
-                name = spec.run_name(arm, seed)
-                folder = work / name
-                bar.update(t_runs, description=f"study: training {name}")
-                bar.reset(t_epochs, total=spec.epochs)
-                if not run_finished(folder, spec.epochs):
-                    _rebase_rule_paths(folder, spec.train_config(arm, seed))
-                    t0 = time.perf_counter()
-                    train(spec.train_config(arm, seed), folder, resume=(folder / LAST).is_file(), progress=False,
-                          on_epoch=lambda epoch: bar.update(t_epochs, completed=epoch + 1))
-                    _log(root, event="train", name=name, seconds=round(time.perf_counter() - t0, 1))
-                bar.update(t_epochs, completed=spec.epochs)
-                for small in SMALL_FILES:
-                    if (folder / small).is_file():
-                        write_text_atomic(root / "runs" / name / small, (folder / small).read_text())
-                bar.advance(t_runs)
-            for arm in spec.arms:
-                evaluate(Model(spec.run_name(arm, seed), arm, seed, work / spec.run_name(arm, seed) / DETECTOR))
-            summary = write_tables(cells, root, n_boot or N_BOOT, partial=partial_label(k + 1, len(spec.seeds)))
+            def evaluate(models: list[Model]) -> None:
+                """The cells of `models` x fogs, appended to `cells` in that order (however they finish)."""
+                todo = [(model, fog) for model in models for fog in spec.fogs]
+                def record(model: Model, fog: float, seconds: float | None) -> None:
+                    if seconds is not None:
+                        _log(root, event="cell", name=model.name, fog=fog, seconds=seconds)
+                    bar.advance(t_cells)
+
+                if pool is None:
+                    results = []
+                    for model, fog in todo:
+                        bar.update(t_cells, description=f"study: cell {model.name} fog {fog:g}")
+                        bar.reset(t_steps, total=spec.eval_steps * -(-spec.episodes // 50))  # lockstep batches of 50
+                        results.append(_cell_task(spec, model, fog, on_step=lambda: bar.advance(t_steps)))
+                        record(model, fog, results[-1][1])
+                else:
+                    bar.update(t_cells, description=f"study: cells of {', '.join(m.name for m in models)}")
+                    futures = {pool.submit(_cell_task, spec, model, fog): (model, fog) for model, fog in todo}
+                    for future in as_completed(futures):
+                        record(*futures[future], future.result()[1])
+                    results = [f.result() for f in futures]  # (in submission order: dicts keep it)
+                cells.extend(cell for cell, _ in results)
+
+            def trained(names: list[tuple[str, int]]) -> None:
+                """Every (arm, seed) run trained (or found finished), its small files copied to RESULTS."""
+                def record(arm: str, seed: int, seconds: float | None) -> None:
+                    name = spec.run_name(arm, seed)
+                    if seconds is not None:
+                        _log(root, event="train", name=name, seconds=seconds)
+                    for small in SMALL_FILES:
+                        if (work / name / small).is_file():
+                            write_text_atomic(root / "runs" / name / small, (work / name / small).read_text())
+                    bar.advance(t_runs)
+
+                if pool is None:
+                    for arm, seed in names:
+                        bar.update(t_runs, description=f"study: training {spec.run_name(arm, seed)}")
+                        bar.reset(t_epochs, total=spec.epochs)
+                        seconds = _train_task(spec, arm, seed,
+                                              on_epoch=lambda epoch: bar.update(t_epochs, completed=epoch + 1))
+                        bar.update(t_epochs, completed=spec.epochs)
+                        record(arm, seed, seconds)
+                else:
+                    bar.update(t_runs, description=f"study: training {', '.join(spec.run_name(*n) for n in names)}")
+                    futures = {pool.submit(_train_task, spec, arm, seed): (arm, seed) for arm, seed in names}
+                    for future in as_completed(futures):
+                        record(*futures[future], future.result())
+
+            evaluate(baselines)  # one model each: every prefix of the study needs them
+            for k, seed in enumerate(spec.seeds):
+                trained([(arm, seed) for arm in spec.arms])
+                evaluate([Model(spec.run_name(arm, seed), arm, seed, work / spec.run_name(arm, seed) / DETECTOR)
+                          for arm in spec.arms])
+                summary = write_tables(cells, root, n_boot or N_BOOT, partial=partial_label(k + 1, len(spec.seeds)))
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     return summary
+
+
+def _one_torch_thread() -> None:
+    torch.set_num_threads(1)  # as TrainConfig.threads: a worker per core, one torch thread each
+
+
+_CONTEXT: dict = {}  # per process: the closed-loop book, rule files and held-out scenarios of a spec
+
+
+def _context(spec: StudySpec):
+    from safeperc.rl.books import closed_loop_book
+
+    if spec not in _CONTEXT:
+        config = spec.train_config(spec.arms[0], spec.seeds[0])
+        book = closed_loop_book(config.rules, config.controller_rules)
+        rule_files = [config.rules] if book.controller is book.reward else [config.rules, config.controller_rules]
+        _CONTEXT.clear()
+        _CONTEXT[spec] = (book, rule_files, eval_scenarios(book, spec.episodes))
+    return _CONTEXT[spec]
+
+
+def _train_task(spec: StudySpec, arm: str, seed: int, on_epoch=None) -> float | None:
+    """Train (or resume) one run of the study; the seconds it took, None when it was already finished."""
+    from safeperc.rl.train import train
+
+    folder = Path(spec.work) / spec.name / spec.run_name(arm, seed)
+    if run_finished(folder, spec.epochs):
+        return None
+    _rebase_rule_paths(folder, spec.train_config(arm, seed))
+    t0 = time.perf_counter()
+    train(spec.train_config(arm, seed), folder, resume=(folder / LAST).is_file(), progress=False, on_epoch=on_epoch)
+    return round(time.perf_counter() - t0, 1)
+
+
+def _cell_task(spec: StudySpec, model: Model, fog: float, on_step=None) -> tuple[dict, float | None]:
+    """One cell (model x fog), read back or driven; with the seconds driving took (None: read back)."""
+    from safeperc.detector.checkpoint import load_policy
+
+    book, rule_files, scenarios = _context(spec)
+    t0 = time.perf_counter()
+    cell, driven = cached_or_driven(spec.root, model, lambda: load_policy(model.detector) if model.detector else None,
+                                    book, rule_files, scenarios, fog, spec.eval_steps, on_step=on_step)
+    return cell, round(time.perf_counter() - t0, 1) if driven else None
 
 
 def _same_rule_file(stored: str | None, now: str | None) -> bool:
@@ -272,6 +346,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help_text = docs.get(f.name, "").replace("%", "%%") + f" (default {_show(default)})"
         p.add_argument(flag, dest=f.name, default=default, type=flag_type(f.type), help=help_text)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes: a seed's trainings, then its cells, run this many at once (one torch "
+                        "thread each; the same runs, cells and tables as one process; default 1)")
 
 
 def _show(v) -> str:
@@ -292,7 +369,7 @@ def run_study_cli(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)  # as TrainConfig.threads: one torch thread on 2 shared cores
     try:
         spec = spec_from_args(args)
-        summary = run_study(spec, progress=not args.quiet)
+        summary = run_study(spec, progress=not args.quiet, jobs=args.jobs)
     except (ValueError, CheckpointError, rulebook.RulebookError, FileNotFoundError) as err:
         return _usage_error(str(err).splitlines()[0] if str(err) else type(err).__name__)
     print(f"study written to {spec.root} ({len(summary['fog'])} fog levels); "

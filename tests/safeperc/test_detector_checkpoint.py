@@ -40,3 +40,27 @@ def test_shipped_checkpoint_detects_on_other_scenes_of_the_held_out_map(tmp_path
     below that so that only a real regression fails."""
     metrics = evaluate(load_policy(), render_frames("eval", 40, seed=4242, cache_dir=tmp_path, progress=False))
     assert metrics.AP50 >= 0.6 and metrics.recall >= 0.7 and metrics.nearest_in_path_recall >= 0.75
+
+
+def test_a_saved_checkpoints_bytes_depend_on_the_object_alone(tmp_path):
+    """The same weights saved under two names, and by another process, give the same bytes (torch names
+    a zip archive's records after the file it writes to: the temporary file's name held the pid, so each
+    process wrote other bytes, and an evaluation cell keyed by the detector's sha256 was driven again)."""
+    import subprocess
+    import sys
+
+    import torch
+
+    from safeperc.detector.checkpoint import save_atomic
+
+    obj = {"state_dict": {"w": torch.arange(6.0).reshape(2, 3)}, "meta": {"epochs_done": 3}}
+    save_atomic(obj, tmp_path / "a" / "detector.pt")
+    save_atomic(obj, tmp_path / "b" / "last.pt")
+    code = ("import sys, torch; from safeperc.detector.checkpoint import save_atomic; "
+            "save_atomic({'state_dict': {'w': torch.arange(6.0).reshape(2, 3)}, 'meta': {'epochs_done': 3}}, "
+            "sys.argv[1])")
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "c" / "detector.pt")], check=True)
+    first = (tmp_path / "a" / "detector.pt").read_bytes()
+    assert first == (tmp_path / "b" / "last.pt").read_bytes() == (tmp_path / "c" / "detector.pt").read_bytes()
+    back = torch.load(tmp_path / "c" / "detector.pt", weights_only=True)
+    assert torch.equal(back["state_dict"]["w"], obj["state_dict"]["w"]) and back["meta"] == {"epochs_done": 3}

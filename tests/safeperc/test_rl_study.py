@@ -229,3 +229,36 @@ def test_from_cells_on_an_unfinished_study_summarizes_its_balanced_prefix(toy_st
     # a seed missing at one arm before a later seed is complete: the prefix stops at the gap
     shutil.rmtree(root / "cells" / "pc_s0")
     assert from_cells(root, n_boot=300)["partial"] == "partial: 0 of 2 seeds"
+
+
+def test_two_worker_processes_give_the_same_runs_cells_and_tables(toy_study, tmp_path):
+    """--jobs 2: a seed's trainings, then its cells, in two spawned processes: every run's metrics, every
+    cell and the tables are the one-process study's, byte for byte (content keys and seeds decide them,
+    not the process); the log has one line per run and cell all the same."""
+    spec, _, _ = toy_study
+    import dataclasses
+
+    parallel = dataclasses.replace(spec, results=str(tmp_path / "results"), work=str(tmp_path / "work"))
+    run_study(parallel, progress=False, n_boot=300, jobs=2)
+    one, two = spec.root, parallel.root
+    files = sorted(p.relative_to(one) for p in one.rglob("*") if p.is_file() and p.name not in ("log.jsonl",
+                                                                                                  "study.json"))
+    assert files and files == sorted(p.relative_to(two) for p in two.rglob("*")
+                                     if p.is_file() and p.name not in ("log.jsonl", "study.json"))
+    def content(path: Path) -> bytes:  # a run's wall times are the only thing allowed to differ
+        if path.name != "metrics.jsonl":
+            return path.read_bytes()
+        rows = [json.loads(line) for line in path.read_text().splitlines()]
+        timed = ("seconds", "rollout_seconds")
+        return json.dumps([{k: v for k, v in r.items() if k not in timed} for r in rows]).encode()
+
+    assert [str(f) for f in files if content(one / f) != content(two / f)] == []
+    events = [json.loads(line)["event"] for line in (two / "log.jsonl").read_text().splitlines()]
+    assert events.count("train") == 8 and events.count("cell") == 3 + 8  # 3 baselines + 8 runs, one fog
+
+
+def test_jobs_must_be_a_positive_whole_number(toy_study):
+    spec, _, _ = toy_study
+    for jobs in (0, -1, True, 1.5):
+        with pytest.raises(ValueError, match="--jobs"):
+            run_study(spec, progress=False, jobs=jobs)
