@@ -262,3 +262,29 @@ def test_jobs_must_be_a_positive_whole_number(toy_study):
     for jobs in (0, -1, True, 1.5):
         with pytest.raises(ValueError, match="--jobs"):
             run_study(spec, progress=False, jobs=jobs)
+
+
+def test_the_queue_worker_gives_the_studys_runs_and_cells(toy_study, tmp_path, capsys):
+    """scripts/study_queue.py (how seeds 2-3 of results/STUDY were produced): one worker over seed 0 of the
+    toy study's settings gives the same run files and cells as the study; a second worker finds every task
+    claimed and does nothing."""
+    import importlib.util
+
+    spec, _, _ = toy_study
+    path = Path(__file__).resolve().parents[2] / "scripts" / "study_queue.py"
+    module_spec = importlib.util.spec_from_file_location("study_queue", path)
+    queue = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(queue)
+    results, work = tmp_path / "results", tmp_path / "work"
+    argv = ["--name", "TOY", "--seeds", "0", "--epochs", "2", "--rollouts", "2", "--steps", "6", "--init", spec.init,
+            "--fogs", "40", "--episodes", "3", "--eval-steps", "4", "--families", "lead_brake,empty_road",
+            "--results", str(results), "--work", str(work)]
+    assert queue.main([*argv, "--worker", "A"]) == 0
+    assert queue.main([*argv, "--worker", "B"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 8 and all(" A " in line for line in lines)  # 4 trainings + 4 cells, all worker A's
+    for arm in STUDY_ARMS:
+        cell = f"cells/{arm}_s0/fog40.json"
+        assert (results / "TOY" / cell).read_bytes() == (spec.root / cell).read_bytes()
+        for small in ("config.json", "provenance.json"):
+            assert (results / "TOY" / "runs" / f"{arm}_s0" / small).is_file()
