@@ -2,9 +2,9 @@
 error changes by more than a threshold, with the true and the perceived objects around them.
 
 Data flow: make_scenario(family, map eval, 70 001 + i) -> drive with perfect boxes (fog 0, the stack of
-closed_loop_table.py) -> perception.metrics.series (true critical gap, error of the nearest perceived
-in-path object within 3 m of it) -> per step with |Δ error| > --over: the true objects (gap, in the lane)
-and the perceived ones (gap, in the lane, speed) within 15 m.
+closed_loop_table.py) -> perception.metrics.jump_steps (the table's jumps, with their steps) -> per
+step with |Δ error| > --over: the true objects (gap, in the lane) and the perceived ones (gap, in the
+lane, speed) within 15 m.
 
     python benchmarks/find_gap_jumps.py [--family lead_brake] [--episodes 50] [--over 1.0]
 """
@@ -15,15 +15,13 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from closed_loop_table import PERFECT_BOXES, SEED, drive, make_scenario  # noqa: E402
 
 import rulebook  # noqa: E402
-from safeperc.perception.metrics import ASSOC, SAME, series  # noqa: E402
+from safeperc.perception.metrics import jump_steps, series  # noqa: E402
 
 
 def near(real: dict, t: int, speed: bool) -> list[tuple]:
@@ -46,9 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     scenarios = [make_scenario(args.family, "eval", SEED + i, book.params) for i in range(args.episodes)]
     for i, r in enumerate(drive(book, scenarios, PERFECT_BOXES, fog=0.0)):
         g, e = series(r.realization, r.perceived_realization)
-        ok = np.isfinite(e) & (np.abs(np.nan_to_num(e, nan=np.inf)) <= ASSOC)
-        pair = ok[1:] & ok[:-1] & (np.abs(np.diff(np.where(np.isfinite(g), g, 0.0))) <= SAME)
-        steps = np.flatnonzero(pair & (np.abs(np.diff(np.nan_to_num(e))) > args.over)) + 1
+        steps, jumps = jump_steps(r.realization, r.perceived_realization)
+        steps = steps[jumps > args.over]
         if not len(steps):
             continue
         print(f"{args.family} seed {SEED + i}: jumps at t = {', '.join(f'{s * 0.1:.1f}' for s in steps)} s")

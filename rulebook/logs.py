@@ -965,6 +965,9 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
     def part_name(i: int) -> str:  # named by the input, not its position: the input list may change between runs
         return hashlib.sha256(keys[i].encode()).hexdigest()[:20]
 
+    def states_part(i: int, tmp: bool = False) -> Path:  # a file's per-state rows (written as .tmp, then renamed)
+        return work / f"{part_name(i)}.states.parquet{'.tmp' if tmp else ''}"
+
     def finish(i: int, totals: LogTotals) -> None:
         name = f"{part_name(i)}.totals.parquet"
         write_table_atomic(pa.table(totals.to_columns()), work / name)
@@ -982,7 +985,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
 
             def writer_of(i: int):
                 if i not in writers:
-                    writers[i] = pq.ParquetWriter(work / f"{part_name(i)}.states.parquet.tmp", states_schema(rules))
+                    writers[i] = pq.ParquetWriter(states_part(i, tmp=True), states_schema(rules))
                 return writers[i]
 
             try:
@@ -995,7 +998,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
                     if per_state is not None:
                         writer_of(i).close()  # (a file without rows gets an empty part)
                         del writers[i]
-                        (work / f"{part_name(i)}.states.parquet.tmp").replace(work / f"{part_name(i)}.states.parquet")
+                        states_part(i, tmp=True).replace(states_part(i))
                     finish(i, payload)
             finally:
                 for w in writers.values():  # an error stopped the run: the unfinished parts stay .tmp
@@ -1004,7 +1007,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
             for i in todo:
                 writer = None
                 if per_state is not None:  # streamed: memory stays bounded by the batch size
-                    states_tmp = work / f"{part_name(i)}.states.parquet.tmp"
+                    states_tmp = states_part(i, tmp=True)
                     writer = pq.ParquetWriter(states_tmp, states_schema(rules))
 
                 def keep(batch, scores, writer=writer):
@@ -1014,7 +1017,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
                                     keep if writer is not None else None)
                 if writer is not None:
                     writer.close()
-                    states_tmp.replace(work / f"{part_name(i)}.states.parquet")
+                    states_tmp.replace(states_part(i))
                 finish(i, totals)
         else:
             raise LogError(f"unknown engine `{engine}` (local, ray)")
@@ -1035,7 +1038,7 @@ def score_logs(book, inputs: Iterable[str | Path], out: str | Path, *, backend: 
         tmp = per_state.with_name(per_state.name + ".tmp")
         writer = pq.ParquetWriter(tmp, states_schema(rules))
         for i in range(len(files)):
-            for rg in pq.ParquetFile(work / f"{part_name(i)}.states.parquet").iter_batches():
+            for rg in pq.ParquetFile(states_part(i)).iter_batches():
                 writer.write_batch(rg)
         writer.close()
         tmp.replace(per_state)

@@ -165,9 +165,11 @@ def score_files_ray(book, files: Sequence[Path], indices: Sequence[int], batch_s
             if not totals_bytes:
                 waiting = early.setdefault(index, {})
                 waiting[seq] = states_bytes
-                while sent.get(index, 0) in waiting:  # pass on every chunk whose predecessors are out
-                    yield index, "states", _ipc_tables(waiting.pop(sent.get(index, 0)))
-                    sent[index] = sent.get(index, 0) + 1
+                next_seq = sent.get(index, 0)
+                while next_seq in waiting:  # pass on every chunk whose predecessors are out
+                    yield index, "states", _ipc_tables(waiting.pop(next_seq))
+                    next_seq += 1
+                sent[index] = next_seq
                 continue
             (table,) = _ipc_tables(totals_bytes)
             totals = LogTotals.from_columns(rules, overs, table.to_pydict())

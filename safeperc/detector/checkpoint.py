@@ -38,7 +38,7 @@ def save_atomic(obj: Any, path: Path) -> None:
     buffer = io.BytesIO()
     torch.save(obj, buffer)
     with atomic_path(path) as tmp:
-        Path(tmp).write_bytes(buffer.getvalue())
+        tmp.write_bytes(buffer.getvalue())
 
 
 def export_detector(model: Pix2SeqDetector, tokenizer: Tokenizer, max_objects: int, meta: dict,

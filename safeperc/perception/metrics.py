@@ -48,12 +48,17 @@ def gap_errors(truth, perceived, assoc: float = ASSOC) -> tuple[np.ndarray, np.n
     return g[ok], np.abs(e[ok])
 
 
-def gap_jumps(truth, perceived, assoc: float = ASSOC, same: float = SAME) -> np.ndarray:
-    """|e_t - e_{t-1}| over consecutive associated steps of the same critical object."""
+def jump_steps(truth, perceived, assoc: float = ASSOC, same: float = SAME) -> tuple[np.ndarray, np.ndarray]:
+    """(steps t, |e_t - e_{t-1}|) for every consecutive associated pair of steps of the same critical object."""
     g, e = series(truth, perceived)
     ok = np.isfinite(e) & (np.abs(np.nan_to_num(e, nan=np.inf)) <= assoc)
     pair = ok[1:] & ok[:-1] & (np.abs(np.diff(np.where(np.isfinite(g), g, 0.0))) <= same)
-    return np.abs(np.diff(np.nan_to_num(e)))[pair]
+    return np.flatnonzero(pair) + 1, np.abs(np.diff(np.nan_to_num(e)))[pair]
+
+
+def gap_jumps(truth, perceived, assoc: float = ASSOC, same: float = SAME) -> np.ndarray:
+    """|e_t - e_{t-1}| over consecutive associated steps of the same critical object."""
+    return jump_steps(truth, perceived, assoc, same)[1]
 
 
 def lost_steps(truth, perceived, assoc: float = ASSOC, horizon: float = HORIZON) -> int:
