@@ -15,14 +15,18 @@ point above the road holds no object and is dropped, and so is a box cut by one 
 with no radar return (an object leaving the view beside the ego) (the plausibility filter NOTES.md asks for:
 fog makes a detector emit boxes on empty road). This does not depend on where the box's bottom edge
 is, so a vehicle whose lower body leaves the image, or a motorbike whose box is its rider's, still
-gets the gap of its nearest visible part.
+gets the gap of its nearest visible part. Where boxes overlap, each is measured from its own pixels
+(those outside the other boxes, when there are enough), and a box whose inner edge lies under a nearer
+box gets a loose lateral sigma (`camera_measurements`): a partly hidden object neither takes its
+occluder's depth nor drifts into the lane as more of it comes into view.
 
 Association. A radar return becomes a point at the radar's height; it may pair with a box when it
 projects into the box's columns (± `gate_px`) and its x lies within `gate_abs + gate_rel · gap` of the
 camera gap; pairs are taken greedily, closest in x first, each box and return at most once. A paired
 box takes the radar's range (x = range · cos azimuth) and its speed (ego speed + range-rate ·
 range / x; lateral motion neglected, exact for vehicles in their lanes); the lateral offset stays the
-camera's (the camera is better at angles, the radar at range).
+camera's (the camera is better at angles, the radar at range). The returns no box took go to the
+tracker as `RadarReturns`: they may keep a confirmed track measured while the camera misses it.
 """
 
 from __future__ import annotations
@@ -47,6 +51,9 @@ class FusionSpec:
     side_depth: float = 1.5  # m behind the near face whose points give the inner edge (lateral offset)
     edge_percentile: float = 3.0  # robust min / max of those points' y
     face_tolerance: float = 0.3  # m in front of the near face still counted as the object
+    exclusive_fraction: float = 0.25  # of a box's points outside every other box: enough to measure it alone
+    hidden_margin: float = 1.0  # m: a box nearer than this hides the inner edge of one it overlaps
+    hidden_lateral_sigma: float = 2.0  # m, lateral sigma of a box whose inner edge is hidden
     gate_px: float = 1.5  # columns a radar return may fall outside a box
     gate_abs: float = 1.5  # m
     gate_rel: float = 0.02  # of the camera gap (the camera's depth points are exact to centimetres)
@@ -68,9 +75,41 @@ class Measurements:
     score: np.ndarray  # (K,) float
     radar: np.ndarray  # (K,) int64 index of the associated return in frame.radar, -1 for none
     box: np.ndarray | None = None  # (K,) int64 index of the input box each measurement came from
+    unpaired: RadarReturns | None = None  # the radar returns no box took
 
     def __len__(self) -> int:
         return len(self.gap)
+
+
+@dataclass(frozen=True)
+class RadarReturns:
+    """The R radar returns of one frame that no camera box took (ego frame, at the frame's instant).
+
+    They never open a track (the radar does not classify, and a track must be seen by the camera to
+    exist), but they may keep a confirmed one measured through the camera's misses: the tracker
+    updates its gap and speed from them (perception/tracker.py)."""
+
+    gap: np.ndarray  # (R,) m, x of the return's point (range cos azimuth)
+    lateral: np.ndarray  # (R,) m, y of the return's point: the footprint's nearest point, not its centre
+    speed: np.ndarray  # (R,) m/s along the lane; NaN where the geometry makes it unusable
+    sigma: np.ndarray  # (R, 3) standard deviations of gap, lateral (of the point), speed
+
+    def __len__(self) -> int:
+        return len(self.gap)
+
+
+def radar_speed(ego_v: float, r: np.ndarray, az: np.ndarray, rate: np.ndarray, radar: RadarSpec
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Along-lane speed (ego speed + range-rate · range / x) and its sigma of each return; NaN / inf
+    where the return lies more than 60 degrees off the lane or within 0.3 m (lateral motion neglected,
+    exact for vehicles in their lanes)."""
+    x = r * np.cos(az)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = r / x
+    usable = np.isfinite(ratio) & (x > 0.3) & (ratio < 2.0)
+    speed = np.where(usable, ego_v + rate * np.where(usable, ratio, 0.0), np.nan)
+    sigma = np.where(usable, radar.sigma_range_rate * np.where(usable, ratio, 0.0) + 0.05, np.inf)
+    return speed, sigma
 
 
 @functools.lru_cache(maxsize=8)
@@ -96,8 +135,9 @@ def _quantile(x: np.ndarray, q: float) -> float:
 
 
 def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec: FusionSpec = FusionSpec()
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(gap, lateral, has_object (bool), truncated (bool)) of each pixel box [x_min, x_max, y_min, y_max].
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(gap, lateral, has_object, truncated, inner_hidden) of each pixel box [x_min, x_max, y_min, y_max]
+    (the last three bool).
 
     The lateral offset comes from the object's inner edge (the one nearest the ego's centre line, what
     obj.in_path depends on): the `edge_percentile`-th percentile of |y| over the points within
@@ -106,14 +146,25 @@ def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec
     on one side only is `truncated`: the object is leaving the view sideways (beside the ego), and its
     nearest visible point need not be its nearest point, nor its visible edge its inner edge. (A box
     cut on both sides is an object straight ahead that fills the view: its near face is in view.)
+
+    Overlapping boxes. Where boxes overlap, the pixels of the overlap belong to whichever object is in
+    front, and a partly hidden object's box may hold more of its occluder than `near_percentile` (it
+    then took the occluder's gap: a parked car at 22 m measured at 13 m). So a box is measured from its
+    pixels outside every other box when they are at least `exclusive_fraction` of its points (else from
+    all of them: a pedestrian in front of a car lies inside the car's box). And a box whose inner edge
+    (the side towards the lane centre) lies under a box nearer by `hidden_margin` is `inner_hidden`:
+    its visible edge is only a bound on the object's inner edge (an oncoming car emerging beside the
+    lead is seen farther out than it is, then less so, which the tracker would read as a lateral
+    speed into the lane). `measure` gives such a lateral offset `hidden_lateral_sigma`.
     """
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     k = len(boxes)
     gap, lateral, ok = np.zeros(k), np.zeros(k), np.zeros(k, dtype=bool)
     n = frame.depth.shape[0]
     truncated = (boxes[:, 0] <= 0.5) ^ (boxes[:, 1] >= n - 0.5)  # cut on one side: leaving the view
+    hidden = np.zeros(k, dtype=bool)
     if k == 0:
-        return gap, lateral, ok, truncated
+        return gap, lateral, ok, truncated, hidden
     rays = _pixel_rays(frame.camera)
     position = frame.camera.position
     far = frame.camera.far * 0.999
@@ -125,7 +176,15 @@ def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec
     for i in range(k):
         depth = frame.depth[r0s[i]:r1s[i], c0s[i]:c1s[i]]
         window = position + depth[..., None].astype(np.float64) * rays[r0s[i]:r1s[i], c0s[i]:c1s[i]]
-        pts = window[(window[..., 2] >= spec.min_height) & (depth < far)]  # above the road, not sky
+        solid = (window[..., 2] >= spec.min_height) & (depth < far)  # above the road, not sky
+        covered = np.zeros_like(solid)  # pixels of the window inside another box
+        for j in range(k):
+            if j != i:
+                covered[max(r0s[j] - r0s[i], 0):max(r1s[j] - r0s[i], 0),
+                        max(c0s[j] - c0s[i], 0):max(c1s[j] - c0s[i], 0)] = True
+        alone = solid & ~covered
+        n_alone = int(alone.sum())
+        pts = window[alone] if n_alone and n_alone >= spec.exclusive_fraction * solid.sum() else window[solid]
         if len(pts) == 0:
             continue
         xs = pts[:, 0]
@@ -142,7 +201,14 @@ def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec
         else:
             y = lo + halves[i] if lo >= 0 else hi - halves[i]
         gap[i], lateral[i], ok[i] = near, float(y), True
-    return gap, lateral, ok, truncated
+    rows_meet = (r0s[:, None] < r1s[None, :]) & (r0s[None, :] < r1s[:, None])  # (i, j): rows overlap
+    nearer = ok[None, :] & (gap[None, :] < gap[:, None] - spec.hidden_margin)  # (i, j): j in front of i
+    left = lateral > 0  # +y is the image's left: the inner edge of a left object is its box's right side
+    inner = np.where(left, boxes[:, 1], boxes[:, 0])
+    under = np.where(left[:, None], (boxes[None, :, 0] - 1 <= inner[:, None]) & (inner[:, None] < boxes[None, :, 1]),
+                     (boxes[None, :, 0] < inner[:, None]) & (inner[:, None] <= boxes[None, :, 1] + 1))
+    hidden = ok & (rows_meet & nearer & under).any(axis=1)
+    return gap, lateral, ok, truncated, hidden
 
 
 def associate(frame: Any, boxes: np.ndarray, camera_gap: np.ndarray, radar: RadarSpec,
@@ -183,22 +249,23 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
     boxes, classes, scores = boxes[keep], classes[keep], scores[keep]
     boxes[:, 1] = np.maximum(boxes[:, 1], boxes[:, 0] + 1.0)  # quantized boxes can be 0 px wide
     boxes[:, 3] = np.maximum(boxes[:, 3], boxes[:, 2] + 1.0)
-    gap, lateral, ok, truncated = camera_measurements(frame, boxes, classes, spec)
-    boxes, classes, scores, gap, lateral, truncated = (boxes[ok], classes[ok], scores[ok], gap[ok], lateral[ok],
-                                                       truncated[ok])
+    gap, lateral, ok, truncated, hidden = camera_measurements(frame, boxes, classes, spec)
+    boxes, classes, scores, gap, lateral, truncated, hidden = (boxes[ok], classes[ok], scores[ok], gap[ok],
+                                                               lateral[ok], truncated[ok], hidden[ok])
     source = source[ok]
     pairing = associate(frame, boxes, gap, radar, spec)
     # a box leaving the view sideways with no radar return measures nothing reliable: dropped (its
     # track, if any, coasts); with a return, the radar gives its range
     usable_box = ~truncated | (pairing >= 0)
-    boxes, classes, scores, gap, lateral, pairing, truncated = (
+    boxes, classes, scores, gap, lateral, pairing, truncated, hidden = (
         boxes[usable_box], classes[usable_box], scores[usable_box], gap[usable_box], lateral[usable_box],
-        pairing[usable_box], truncated[usable_box])
+        pairing[usable_box], truncated[usable_box], hidden[usable_box])
     source = source[usable_box]
     speed = np.full(len(gap), np.nan)
     sigma = np.stack([spec.camera_sigma + spec.camera_sigma_per_m * np.abs(gap),
                       spec.lateral_sigma + spec.lateral_sigma_per_m * np.abs(gap),
                       np.full(len(gap), np.inf)], axis=1).reshape(-1, 3)
+    sigma[hidden, 1] = np.maximum(sigma[hidden, 1], spec.hidden_lateral_sigma)
     paired = np.flatnonzero(pairing >= 0)
     if len(paired):
         scan = frame.radar
@@ -214,9 +281,19 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
             half = np.array([class_type(int(c)).width / 2 for c in classes[paired][cut]])
             lateral[paired[cut]] = y_in + np.sign(y_in) * half
         sigma[paired, 0] = radar.sigma_range + radar.range_noise_per_m * r
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = r / x
-        usable = np.isfinite(ratio) & (x > 0.3) & (ratio < 2.0)  # within 60 degrees of the lane
-        speed[paired[usable]] = frame.ego_v + rate[usable] * ratio[usable]
-        sigma[paired[usable], 2] = radar.sigma_range_rate * ratio[usable] + 0.05
-    return Measurements(gap, lateral, speed, sigma, classes, scores, pairing, source)
+        speed[paired], sigma[paired, 2] = radar_speed(frame.ego_v, r, az, rate, radar)
+    return Measurements(gap, lateral, speed, sigma, classes, scores, pairing, source,
+                        unpaired_returns(frame, pairing, radar))
+
+
+def unpaired_returns(frame: Any, pairing: np.ndarray, radar: RadarSpec) -> RadarReturns:
+    """The returns of `frame.radar` that no box was paired with (`RadarReturns`)."""
+    scan = frame.radar
+    if scan is None or len(scan) == 0:
+        return RadarReturns(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros((0, 3)))
+    free = np.setdiff1d(np.arange(len(scan)), pairing[pairing >= 0])
+    r, az, rate = scan.range[free], scan.azimuth[free], scan.range_rate[free]
+    speed, sigma_v = radar_speed(frame.ego_v, r, az, rate, radar)
+    sigma_r = radar.sigma_range + radar.range_noise_per_m * r
+    sigma = np.stack([sigma_r, sigma_r + r * np.radians(radar.sigma_azimuth_deg), sigma_v], axis=1).reshape(-1, 3)
+    return RadarReturns(r * np.cos(az), r * np.sin(az), speed, sigma)

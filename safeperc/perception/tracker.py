@@ -23,7 +23,10 @@ sigma `init_speed_sigma`: an unknown object is taken to be standing, the cautiou
 tentative track is confirmed after `confirm_hits` hits within its last `confirm_window` frames, and
 deleted when it can no longer reach that. A confirmed track coasts (predicted, still reported)
 through up to `max_coast` consecutive misses, then is deleted; so is any track whose object is behind
-the ego's rear or whose position sigma exceeds `max_sigma`. The reported speed is the estimate shrunk
+the ego's rear or whose position sigma exceeds `max_sigma`. A confirmed track that no box measured
+may be measured by a radar return that no box took (`RadarReturns`: gap and speed, gated like the
+rest; the lateral offset is not measured by it and keeps growing in sigma): the radar keeps a track
+through the camera's misses in fog, but never opens one. The reported speed is the estimate shrunk
 towards 0 by `speed_confidence` standard deviations (never across 0): the controller's c_i and v_max
 grow with a smaller |v_i|, so an uncertain speed errs on the cautious side.
 
@@ -36,7 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safeperc.perception.fusion import Measurements
+from safeperc.perception.fusion import Measurements, RadarReturns
+from safeperc.world.actors import class_type
 
 _X, _Y, _VX, _VY = range(4)
 _POPCOUNT = np.array([bin(i).count("1") for i in range(1 << 10)], dtype=np.int64)  # hits in a history word
@@ -58,6 +62,9 @@ class TrackerSpec:
     max_sigma: float = 4.0  # m of position sigma beyond which a coasting track is dropped
     behind: float = 4.5  # m: a track whose gap is below -behind has been passed (the ego's length)
     speed_confidence: float = 2.0  # standard deviations the reported speed is shrunk towards 0
+    radar_updates: bool = True  # returns no box took may update a confirmed track the camera missed
+    radar_gate: float = 10.8  # chi-square, 1 dof (gap), 99.9 %
+    radar_lateral: float = 1.0  # m a return's point may lie beyond the track's nominal half width
     n_classes: int = 5
 
     def __post_init__(self) -> None:
@@ -184,6 +191,8 @@ class Tracker:
             self.votes[t, meas.cls[matched]] += meas.score[matched]
             self.score_sum[t] += meas.score[matched]
             self.hits[t] += 1
+        if spec.radar_updates and meas.unpaired is not None and len(meas.unpaired):
+            taken |= self._radar_update(meas.unpaired, odometry, taken)
         self.history = (self.history << 1) & ((1 << spec.confirm_window) - 1)
         self.history[taken] |= 1
         self.misses = np.where(taken, 0, self.misses + 1)
@@ -206,6 +215,49 @@ class Tracker:
         if len(new):
             self._birth(z[new], R[new], has_speed[new], meas.cls[new], meas.score[new])
         return self.views(odometry)
+
+    def _radar_update(self, free: RadarReturns, odometry: float, taken: np.ndarray) -> np.ndarray:
+        """Update confirmed tracks no box measured from the radar returns no box took: gap and speed
+        only (a return's point is the footprint's nearest point, not the centre, so the lateral offset
+        is only checked: within the class's half width + `radar_lateral`). Greedy on the gap's squared
+        Mahalanobis distance within `radar_gate`, and the speed gate. Returns the tracks updated."""
+        spec = self.spec
+        updated = np.zeros(len(self.ids), dtype=bool)
+        cand = np.flatnonzero(self.confirmed & ~taken)
+        if len(cand) == 0:
+            return updated
+        zx = odometry + free.gap  # (R,)
+        has_speed = np.isfinite(free.speed)
+        d2 = (zx[None, :] - self.x[cand, None, _X]) ** 2 / (self.P[cand, None, _X, _X] + free.sigma[None, :, 0] ** 2)
+        half = np.array([class_type(int(c)).width / 2 for c in np.argmax(self.votes[cand], axis=1)])
+        beside = np.abs(free.lateral[None, :] - self.x[cand, None, _Y]) <= half[:, None] + spec.radar_lateral
+        sv = np.sqrt(self.P[cand, None, _VX, _VX] + np.where(has_speed, free.sigma[:, 2], 1.0)[None, :] ** 2)
+        speed_ok = ~has_speed[None, :] | (np.abs(np.where(has_speed, free.speed, 0.0)[None, :]
+                                                 - self.x[cand, None, _VX]) <= spec.speed_gate * sv)
+        cost = np.where((d2 <= spec.radar_gate) & beside & speed_ok, d2, np.inf)
+        rows, cols = [], []
+        used = np.zeros(len(free), dtype=bool)
+        for flat in np.argsort(cost, axis=None, kind="stable"):
+            ti, ri = divmod(int(flat), len(free))
+            if not np.isfinite(cost[ti, ri]):
+                break
+            if not updated[cand[ti]] and not used[ri]:
+                updated[cand[ti]], used[ri] = True, True
+                rows.append(cand[ti])
+                cols.append(ri)
+        if rows:
+            t, r = np.array(rows), np.array(cols)
+            z = np.zeros((len(t), 3))
+            z[:, 0], z[:, 2] = zx[r], np.where(has_speed[r], free.speed[r], 0.0)
+            H = np.zeros((len(t), 3, 4))
+            H[:, 0, _X] = 1.0
+            H[:, 2, _VX] = has_speed[r].astype(np.float64)  # a zero row with unit R: no information
+            R = np.zeros((len(t), 3, 3))
+            R[:, 0, 0] = free.sigma[r, 0] ** 2
+            R[:, 1, 1] = 1.0
+            R[:, 2, 2] = np.where(has_speed[r], np.where(has_speed[r], free.sigma[r, 2], 1.0) ** 2, 1.0)
+            self._update(t, z, H, R)
+        return updated
 
     def _select(self, keep: np.ndarray) -> None:
         for name in ("x", "P", "ids", "history", "misses", "confirmed", "votes", "score_sum", "hits"):

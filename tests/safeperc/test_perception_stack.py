@@ -62,5 +62,55 @@ def test_a_box_on_empty_road_is_no_object(book):
         frame = ep.observe()
     n = frame.camera.resolution
     road_box = np.array([[n * 0.4, n * 0.6, n * 0.85, n * 0.98]])
-    _, _, ok, _ = camera_measurements(frame, road_box, np.array([0]), FusionSpec())
+    _, _, ok, _, _ = camera_measurements(frame, road_box, np.array([0]), FusionSpec())
     assert not ok[0]
+
+
+def _frame_at(book, family, seed, t):
+    """The frame of step t of a perfect-boxes episode (the stack drives it there)."""
+    from safeperc.perception.stack import PerceptionStack
+    from safeperc.perception.tracker import TrackerSpec
+    from safeperc.world.loop import step_lockstep
+
+    ep = Episode(book, make_scenario(family, "eval", seed, book.params))
+    stack = PerceptionStack(tracker_spec=TrackerSpec(dt=float(book.params["dt"])))
+    try:
+        for _ in range(t):
+            frame = ep.observe()
+            step_lockstep([ep], [stack.update(frame, *perfect_boxes(frame))])
+        return ep.observe()
+    finally:
+        ep.close()
+
+
+def test_a_partly_hidden_object_takes_its_own_depth_and_a_loose_lateral(book):
+    """lead_brake 70038 at 5.2 s: a parked car 22 m ahead in the second lane on the left is half hidden
+    by an oncoming car at 13 m. Measured from all its box's pixels it took the oncoming car's depth
+    (13.4 m) and became a phantom beside the lead; from its pixels outside the other boxes it gets its
+    own, and its inner edge, under the nearer car's box, is flagged hidden (so is a far car's whose box
+    begins where the lead truck's ends; the two nearest objects' are in view)."""
+    frame = _frame_at(book, "lead_brake", 70038, 52)
+    gap, lateral, ok, _, hidden = camera_measurements(frame, frame.boxes, frame.classes, FusionSpec())
+    lateral_true = np.array([b.center[1] for b in frame.boxes3d])
+    parked = int(np.argmin(np.abs(lateral_true - 6.5) + np.abs(frame.d - 22.4)))
+    assert abs(frame.d[parked] - 22.4) < 0.5 and ok[parked]
+    assert abs(gap[parked] - frame.d[parked]) < 0.3, (gap, frame.d)
+    assert hidden[parked] and not hidden[frame.d < 15].any()
+    seen = ok & ~hidden
+    assert np.all(np.abs(gap[seen] - frame.d[seen]) < 0.3)
+    assert np.all(np.abs(lateral[seen] - lateral_true[seen]) < 0.5)
+    # the old reading (every pixel of the box) does take the occluder's depth: the case is a real one
+    everything = FusionSpec(exclusive_fraction=np.inf)
+    assert camera_measurements(frame, frame.boxes, frame.classes, everything)[0][parked] < 15.0
+
+
+@pytest.mark.parametrize("seed", [70038, 70046])
+def test_objects_beside_the_ego_are_not_placed_in_its_lane(book, seed):
+    """The two lead_brake episodes (of 50) whose perceived gap jumped by more than 1 m: a vehicle beside
+    the lead, partly behind it, was placed in the lane (docs/world.md). Now no jump, no phantom brake."""
+    from safeperc.perception.metrics import jump_steps
+
+    (r,) = drive(book, [make_scenario("lead_brake", "eval", seed, book.params)], PERFECT_BOXES, steps=100)
+    _, jumps = jump_steps(r.realization, r.perceived_realization)
+    assert r.collision is None and jumps.max() <= 1.0
+    assert r.violations[:, 2:].sum() == 0.0  # r3, r4: nothing braked for

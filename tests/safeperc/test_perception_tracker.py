@@ -93,3 +93,62 @@ def test_same_input_same_tracks_and_reset():
 def test_bad_specs_are_refused():
     with pytest.raises(ValueError, match="confirm_hits"):
         TrackerSpec(confirm_hits=4, confirm_window=3)
+
+
+def returns(gaps, lateral=None, speed=None):
+    from safeperc.perception.fusion import RadarReturns
+
+    gaps = np.asarray(gaps, dtype=np.float64)
+    k = len(gaps)
+    lat = np.zeros(k) if lateral is None else np.asarray(lateral, dtype=np.float64)
+    spd = np.full(k, np.nan) if speed is None else np.asarray(speed, dtype=np.float64)
+    sig = np.tile([0.06, 0.2, 0.15], (k, 1))
+    sig[~np.isfinite(spd), 2] = np.inf
+    return RadarReturns(gaps, lat, spd, sig)
+
+
+def with_returns(m, free):
+    from dataclasses import replace
+
+    return replace(m, unpaired=free)
+
+
+def test_the_radar_keeps_a_braking_lead_tracked_through_camera_misses():
+    """A lead 20 m ahead brakes at 6 m/s^2 (ego standing) and the camera stops seeing it: without the
+    radar its track coasts at the old speed and is deleted; with the radar's returns (which no box took)
+    it stays one track, measured, within 10 cm of the true gap and 0.5 m/s of the true speed."""
+    truth = [(20.0 + 10.0 * 0.1 * t, 10.0) for t in range(10)]
+    g, v = truth[-1]
+    for _ in range(40):
+        v = max(v - 0.6, 0.0)
+        g += v * 0.1
+        truth.append((g, v))
+    for radar, expect in ((True, "kept"), (False, "lost")):
+        tr = Tracker(TrackerSpec(radar_updates=radar, max_coast=8))
+        for t, (g, v) in enumerate(truth):
+            camera = meas([g], speed=[v]) if t < 10 else meas([])
+            views = tr.update(with_returns(camera, returns([g], speed=[v]) if t >= 10 else None), 0.0)
+        if expect == "kept":
+            (view,) = views
+            assert view.track_id == 0 and view.misses == 0
+            assert abs(view.gap - truth[-1][0]) < 0.1 and abs(view.speed_estimate - truth[-1][1]) < 0.5
+        else:
+            assert views == []
+
+
+def test_a_radar_return_never_opens_a_track_nor_updates_one_beside_it():
+    tr = Tracker(TrackerSpec())
+    for _ in range(5):  # returns only: nothing is tracked
+        assert tr.update(with_returns(meas([]), returns([15.0], speed=[0.0])), 0.0) == []
+    assert len(tr) == 0
+    for _ in range(3):  # a car tracked at 15 m in the ego's lane
+        tr.update(meas([15.0], lateral=[0.0]), 0.0)
+    # a return at the same range 3.5 m to the side (a car in the next lane) does not measure it: it coasts
+    (view,) = tr.update(with_returns(meas([]), returns([15.0], lateral=[3.5])), 0.0)
+    assert view.misses == 1
+    # a return at the car's range and bearing does
+    (view,) = tr.update(with_returns(meas([]), returns([15.0], lateral=[0.3])), 0.0)
+    assert view.misses == 0
+    # nor does a return outside the range gate
+    (view,) = tr.update(with_returns(meas([]), returns([19.0], lateral=[0.0])), 0.0)
+    assert view.misses == 1
