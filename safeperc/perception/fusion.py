@@ -98,17 +98,20 @@ class RadarReturns:
         return len(self.gap)
 
 
+NO_RETURNS = RadarReturns(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros((0, 3)))
+
+
 def radar_speed(ego_v: float, r: np.ndarray, az: np.ndarray, rate: np.ndarray, radar: RadarSpec
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Along-lane speed (ego speed + range-rate · range / x) and its sigma of each return; NaN / inf
     where the return lies more than 60 degrees off the lane or within 0.3 m (lateral motion neglected,
     exact for vehicles in their lanes)."""
     x = r * np.cos(az)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = r / x
-    usable = np.isfinite(ratio) & (x > 0.3) & (ratio < 2.0)
-    speed = np.where(usable, ego_v + rate * np.where(usable, ratio, 0.0), np.nan)
-    sigma = np.where(usable, radar.sigma_range_rate * np.where(usable, ratio, 0.0) + 0.05, np.inf)
+    ahead = x > 0.3
+    ratio = r / np.where(ahead, x, 1.0)
+    usable = ahead & (ratio < 2.0)
+    speed = np.where(usable, ego_v + rate * ratio, np.nan)
+    sigma = np.where(usable, radar.sigma_range_rate * ratio + 0.05, np.inf)
     return speed, sigma
 
 
@@ -173,18 +176,20 @@ def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec
     c1s = np.maximum(np.clip(np.ceil(boxes[:, 1]), 1, n).astype(int), c0s + 1)
     r0s = np.clip(np.floor(boxes[:, 2]), 0, n - 1).astype(int)
     r1s = np.maximum(np.clip(np.ceil(boxes[:, 3]), 1, n).astype(int), r0s + 1)
+    boxes_over = np.zeros(frame.depth.shape, dtype=np.int32)  # how many boxes hold each pixel
+    for i in range(k):
+        boxes_over[r0s[i]:r1s[i], c0s[i]:c1s[i]] += 1
     for i in range(k):
         depth = frame.depth[r0s[i]:r1s[i], c0s[i]:c1s[i]]
         window = position + depth[..., None].astype(np.float64) * rays[r0s[i]:r1s[i], c0s[i]:c1s[i]]
         solid = (window[..., 2] >= spec.min_height) & (depth < far)  # above the road, not sky
-        covered = np.zeros_like(solid)  # pixels of the window inside another box
-        for j in range(k):
-            if j != i:
-                covered[max(r0s[j] - r0s[i], 0):max(r1s[j] - r0s[i], 0),
-                        max(c0s[j] - c0s[i], 0):max(c1s[j] - c0s[i], 0)] = True
-        alone = solid & ~covered
-        n_alone = int(alone.sum())
-        pts = window[alone] if n_alone and n_alone >= spec.exclusive_fraction * solid.sum() else window[solid]
+        shared = boxes_over[r0s[i]:r1s[i], c0s[i]:c1s[i]] > 1  # pixels inside another box too
+        if shared.any():
+            alone = solid & ~shared
+            n_alone = np.count_nonzero(alone)
+            if n_alone and n_alone >= spec.exclusive_fraction * np.count_nonzero(solid):
+                solid = alone
+        pts = window[solid]
         if len(pts) == 0:
             continue
         xs = pts[:, 0]
@@ -266,11 +271,14 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
                       spec.lateral_sigma + spec.lateral_sigma_per_m * np.abs(gap),
                       np.full(len(gap), np.inf)], axis=1).reshape(-1, 3)
     sigma[hidden, 1] = np.maximum(sigma[hidden, 1], spec.hidden_lateral_sigma)
+    scan = frame.radar
+    if scan is None or len(scan) == 0:
+        return Measurements(gap, lateral, speed, sigma, classes, scores, pairing, source, NO_RETURNS)
+    scan_speed, scan_sigma = radar_speed(frame.ego_v, scan.range, scan.azimuth, scan.range_rate, radar)
     paired = np.flatnonzero(pairing >= 0)
     if len(paired):
-        scan = frame.radar
         j = pairing[paired]
-        r, az, rate = scan.range[j], scan.azimuth[j], scan.range_rate[j]
+        r, az = scan.range[j], scan.azimuth[j]
         x = r * np.cos(az)
         gap[paired] = x
         # a box cut by the image side: the return's point (the footprint's nearest corner) gives the
@@ -281,19 +289,11 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
             half = np.array([class_type(int(c)).width / 2 for c in classes[paired][cut]])
             lateral[paired[cut]] = y_in + np.sign(y_in) * half
         sigma[paired, 0] = radar.sigma_range + radar.range_noise_per_m * r
-        speed[paired], sigma[paired, 2] = radar_speed(frame.ego_v, r, az, rate, radar)
-    return Measurements(gap, lateral, speed, sigma, classes, scores, pairing, source,
-                        unpaired_returns(frame, pairing, radar))
-
-
-def unpaired_returns(frame: Any, pairing: np.ndarray, radar: RadarSpec) -> RadarReturns:
-    """The returns of `frame.radar` that no box was paired with (`RadarReturns`)."""
-    scan = frame.radar
-    if scan is None or len(scan) == 0:
-        return RadarReturns(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros((0, 3)))
-    free = np.setdiff1d(np.arange(len(scan)), pairing[pairing >= 0])
-    r, az, rate = scan.range[free], scan.azimuth[free], scan.range_rate[free]
-    speed, sigma_v = radar_speed(frame.ego_v, r, az, rate, radar)
+        speed[paired], sigma[paired, 2] = scan_speed[j], scan_sigma[j]
+    free = np.ones(len(scan), dtype=bool)  # the returns no box took
+    free[pairing[paired]] = False
+    r, az = scan.range[free], scan.azimuth[free]
     sigma_r = radar.sigma_range + radar.range_noise_per_m * r
-    sigma = np.stack([sigma_r, sigma_r + r * np.radians(radar.sigma_azimuth_deg), sigma_v], axis=1).reshape(-1, 3)
-    return RadarReturns(r * np.cos(az), r * np.sin(az), speed, sigma)
+    unpaired = RadarReturns(r * np.cos(az), r * np.sin(az), scan_speed[free], np.stack(
+        [sigma_r, sigma_r + r * np.radians(radar.sigma_azimuth_deg), scan_sigma[free]], axis=1).reshape(-1, 3))
+    return Measurements(gap, lateral, speed, sigma, classes, scores, pairing, source, unpaired)
