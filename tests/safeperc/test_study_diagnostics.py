@@ -39,3 +39,37 @@ def test_rows_are_computed_from_the_epochs_and_epoch_zero_is_no_update(tmp_path,
 
 def test_a_folder_without_runs_is_a_usage_error(tmp_path):
     assert study_diagnostics.main([str(tmp_path)]) == 2
+
+
+def test_lr_sweep_rows_come_from_each_studys_cells_and_metrics(tmp_path, capsys):
+    """benchmarks/lr_sweep.py on the committed study (lr 1e-4) and a copy relabelled lr 3e-4 whose rb cell's
+    episodes are doubled: each row's total is the mean of its own cell's episode totals, its update norm
+    the mean of its own metrics; a study without that run or cell gives no row."""
+    import shutil
+
+    import lr_sweep
+
+    root = Path(__file__).resolve().parents[2] / "results" / "STUDY"
+    other = tmp_path / "LR3e-4"
+    for arm in ("rb", "control"):
+        shutil.copytree(root / "runs" / f"{arm}_s0", other / "runs" / f"{arm}_s0")
+        config = json.loads((other / "runs" / f"{arm}_s0" / "config.json").read_text())
+        (other / "runs" / f"{arm}_s0" / "config.json").write_text(json.dumps({**config, "lr": 3e-4}))
+        cell = json.loads((root / "cells" / f"{arm}_s0" / "fog60.json").read_text())
+        if arm == "rb":
+            for e in cell["episodes"]:
+                e["totals"] = [2 * x for x in e["totals"]]
+        (other / "cells" / f"{arm}_s0").mkdir(parents=True)
+        (other / "cells" / f"{arm}_s0" / "fog60.json").write_text(json.dumps(cell))
+    cells, diagnostics, rates = lr_sweep.gather([root, other], seed=0, fog=60.0)
+    expected = [f"{a} @ 0.0001" for a in ("pc", "rb", "mix", "control")] + ["rb @ 0.0003", "control @ 0.0003"]
+    assert rates == [1e-4, 3e-4] and sorted(diagnostics) == sorted(expected)
+    assert lr_sweep.main([str(root), str(other), "--markdown"]) == 0
+    out = capsys.readouterr().out
+    rows = {tuple(c.strip() for c in ln.strip("|").split("|")[:2]): ln
+            for ln in out.splitlines() if ln.startswith("| ")}
+    base = json.loads((root / "cells" / "rb_s0" / "fog60.json").read_text())["episodes"]
+    mean = sum(sum(e["totals"]) for e in base) / len(base)
+    assert f"{mean:.1f} [" in rows[("rb", "0.0001")] and f"{2 * mean:.1f} [" in rows[("rb", "0.0003")]
+    assert ("mix", "0.0003") not in rows and ("pretrained", "-") in rows
+    assert "| rb / control | 0.0003 |" in out
