@@ -25,7 +25,8 @@ deleted when it can no longer reach that. A confirmed track coasts (predicted, s
 through up to `max_coast` consecutive misses, then is deleted; so is any track whose object is behind
 the ego's rear or whose position sigma exceeds `max_sigma`. A confirmed track that no box measured
 may be measured by a radar return that no box took (`RadarReturns`: gap and speed, gated like the
-rest; the lateral offset is not measured by it and keeps growing in sigma): the radar keeps a track
+rest, the return near the point of the track's footprint nearest the radar; a return off the centre
+line also measures the lateral offset, from the footprint's inner edge): the radar keeps a track
 through the camera's misses in fog, but never opens one. The reported speed is the estimate shrunk
 towards 0 by `speed_confidence` standard deviations (never across 0): the controller's c_i and v_max
 grow with a smaller |v_i|, so an uncertain speed errs on the cautious side.
@@ -64,7 +65,8 @@ class TrackerSpec:
     speed_confidence: float = 2.0  # standard deviations the reported speed is shrunk towards 0
     radar_updates: bool = True  # returns no box took may update a confirmed track the camera missed
     radar_gate: float = 10.8  # chi-square, 1 dof (gap), 99.9 %
-    radar_lateral: float = 1.0  # m a return's point may lie beyond the track's nominal half width
+    radar_lateral: float = 1.0  # m (+ 2 lateral sigmas, at most twice it) from the footprint's nearest point
+    radar_width_sigma: float = 0.3  # m, of the centre placed half a nominal width beyond a return's point
     n_classes: int = 5
 
     def __post_init__(self) -> None:
@@ -217,10 +219,17 @@ class Tracker:
         return self.views(odometry)
 
     def _radar_update(self, free: RadarReturns, odometry: float, taken: np.ndarray) -> np.ndarray:
-        """Update confirmed tracks no box measured from the radar returns no box took: gap and speed
-        only (a return's point is the footprint's nearest point, not the centre, so the lateral offset
-        is only checked: within the class's half width + `radar_lateral`). Greedy on the gap's squared
-        Mahalanobis distance within `radar_gate`, and the speed gate. Returns the tracks updated."""
+        """Update confirmed tracks no box measured from the radar returns no box took.
+
+        A return's point is the nearest point of the object's footprint, not its centre. It may measure
+        a track when it lies within `radar_lateral` + 2 lateral sigmas (at most 2 `radar_lateral`: a
+        track measured by the radar alone grows in lateral sigma) of the point of the track's footprint,
+        at its class's nominal width, nearest the radar; its gap is within `radar_gate` (squared
+        Mahalanobis, greedy, closest first) and its speed within the speed gate. It then updates the
+        gap, the speed and — when the point lies off the centre line, so that it is the footprint's
+        inner edge — the lateral offset (the centre half a nominal width beyond it, sigma of the point
+        + `radar_width_sigma`): a track the camera placed in the lane for a car parked beside it is
+        moved out by the car's own returns. Returns the tracks updated."""
         spec = self.spec
         updated = np.zeros(len(self.ids), dtype=bool)
         cand = np.flatnonzero(self.confirmed & ~taken)
@@ -230,12 +239,15 @@ class Tracker:
         has_speed = np.isfinite(free.speed)
         d2 = (zx[None, :] - self.x[cand, None, _X]) ** 2 / (self.P[cand, None, _X, _X] + free.sigma[None, :, 0] ** 2)
         half = np.array([class_type(int(c)).width / 2 for c in np.argmax(self.votes[cand], axis=1)])
-        beside = np.abs(free.lateral[None, :] - self.x[cand, None, _Y]) <= half[:, None] + spec.radar_lateral
+        y = self.x[cand, _Y]
+        nearest = np.clip(0.0, y - half, y + half)  # of the footprint, to the radar on the centre line
+        reach = spec.radar_lateral + np.minimum(2.0 * np.sqrt(self.P[cand, _Y, _Y]), spec.radar_lateral)
+        beside = np.abs(free.lateral[None, :] - nearest[:, None]) <= reach[:, None]
         sv = np.sqrt(self.P[cand, None, _VX, _VX] + np.where(has_speed, free.sigma[:, 2], 1.0)[None, :] ** 2)
         speed_ok = ~has_speed[None, :] | (np.abs(np.where(has_speed, free.speed, 0.0)[None, :]
                                                  - self.x[cand, None, _VX]) <= spec.speed_gate * sv)
         cost = np.where((d2 <= spec.radar_gate) & beside & speed_ok, d2, np.inf)
-        rows, cols = [], []
+        rows, cols = [], []  # candidate index, return index
         used = np.zeros(len(free), dtype=bool)
         for flat in np.argsort(cost, axis=None, kind="stable"):
             ti, ri = divmod(int(flat), len(free))
@@ -243,18 +255,25 @@ class Tracker:
                 break
             if not updated[cand[ti]] and not used[ri]:
                 updated[cand[ti]], used[ri] = True, True
-                rows.append(cand[ti])
+                rows.append(ti)
                 cols.append(ri)
         if rows:
-            t, r = np.array(rows), np.array(cols)
+            c, r = np.array(rows), np.array(cols)
+            t, width = cand[c], half[c]
             z = np.zeros((len(t), 3))
             z[:, 0], z[:, 2] = zx[r], np.where(has_speed[r], free.speed[r], 0.0)
+            # a return off the centre line is the footprint's inner edge: the centre lies half a width
+            # beyond it (as fusion.py does for a box cut by the image side); on the line, no lateral news
+            y_ret = free.lateral[r]
+            off_line = np.abs(y_ret) > 2.0 * free.sigma[r, 1]
+            z[:, 1] = y_ret + np.sign(y_ret) * width
             H = np.zeros((len(t), 3, 4))
             H[:, 0, _X] = 1.0
+            H[:, 1, _Y] = off_line.astype(np.float64)
             H[:, 2, _VX] = has_speed[r].astype(np.float64)  # a zero row with unit R: no information
             R = np.zeros((len(t), 3, 3))
             R[:, 0, 0] = free.sigma[r, 0] ** 2
-            R[:, 1, 1] = 1.0
+            R[:, 1, 1] = np.where(off_line, (free.sigma[r, 1] + spec.radar_width_sigma) ** 2, 1.0)
             R[:, 2, 2] = np.where(has_speed[r], np.where(has_speed[r], free.sigma[r, 2], 1.0) ** 2, 1.0)
             self._update(t, z, H, R)
         return updated

@@ -152,3 +152,21 @@ def test_a_radar_return_never_opens_a_track_nor_updates_one_beside_it():
     # nor does a return outside the range gate
     (view,) = tr.update(with_returns(meas([]), returns([19.0], lateral=[0.0])), 0.0)
     assert view.misses == 1
+
+
+def test_a_return_off_the_centre_line_moves_the_track_to_the_object_it_measures():
+    """A car parked beside the lane (centre 3.5 m left, 1.8 m wide: its nearest point 2.6 m left) that the
+    camera placed at 1.5 m (in the lane) and then missed: its returns move the track out to 3.5 m; a
+    return on the centre line (an object straddling it) says nothing of the lateral offset."""
+    tr = Tracker(TrackerSpec())
+    for _ in range(3):
+        tr.update(meas([20.0], lateral=[1.5]), 0.0)
+    for _ in range(10):
+        (view,) = tr.update(with_returns(meas([]), returns([20.0], lateral=[2.6], speed=[0.0])), 0.0)
+    assert view.misses == 0 and abs(view.lateral - 3.5) < 0.3
+    tr = Tracker(TrackerSpec())
+    for _ in range(3):
+        tr.update(meas([20.0], lateral=[0.4]), 0.0)
+    for _ in range(10):
+        (view,) = tr.update(with_returns(meas([]), returns([20.0], lateral=[0.0], speed=[0.0])), 0.0)
+    assert view.misses == 0 and abs(view.lateral - 0.4) < 0.05
