@@ -1,10 +1,9 @@
 """What each part of the perception stack's occlusion and radar handling does in the closed loop: the same
 episodes driven with the shipped detector through four variants of the stack.
 
-Data flow: make_scenario(family, map eval, 70 001 + i) -> the shipped detector's greedy boxes (one call per
-step for all episodes, as perception/drive.py) -> `PerceptionStack(fusion=..., tracker_spec=...)` of each
-variant -> world/loop.step_lockstep with rules/repaired.rb's controller -> r2 / r3 / r4 summed over the
-episodes, and the collisions. Variants:
+Data flow: make_scenario(family, map eval, 70 001 + i) -> perception/drive.py's `drive` with the shipped
+detector's greedy boxes (one call per step for all episodes) and each variant's FusionSpec and
+TrackerSpec, rules/repaired.rb's controller -> r2 / r3 / r4 summed over the episodes, and the collisions. Variants:
   shipped            FusionSpec(), TrackerSpec()
   no radar updates   TrackerSpec(radar_updates=False): unpaired returns do not update tracks
   no overlap rules   FusionSpec(exclusive_fraction=inf, hidden_margin=inf): every box measured from all its
@@ -26,10 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import rulebook  # noqa: E402
 from safeperc.detector.checkpoint import SHIPPED_CHECKPOINT, load_policy  # noqa: E402
+from safeperc.perception.drive import drive  # noqa: E402
 from safeperc.perception.fusion import FusionSpec  # noqa: E402
-from safeperc.perception.stack import PerceptionStack  # noqa: E402
 from safeperc.perception.tracker import TrackerSpec  # noqa: E402
-from safeperc.world.loop import Episode, step_lockstep  # noqa: E402
 from safeperc.world.rules import DEFAULT_RULES  # noqa: E402
 from safeperc.world.scenarios import make_scenario  # noqa: E402
 
@@ -41,27 +39,6 @@ def variants(dt: float) -> dict[str, tuple[FusionSpec, TrackerSpec]]:
             "no radar updates": (FusionSpec(), TrackerSpec(dt=dt, radar_updates=False)),
             "no overlap rules": (NO_OVERLAP, TrackerSpec(dt=dt)),
             "neither": (NO_OVERLAP, TrackerSpec(dt=dt, radar_updates=False))}
-
-
-def drive(book, policy, scenarios, fog: float, fusion: FusionSpec, tracker: TrackerSpec, steps: int = 100):
-    episodes = [Episode(book, sc, None, fog) for sc in scenarios]
-    stacks = [PerceptionStack(fusion=fusion, tracker_spec=tracker) for _ in scenarios]
-    try:
-        for _ in range(steps):
-            live = [i for i, ep in enumerate(episodes) if not ep.done]
-            if not live:
-                break
-            frames = {i: episodes[i].observe() for i in live}
-            detections = policy.detect(np.stack([frames[i].rgb for i in live]))
-            perceived: list = [()] * len(episodes)
-            for i, d in zip(live, detections):
-                perceived[i] = stacks[i].update(frames[i], d.boxes, d.classes, d.scores)
-            step_lockstep(episodes, perceived)
-        return np.array([ep.violations().sum(axis=0) for ep in episodes]), sum(
-            ep.collision is not None for ep in episodes)
-    finally:
-        for ep in episodes:
-            ep.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,7 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.family}, fog {args.fog:g}, {args.episodes} episodes (sums over them)")
     print("| variant | r2 | r3 | r4 | collisions |\n|---|---|---|---|---|")
     for name, (fusion, tracker) in variants(float(book.params["dt"])).items():
-        totals, collisions = drive(book, policy, scenarios, args.fog, fusion, tracker)
+        driven = drive(book, scenarios, policy, fog=args.fog, batch=len(scenarios), tracker=tracker, fusion=fusion)
+        totals = np.array([r.violations.sum(axis=0) for r in driven])
+        collisions = sum(r.collided for r in driven)
         print(f"| {name} | {totals[:, 1].sum():,.0f} | {totals[:, 2].sum():,.0f} | {totals[:, 3].sum():,.0f} | "
               f"{collisions} |", flush=True)
     return 0

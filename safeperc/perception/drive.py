@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from safeperc.perception.fusion import FusionSpec
 from safeperc.perception.stack import PerceptionStack, perfect_boxes
 from safeperc.perception.tracker import TrackerSpec, TrackView
 from safeperc.world.camera import CameraSpec
@@ -45,8 +46,9 @@ class DrivenEpisode:
 
 def drive(book: RuleBook, scenarios: Sequence[Scenario], perception: str | Any = PERFECT_BOXES,
           fog: float = 0.0, steps: int = 100, batch: int = 25, camera: CameraSpec | None = None,
-          tracker: TrackerSpec | None = None) -> list[DrivenEpisode]:
-    """Drive every scenario with `perception`: "ground-truth", "perfect-boxes" or a DetectorPolicy."""
+          tracker: TrackerSpec | None = None, fusion: FusionSpec | None = None) -> list[DrivenEpisode]:
+    """Drive every scenario with `perception`: "ground-truth", "perfect-boxes" or a DetectorPolicy
+    (`tracker` / `fusion`: the stack's settings; default TrackerSpec(dt of the book), FusionSpec())."""
     if perception == GROUND_TRUTH:
         out = []
         for sc in scenarios:
@@ -59,7 +61,7 @@ def drive(book: RuleBook, scenarios: Sequence[Scenario], perception: str | Any =
     for lo in range(0, len(scenarios), batch):
         group = list(scenarios[lo:lo + batch])
         episodes = [Episode(book, sc, camera, fog) for sc in group]
-        stacks = [PerceptionStack(tracker_spec=spec) for _ in group]
+        stacks = [PerceptionStack(fusion=fusion or FusionSpec(), tracker_spec=spec) for _ in group]
         logs: list[list[tuple[TrackView, ...]]] = [[] for _ in group]
         try:
             for _ in range(steps):
