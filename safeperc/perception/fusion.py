@@ -275,6 +275,7 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
     if scan is None or len(scan) == 0:
         return Measurements(gap, lateral, speed, sigma, classes, scores, pairing, source, NO_RETURNS)
     scan_speed, scan_sigma = radar_speed(frame.ego_v, scan.range, scan.azimuth, scan.range_rate, radar)
+    scan_sigma_r = radar.sigma_range + radar.range_noise_per_m * scan.range
     paired = np.flatnonzero(pairing >= 0)
     if len(paired):
         j = pairing[paired]
@@ -288,12 +289,11 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
             y_in = (r * np.sin(az))[cut]
             half = np.array([class_type(int(c)).width / 2 for c in classes[paired][cut]])
             lateral[paired[cut]] = y_in + np.sign(y_in) * half
-        sigma[paired, 0] = radar.sigma_range + radar.range_noise_per_m * r
+        sigma[paired, 0] = scan_sigma_r[j]
         speed[paired], sigma[paired, 2] = scan_speed[j], scan_sigma[j]
     free = np.ones(len(scan), dtype=bool)  # the returns no box took
     free[pairing[paired]] = False
-    r, az = scan.range[free], scan.azimuth[free]
-    sigma_r = radar.sigma_range + radar.range_noise_per_m * r
+    r, az, sigma_r = scan.range[free], scan.azimuth[free], scan_sigma_r[free]
     unpaired = RadarReturns(r * np.cos(az), r * np.sin(az), scan_speed[free], np.stack(
         [sigma_r, sigma_r + r * np.radians(radar.sigma_azimuth_deg), scan_sigma[free]], axis=1).reshape(-1, 3))
     return Measurements(gap, lateral, speed, sigma, classes, scores, pairing, source, unpaired)

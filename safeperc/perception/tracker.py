@@ -139,10 +139,15 @@ class Tracker:
         det = a * d - b * c
         i0, i1 = innov[..., 0], innov[..., 1]
         d2 = (d * i0 * i0 - (b + c) * i0 * i1 + a * i1 * i1) / det
-        dv = np.abs(z[None, :, 2] - self.x[:, None, _VX])
-        sv = np.sqrt(self.P[:, None, _VX, _VX] + r[None, :, 2, 2])
-        speed_ok = ~has_speed[None, :] | (dv <= self.spec.speed_gate * sv)
+        speed_ok = self._speed_ok(np.arange(len(self.ids)), z[:, 2], r[:, 2, 2], has_speed)
         return np.where((d2 <= self.spec.gate) & speed_ok, d2, np.inf)
+
+    def _speed_ok(self, tracks: np.ndarray, speed: np.ndarray, var: np.ndarray, has_speed: np.ndarray) -> np.ndarray:
+        """(len(tracks), K): True where a measurement has no radar speed, or its speed lies within
+        `speed_gate` standard deviations (track's and measurement's) of the track's."""
+        dv = np.abs(speed[None, :] - self.x[tracks, None, _VX])
+        sv = np.sqrt(self.P[tracks, None, _VX, _VX] + var[None, :])
+        return ~has_speed[None, :] | (dv <= self.spec.speed_gate * sv)
 
     def _update(self, t: np.ndarray, z: np.ndarray, H: np.ndarray, R: np.ndarray) -> None:
         """Kalman update of tracks t (A,) with measurements z (A, 3), H (A, 3, 4), R (A, 3, 3) (Joseph form)."""
@@ -237,15 +242,15 @@ class Tracker:
             return updated
         zx = odometry + free.gap  # (R,)
         has_speed = np.isfinite(free.speed)
+        speed = np.where(has_speed, free.speed, 0.0)  # unit variance where none: a zero H row removes it
+        var_speed = np.where(has_speed, free.sigma[:, 2], 1.0) ** 2
         d2 = (zx[None, :] - self.x[cand, None, _X]) ** 2 / (self.P[cand, None, _X, _X] + free.sigma[None, :, 0] ** 2)
         half = np.array([class_type(int(c)).width / 2 for c in np.argmax(self.votes[cand], axis=1)])
         y = self.x[cand, _Y]
         nearest = np.clip(0.0, y - half, y + half)  # of the footprint, to the radar on the centre line
         reach = spec.radar_lateral + np.minimum(2.0 * np.sqrt(self.P[cand, _Y, _Y]), spec.radar_lateral)
         beside = np.abs(free.lateral[None, :] - nearest[:, None]) <= reach[:, None]
-        sv = np.sqrt(self.P[cand, None, _VX, _VX] + np.where(has_speed, free.sigma[:, 2], 1.0)[None, :] ** 2)
-        speed_ok = ~has_speed[None, :] | (np.abs(np.where(has_speed, free.speed, 0.0)[None, :]
-                                                 - self.x[cand, None, _VX]) <= spec.speed_gate * sv)
+        speed_ok = self._speed_ok(cand, speed, var_speed, has_speed)
         cost = np.where((d2 <= spec.radar_gate) & beside & speed_ok, d2, np.inf)
         rows, cols = [], []  # candidate index, return index
         used = np.zeros(len(free), dtype=bool)
@@ -261,7 +266,7 @@ class Tracker:
             c, r = np.array(rows), np.array(cols)
             t, width = cand[c], half[c]
             z = np.zeros((len(t), 3))
-            z[:, 0], z[:, 2] = zx[r], np.where(has_speed[r], free.speed[r], 0.0)
+            z[:, 0], z[:, 2] = zx[r], speed[r]
             # a return off the centre line is the footprint's inner edge: the centre lies half a width
             # beyond it (as fusion.py does for a box cut by the image side); on the line, no lateral news
             y_ret = free.lateral[r]
@@ -274,7 +279,7 @@ class Tracker:
             R = np.zeros((len(t), 3, 3))
             R[:, 0, 0] = free.sigma[r, 0] ** 2
             R[:, 1, 1] = np.where(off_line, (free.sigma[r, 1] + spec.radar_width_sigma) ** 2, 1.0)
-            R[:, 2, 2] = np.where(has_speed[r], np.where(has_speed[r], free.sigma[r, 2], 1.0) ** 2, 1.0)
+            R[:, 2, 2] = var_speed[r]
             self._update(t, z, H, R)
         return updated
 
