@@ -125,10 +125,12 @@ def _pixel_rays(camera: Any) -> np.ndarray:
     return rays
 
 
-def _points(frame: Any, rows: slice = slice(None), cols: slice = slice(None)) -> np.ndarray:
-    """(h, w, 3) ego-frame point of each pixel of a window, at its metric depth (pixel centres)."""
-    rays = _pixel_rays(frame.camera)[rows, cols]
-    return frame.camera.position + frame.depth[rows, cols, None].astype(np.float64) * rays
+@functools.lru_cache(maxsize=8)
+def _pixel_ray_planes(camera: Any) -> np.ndarray:
+    """(3, H, W): `_pixel_rays` one contiguous plane per axis (x, y, z), for one axis of a window."""
+    planes = np.ascontiguousarray(_pixel_rays(camera).transpose(2, 0, 1))
+    planes.flags.writeable = False
+    return planes
 
 
 def _quantile(x: np.ndarray, q: float) -> float:
@@ -168,35 +170,41 @@ def camera_measurements(frame: Any, boxes: np.ndarray, classes: np.ndarray, spec
     hidden = np.zeros(k, dtype=bool)
     if k == 0:
         return gap, lateral, ok, truncated, hidden
-    rays = _pixel_rays(frame.camera)
+    ray_x, ray_y, ray_z = _pixel_ray_planes(frame.camera)
     position = frame.camera.position
     far = frame.camera.far * 0.999
     halves = [class_type(int(c)).width / 2 for c in classes]
-    c0s = np.clip(np.floor(boxes[:, 0]), 0, n - 1).astype(int)
-    c1s = np.maximum(np.clip(np.ceil(boxes[:, 1]), 1, n).astype(int), c0s + 1)
-    r0s = np.clip(np.floor(boxes[:, 2]), 0, n - 1).astype(int)
-    r1s = np.maximum(np.clip(np.ceil(boxes[:, 3]), 1, n).astype(int), r0s + 1)
+    # pixel windows: [c0, c1) x [r0, r1), at least one pixel, inside the image (np.minimum/np.maximum:
+    # the same as np.clip on these finite values, at a fraction of its call cost)
+    first = np.minimum(np.maximum(np.floor(boxes[:, 0::2]), 0), n - 1).astype(int)  # (K, 2): c0, r0
+    last = np.maximum(np.minimum(np.maximum(np.ceil(boxes[:, 1::2]), 1), n).astype(int), first + 1)  # c1, r1
+    c0s, r0s = first[:, 0], first[:, 1]
+    c1s, r1s = last[:, 0], last[:, 1]
     boxes_over = np.zeros(frame.depth.shape, dtype=np.int32)  # how many boxes hold each pixel
     for i in range(k):
         boxes_over[r0s[i]:r1s[i], c0s[i]:c1s[i]] += 1
     for i in range(k):
-        depth = frame.depth[r0s[i]:r1s[i], c0s[i]:c1s[i]]
-        window = position + depth[..., None].astype(np.float64) * rays[r0s[i]:r1s[i], c0s[i]:c1s[i]]
-        solid = (window[..., 2] >= spec.min_height) & (depth < far)  # above the road, not sky
-        shared = boxes_over[r0s[i]:r1s[i], c0s[i]:c1s[i]] > 1  # pixels inside another box too
+        # each pixel's ego-frame point is position + depth * ray, one axis at a time: z over the window
+        # (what is solid), x and y only over the solid pixels (the same values as the (h, w, 3) points)
+        win = (slice(r0s[i], r1s[i]), slice(c0s[i], c1s[i]))
+        depth = frame.depth[win]
+        depth64 = depth.astype(np.float64)
+        solid = (position[2] + depth64 * ray_z[win] >= spec.min_height) & (depth < far)  # above the road, not sky
+        shared = boxes_over[win] > 1  # pixels inside another box too
         if shared.any():
             alone = solid & ~shared
             n_alone = np.count_nonzero(alone)
             if n_alone and n_alone >= spec.exclusive_fraction * np.count_nonzero(solid):
                 solid = alone
-        pts = window[solid]
-        if len(pts) == 0:
+        solid_depth = depth64[solid]
+        if len(solid_depth) == 0:
             continue
-        xs = pts[:, 0]
+        xs = position[0] + solid_depth * ray_x[win][solid]
         near = _quantile(xs, spec.near_percentile / 100)  # an actual point
         # the near face and the side behind it; points well in front of the near face are occluders
         # (they are fewer than near_percentile of the box), not the object
-        ys = pts[(xs >= near - spec.face_tolerance) & (xs <= near + spec.side_depth), 1]
+        face = (xs >= near - spec.face_tolerance) & (xs <= near + spec.side_depth)
+        ys = position[1] + solid_depth[face] * ray_y[win][solid][face]
         q = spec.edge_percentile / 100
         kl, kh = int(round(q * (len(ys) - 1))), int(round((1 - q) * (len(ys) - 1)))
         part = np.partition(ys, (kl, kh))
@@ -226,7 +234,8 @@ def associate(frame: Any, boxes: np.ndarray, camera_gap: np.ndarray, radar: Rada
         return pairing
     x = scan.range * np.cos(scan.azimuth)
     y = scan.range * np.sin(scan.azimuth)
-    pts = np.stack([x, y, np.full_like(x, radar.height)], axis=1)
+    pts = np.empty((len(x), 3))  # (R, 3) points at the radar's height (column writes: cheaper than np.stack)
+    pts[:, 0], pts[:, 1], pts[:, 2] = x, y, radar.height
     u, _, z = frame.camera.project(pts)
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
     in_cols = ((u[None, :] >= boxes[:, :1] - spec.gate_px) & (u[None, :] <= boxes[:, 1:2] + spec.gate_px)
@@ -267,9 +276,10 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
         pairing[usable_box], truncated[usable_box], hidden[usable_box])
     source = source[usable_box]
     speed = np.full(len(gap), np.nan)
-    sigma = np.stack([spec.camera_sigma + spec.camera_sigma_per_m * np.abs(gap),
-                      spec.lateral_sigma + spec.lateral_sigma_per_m * np.abs(gap),
-                      np.full(len(gap), np.inf)], axis=1).reshape(-1, 3)
+    sigma = np.empty((len(gap), 3))
+    sigma[:, 0] = spec.camera_sigma + spec.camera_sigma_per_m * np.abs(gap)
+    sigma[:, 1] = spec.lateral_sigma + spec.lateral_sigma_per_m * np.abs(gap)
+    sigma[:, 2] = np.inf
     sigma[hidden, 1] = np.maximum(sigma[hidden, 1], spec.hidden_lateral_sigma)
     scan = frame.radar
     if scan is None or len(scan) == 0:
@@ -294,6 +304,8 @@ def measure(frame: Any, boxes: np.ndarray, classes: np.ndarray, scores: np.ndarr
     free = np.ones(len(scan), dtype=bool)  # the returns no box took
     free[pairing[paired]] = False
     r, az, sigma_r = scan.range[free], scan.azimuth[free], scan_sigma_r[free]
-    unpaired = RadarReturns(r * np.cos(az), r * np.sin(az), scan_speed[free], np.stack(
-        [sigma_r, sigma_r + r * np.radians(radar.sigma_azimuth_deg), scan_sigma[free]], axis=1).reshape(-1, 3))
+    free_sigma = np.empty((len(r), 3))
+    free_sigma[:, 0], free_sigma[:, 1], free_sigma[:, 2] = (
+        sigma_r, sigma_r + r * np.radians(radar.sigma_azimuth_deg), scan_sigma[free])
+    unpaired = RadarReturns(r * np.cos(az), r * np.sin(az), scan_speed[free], free_sigma)
     return Measurements(gap, lateral, speed, sigma, classes, scores, pairing, source, unpaired)

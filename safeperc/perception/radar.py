@@ -91,7 +91,7 @@ def scan(spec: RadarSpec, boxes: Sequence[Any], lateral_speed: np.ndarray, ego_v
     speed = np.array([b.speed for b in boxes], dtype=np.float64)  # (A,)
     ped = np.array([b.cls in PEDESTRIAN_CLASSES for b in boxes])
     lo, hi = center[:, :2] - size[:, :2] / 2, center[:, :2] + size[:, :2] / 2
-    near = np.clip(0.0, lo, hi)  # (A, 2): nearest footprint point to the radar at the origin
+    near = np.minimum(np.maximum(0.0, lo), hi)  # (A, 2): nearest footprint point to the radar at the origin
     rng_true = np.hypot(near[:, 0], near[:, 1])
     az_true = np.arctan2(near[:, 1], near[:, 0])
     ahead = near[:, 0] > 0.0
@@ -110,7 +110,8 @@ def scan(spec: RadarSpec, boxes: Sequence[Any], lateral_speed: np.ndarray, ego_v
     noise = rng.standard_normal((n, 3))
     detected = u < np.where(ped, spec.p_detect_pedestrian, spec.p_detect_vehicle)
     keep = np.flatnonzero(in_fov & ~occluded & detected)
-    rel_v = np.stack([speed - ego_v, np.asarray(lateral_speed, dtype=np.float64)], axis=1)  # (A, 2)
+    rel_v = np.empty((n, 2))  # (A, 2): along and across the lane
+    rel_v[:, 0], rel_v[:, 1] = speed - ego_v, lateral_speed
     rate_true = np.einsum("ij,ij->i", near, rel_v) / np.maximum(rng_true, 1e-9)
     sigma_r = spec.sigma_range + spec.range_noise_per_m * rng_true
     return RadarScan(

@@ -36,6 +36,7 @@ Deterministic: no randomness; the output order is the track id order (creation o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -284,6 +285,8 @@ class Tracker:
         return updated
 
     def _select(self, keep: np.ndarray) -> None:
+        if keep.all():
+            return  # nothing deleted (most frames): no copies
         for name in ("x", "P", "ids", "history", "misses", "confirmed", "votes", "score_sum", "hits"):
             setattr(self, name, getattr(self, name)[keep])
 
@@ -314,11 +317,15 @@ class Tracker:
         """The confirmed tracks now (coasting ones included)."""
         out = []
         c = self.spec.speed_confidence
-        for i in np.flatnonzero(self.confirmed):
-            v = float(self.x[i, _VX])
-            s = float(np.sqrt(self.P[i, _VX, _VX]))
+        shown = np.flatnonzero(self.confirmed)
+        # one conversion to Python numbers per array, not one numpy scalar per field (the loop calls this
+        # every step); the arithmetic is the same IEEE operations on the same float64 values
+        x, var_v = self.x[shown].tolist(), self.P[shown, _VX, _VX].tolist()
+        cls = np.argmax(self.votes[shown], axis=1).tolist()
+        mean_score = (self.score_sum[shown] / np.maximum(self.hits[shown], 1)).tolist()
+        for j, (track_id, misses) in enumerate(zip(self.ids[shown].tolist(), self.misses[shown].tolist())):
+            v = x[j][_VX]
+            s = math.sqrt(var_v[j])
             shrunk = max(v - c * s, 0.0) if v >= 0 else min(v + c * s, 0.0)
-            out.append(TrackView(int(self.ids[i]), float(self.x[i, _X] - odometry), float(self.x[i, _Y]), shrunk, v,
-                                 int(np.argmax(self.votes[i])), float(self.score_sum[i] / max(self.hits[i], 1)),
-                                 int(self.misses[i])))
+            out.append(TrackView(track_id, x[j][_X] - odometry, x[j][_Y], shrunk, v, cls[j], mean_score[j], misses))
         return out

@@ -221,6 +221,7 @@ class Episode:
         self.t = 0
         self.records: list[StepRecord] = []
         self._frame: Frame | None = None
+        self._truth: tuple[Box3D, ...] | None = None  # this step's true boxes (observe and apply both need them)
         self._monitor: Any = None  # the online monitor of this episode's book (created at the first step)
         self._offline: str | None = None  # why this book is scored offline instead (the monitor refused it)
         # (capacity, K): row t holds each rule's violation of x_t once decided (NaN until then)
@@ -239,10 +240,12 @@ class Episode:
         self.close()
 
     # ------------------------------------------------------------------ sensing
-    def true_boxes(self) -> list[Box3D]:
-        """Ground-truth 3D boxes of every actor now, in the ego frame."""
+    def true_boxes(self) -> tuple[Box3D, ...]:
+        """Ground-truth 3D boxes of every actor now, in the ego frame, in spawn order."""
         assert self._traffic is not None
-        return self._traffic.boxes(self.ego_front_x, self.ego_y)
+        if self._truth is None:
+            self._truth = tuple(self._traffic.boxes(self.ego_front_x, self.ego_y))
+        return self._truth
 
     def observe(self) -> Frame:
         """The camera frame at the current state (rendered once per step)."""
@@ -285,8 +288,8 @@ class Episode:
         if self.flushed:
             raise EpisodeOver("the episode's scores were flushed at its last step (flush()); reset() it")
         truth = self.true_boxes()
-        state = world_state(self.ego_v, command, truth, self.lane, self.max_objects)
         slots = slot_order(truth, self.lane, self.max_objects)  # the boxes of `state`'s slots
+        state = world_state(self.ego_v, command, truth, self.lane, self.max_objects, slots)
         ids = np.full(self.max_objects, -1, dtype=np.int64)
         ids[:len(slots)] = slots  # a box's index in the spawn order is the object's identity
         self._ensure_monitor()
@@ -311,7 +314,7 @@ class Episode:
         self.ego_v = float(v_next)
         self._traffic.step(self.dt, self.map.lane_width / 2)
         self.t += 1
-        self._frame = None
+        self._frame, self._truth = None, None
         return record
 
     # ------------------------------------------------------------------ online scoring

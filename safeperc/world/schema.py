@@ -97,31 +97,34 @@ def padded_objects(shape: tuple[int, ...]) -> dict[str, np.ndarray]:
     return {key: np.full(shape, pad) for key, pad in OBJECT_PADDING.items()}
 
 
-def boxes_to_state(boxes: Sequence[Box3D], lane: LaneFrame, max_objects: int) -> dict[str, np.ndarray]:
+def boxes_to_state(boxes: Sequence[Box3D], lane: LaneFrame, max_objects: int,
+                   slots: Sequence[int] | None = None) -> dict[str, np.ndarray]:
     """One state's object arrays, each of shape (max_objects,).
 
     Slots are filled in `slot_order`: in-path objects first, then nearest `obj.d` first; when there are
     more boxes than slots, the farthest out-of-path boxes are the ones dropped (they cannot affect any rule).
+    `slots`: `slot_order(boxes, lane, max_objects)` when the caller has it already (the loop records it).
     """
     if max_objects < 1:
         raise ValueError(f"max_objects must be >= 1, got {max_objects}")
-    ordered = [boxes[i] for i in slot_order(boxes, lane, max_objects)]
+    ordered = [boxes[i] for i in (slot_order(boxes, lane, max_objects) if slots is None else slots)]
     state = padded_objects((max_objects,))
-    for slot, box in enumerate(ordered):
-        kind = class_type(box.cls)
-        state["obj.d"][slot] = box.gap
-        state["obj.v"][slot] = box.speed
-        state["obj.a_brake"][slot] = kind.a_brake
-        state["obj.vehicle"][slot] = kind.is_vehicle
-        state["obj.in_path"][slot] = in_path(box, lane)
-        state["obj.valid"][slot] = True
+    n = len(ordered)
+    kinds = [class_type(box.cls) for box in ordered]
+    # one slice assignment per field (the loop builds two states per step; per-slot writes cost more)
+    state["obj.d"][:n] = [box.gap for box in ordered]
+    state["obj.v"][:n] = [box.speed for box in ordered]
+    state["obj.a_brake"][:n] = [kind.a_brake for kind in kinds]
+    state["obj.vehicle"][:n] = [kind.is_vehicle for kind in kinds]
+    state["obj.in_path"][:n] = [in_path(box, lane) for box in ordered]
+    state["obj.valid"][:n] = True
     return state
 
 
 def world_state(ego_v: float, ego_a: float, boxes: Sequence[Box3D], lane: LaneFrame,
-                max_objects: int) -> dict[str, np.ndarray]:
+                max_objects: int, slots: Sequence[int] | None = None) -> dict[str, np.ndarray]:
     """A full world state: `boxes_to_state` plus "ego.v", "ego.a" as 0-d arrays."""
-    state = boxes_to_state(boxes, lane, max_objects)
+    state = boxes_to_state(boxes, lane, max_objects, slots)
     state["ego.v"] = np.asarray(float(ego_v))
     state["ego.a"] = np.asarray(float(ego_a))
     return state
@@ -132,6 +135,8 @@ def stack_states(states: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarra
     if not states:
         raise ValueError("stack_states needs at least one state")
     keys = [k for k in (*EGO_KEYS, *OBJECT_KEYS) if k in states[0]]
+    if len(states) == 1:  # the loop's controller call, every step: a copy with a new axis (np.stack is slower)
+        return {k: np.array(states[0][k])[None] for k in keys}
     return {k: np.stack([np.asarray(s[k]) for s in states]) for k in keys}
 
 

@@ -95,11 +95,26 @@ class Traffic:
         self._width = np.array([s.actor_type.width for s in spawns], dtype=np.float64)
         # per vehicle: time it came to rest inside its brake event (nan: not yet)
         self._stopped_at = np.full(n, np.nan)
+        # the few actors with a scripted event, so that a step visits only them (a scene has up to ~30 actors)
+        self._with_brake = [(i, s) for i, s in enumerate(spawns) if s.brake is not None]
+        self._scripted_motion = [(i, s) for i, s in enumerate(spawns)
+                                 if s.behaviour in ("walk", "cross") or s.lane_change is not None]
+        # what `boxes` reads of each spawn's type, once: (half height, size, class index)
+        self._box_shape = [(s.actor_type.height / 2, (s.actor_type.length, s.actor_type.width, s.actor_type.height),
+                            class_index(s.actor_type)) for s in spawns]
         self._place_all()
 
     def _place_all(self) -> None:
         for body, x, y, h in zip(self.body_ids, self.x, self.y, self.heading):
             self.scene.place(body, x, y, int(h))
+
+    def _place_moved(self, x_before: np.ndarray, y_before: np.ndarray) -> None:
+        """Move the bodies whose pose changed this step. The others stand where the last placement put
+        them: Traffic is the only mover of its bodies (a caller that moves one puts it back, as
+        benchmarks/bench_world.py's replay does), and a scene of parked cars and standing pedestrians
+        then costs no PyBullet call per step for them."""
+        for i in np.flatnonzero((self.x != x_before) | (self.y != y_before)):
+            self.scene.place(self.body_ids[i], self.x[i], self.y[i], int(self.heading[i]))
 
     def _gaps_to_leaders(self, lane_half_width: float) -> tuple[np.ndarray, np.ndarray]:
         """Bumper gap and speed of each driver's nearest obstacle ahead in its lane (inf/0 when none)."""
@@ -124,25 +139,28 @@ class Traffic:
         """Advance every actor by dt and move its body."""
         gap, lead_v = self._gaps_to_leaders(lane_half_width)
         a = idm_acceleration(self.speed, self._v_desired, gap, lead_v, self._a_max, 0.5 * self._a_brake)
-        for i, s in enumerate(self.spawns):
-            if s.brake is None or not self._driving[i] or self.t < s.brake.start:
+        for i, s in self._with_brake:
+            assert s.brake is not None
+            if not self._driving[i] or self.t < s.brake.start:
                 continue
             resting = np.isfinite(self._stopped_at[i])
             if resting and self.t >= self._stopped_at[i] + s.brake.hold:
                 continue  # the event is over: back to IDM
             a[i] = 0.0 if resting else -s.brake.decel
-        a = np.clip(a, -self._a_brake, self._a_max)
+        a = np.minimum(np.maximum(a, -self._a_brake), self._a_max)  # np.clip's values, at less call cost
         a = np.where(self._driving, a, 0.0)
         self.accel = a
         distance, new_speed = advance(self.speed, a, dt)
-        for i, s in enumerate(self.spawns):
-            braking = s.brake is not None and self._driving[i] and self.t >= s.brake.start
+        for i, s in self._with_brake:
+            assert s.brake is not None
+            braking = self._driving[i] and self.t >= s.brake.start
             if braking and new_speed[i] == 0.0 and not np.isfinite(self._stopped_at[i]):
                 self._stopped_at[i] = self.t + dt
+        x_before = self.x.copy()
         self.x += np.where(self._driving, distance * self.heading, 0.0)
         self.speed = np.where(self._driving, new_speed, self.speed)
         y_before = self.y.copy()
-        for i, s in enumerate(self.spawns):
+        for i, s in self._scripted_motion:
             if s.behaviour == "walk":
                 self.x[i] += s.speed * s.heading * dt
             elif s.behaviour == "cross" and self.t + dt > s.cross_start:
@@ -155,7 +173,7 @@ class Traffic:
                 self.y[i] += np.sign(remaining) * min(moved, abs(remaining))
         self.lateral = (self.y - y_before) / dt
         self.t += dt
-        self._place_all()
+        self._place_moved(x_before, y_before)
 
     def along_lane_speed(self) -> np.ndarray:
         """Signed speed of each actor along +x (what the radar reads; crossers move only sideways)."""
@@ -169,13 +187,8 @@ class Traffic:
 
     def boxes(self, ego_front_x: float, ego_y: float) -> list[Box3D]:
         """Ground-truth boxes of all actors in the ego frame (schema.py), in spawn order."""
-        speeds = self.along_lane_speed()
-        return [
-            Box3D(
-                (float(self.x[i] - ego_front_x), float(self.y[i] - ego_y), s.actor_type.height / 2),
-                (s.actor_type.length, s.actor_type.width, s.actor_type.height),
-                float(speeds[i]),
-                class_index(s.actor_type),
-            )
-            for i, s in enumerate(self.spawns)
-        ]
+        # one subtraction and one conversion to Python floats per array (the same values as per actor)
+        xs, ys = (self.x - ego_front_x).tolist(), (self.y - ego_y).tolist()
+        speeds = self.along_lane_speed().tolist()
+        return [Box3D((x, y, half_height), size, v, cls)
+                for x, y, v, (half_height, size, cls) in zip(xs, ys, speeds, self._box_shape)]

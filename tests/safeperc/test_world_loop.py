@@ -158,6 +158,31 @@ def test_ego_dynamics_exact_and_never_reversing(book):
     assert (v[1:][~moving] == 0).all()
 
 
+@pytest.mark.parametrize("family", ["distractors", "ped_crossing", "cut_in", "ped_behind_parked"])
+def test_every_body_stands_where_the_traffic_state_says_and_true_boxes_follow_each_step(book, family):
+    """Traffic moves only the bodies whose pose changed (parked cars and standing pedestrians cost no
+    PyBullet call), and the episode computes its true boxes once per step: after every step each body's
+    PyBullet pose is the traffic state's, and the boxes are those of the new state, not the cached old."""
+    import pybullet
+
+    scenario = make_scenario(family, "eval", 1, book.params)
+    with Episode(book, scenario) as ep:
+        traffic = ep._traffic
+        for _ in range(40):
+            before = ep.true_boxes()
+            assert ep.true_boxes() is before  # one computation per step
+            ep.step()
+            if ep.done:
+                break
+            for body, x, y in zip(traffic.body_ids, traffic.x, traffic.y):
+                (bx, by, _), _ = pybullet.getBasePositionAndOrientation(body, physicsClientId=ep.scene.client)
+                assert (bx, by) == (float(x), float(y))
+            now = ep.true_boxes()
+            assert now == tuple(traffic.boxes(ep.ego_front_x, ep.ego_y))
+            moved = [a != b for a, b in zip(before, now)]
+            assert any(moved)  # the ego or an actor moved: the cache was refreshed
+
+
 def test_reset_replays_the_episode(book):
     scenario = make_scenario("lead_brake", "train", 7, book.params)
     with Episode(book, scenario) as ep:
