@@ -101,8 +101,18 @@ def _reduce_with_where(op: str, values: np.ndarray, mask: np.ndarray) -> np.ndar
     return reduction.plain(np.where(mask, values, reduction.identity))
 
 
+# Below this many rows (states x outer objects), `f.accumulate` along the last axis is cheaper than one
+# ufunc call per column: the closed loop's controller call has one row (16 columns: 1.3 against 29 us).
+_ACCUMULATE_ROWS = 64
+
+
 def _fold_columns(f: np.ufunc, x: np.ndarray) -> np.ndarray:
-    """f folded over the last axis one column at a time (elementwise over the other axes: vectorized)."""
+    """f folded over the last axis one column at a time (elementwise over the other axes: vectorized).
+
+    Few rows: `f.accumulate`, which applies the same binary f in the same order (out = f(out, column k)),
+    so the same bits, signed zeros and NaNs included (tests/rulebook/test_numpy_reduce.py)."""
+    if x.shape[-1] > 1 and x.size <= _ACCUMULATE_ROWS * x.shape[-1]:
+        return f.accumulate(x, axis=-1)[..., -1]
     out = np.array(x[..., 0], copy=True)
     for k in range(1, x.shape[-1]):
         f(out, x[..., k], out=out)

@@ -22,6 +22,7 @@ Fog: I' = I·t + A·(1 − t), t = exp(−k·z) on the z-depth, with k = FOG_K_P
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -57,23 +58,29 @@ class CameraSpec:
         if not 0 < self.near < self.far:
             raise ValueError(f"camera needs 0 < near < far, got near={self.near}, far={self.far}")
 
-    @property
+    # Derived once per camera (cached_property: the frozen fields cannot change; every step reads
+    # them in the view matrix, the radar association and the fusion). The arrays are read-only.
+    @functools.cached_property
     def focal_px(self) -> float:
         return (self.resolution / 2) / np.tan(np.radians(self.fov_deg) / 2)
 
-    @property
+    @functools.cached_property
     def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(forward, right, up) unit vectors of the camera in the ego frame."""
         p = np.radians(self.pitch_deg)
         forward = np.array([np.cos(p), 0.0, np.sin(p)])
         right = np.array([0.0, -1.0, 0.0])
         up = np.array([-np.sin(p), 0.0, np.cos(p)])
+        for axis in (forward, right, up):
+            axis.flags.writeable = False
         return forward, right, up
 
-    @property
+    @functools.cached_property
     def position(self) -> np.ndarray:
         """Camera centre in the ego frame."""
-        return np.array([self.mount_x, 0.0, self.height])
+        centre = np.array([self.mount_x, 0.0, self.height])
+        centre.flags.writeable = False
+        return centre
 
     def projection_matrix(self) -> tuple[float, ...]:
         return tuple(pybullet.computeProjectionMatrixFOV(self.fov_deg, 1.0, self.near, self.far))

@@ -82,3 +82,27 @@ def test_masked_min_and_max_keep_the_sign_of_a_zero():
         expected = book.control(world, controller, backend="reference")
         np.testing.assert_array_equal(expected, [-np.inf, np.inf, -1.0])
         np.testing.assert_array_equal(book.control(world, controller, backend="numpy"), expected)
+
+
+def _fold_one_column_at_a_time(f, x):
+    out = np.array(x[..., 0], copy=True)
+    for k in range(1, x.shape[-1]):
+        f(out, x[..., k], out=out)
+    return out
+
+
+@settings(max_examples=examples(4), deadline=None)
+@given(data=st.data(), shape=st.sampled_from([(1, 16), (3, 5), (2, 1, 7), (64, 3), (65, 3), (200, 4)]),
+       f=st.sampled_from([np.minimum, np.maximum]))
+def test_fold_columns_is_the_column_by_column_fold_bit_for_bit(data, shape, f):
+    """Few rows take `accumulate` (the controller's one-state call), many the column loop: both give
+    the bits of folding f one column at a time, signed zeros, infinities and NaN included."""
+    from rulebook.backends.numpy_backend import _fold_columns
+
+    x = data.draw(arrays(np.float64, shape, elements=SPECIAL))
+    expected = _fold_one_column_at_a_time(f, x)
+    got = _fold_columns(f, x)
+    assert got.shape == expected.shape
+    assert np.array_equal(got.view(np.uint64), expected.view(np.uint64))
+    flags = data.draw(arrays(np.bool_, shape))
+    assert np.array_equal(_fold_columns(np.logical_or, flags), _fold_one_column_at_a_time(np.logical_or, flags))
