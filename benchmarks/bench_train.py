@@ -1,11 +1,12 @@
 """Wall time of a paper-size RL fine-tuning run (20 epochs x 5 rollouts x 100 steps) on this machine.
 
-Usage: .venv/bin/python benchmarks/bench_train.py [--reward rb] [--epochs 20] [--threads 1] [--check]
+Usage: .venv/bin/python benchmarks/bench_train.py [--reward rb] [--epochs 20] [--threads 2] [--check]
        .venv/bin/python benchmarks/bench_train.py --from runs/rl/pc_s0   (report a finished run's timings)
 Runs `safeperc.rl.train.train` from the shipped checkpoint into a temporary folder and prints the
 total and per-epoch seconds split into rollouts (render + sample + fuse + control + step) and the
 rest (attribution, rewards, the gradient pass, the KL estimate, checkpoints). `--check` exits 1
-above 300 s (the issue's budget for a paper-size run on 2 cores). Other jobs on the machine inflate
+above 300 s (the issue's budget for a paper-size run on 2 cores; 2 torch threads by default, the second
+core's share being the image encoder's convolutions and the gradient pass). Other jobs on the machine inflate
 the numbers: the table prints the load average before and after, and a run that started with the
 1-minute load above QUIET_LOAD says that its time is not the machine's alone (the verdict is still
 printed: a slow run on a busy machine fails --check, it is not excused).
@@ -49,7 +50,9 @@ def main() -> int:
     parser.add_argument("--epochs", type=int, default=20)
     parser.add_argument("--rollouts", type=int, default=5)
     parser.add_argument("--steps", type=int, default=100)
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=2,
+                        help="torch threads (default 2: the budget is for a run with 2 cores to itself; "
+                             "`rulebook train` defaults to 1, see TrainConfig.threads)")
     parser.add_argument("--init", default=None)
     parser.add_argument("--from", dest="run", default=None, help="report the timings of a finished run folder")
     parser.add_argument("--check", action="store_true", help=f"exit 1 above {BUDGET_S:.0f} s")

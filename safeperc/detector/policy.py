@@ -3,8 +3,9 @@
 Data flow: camera images -> `DetectorPolicy.sample` / `greedy` -> `TokenSamples` (tokens, per-token
 log-probabilities, mask, class scores) -> `detections` -> boxes, classes, scores for evaluation and
 3D fusion. RL fine-tuning calls `sample` on rollout images and later `log_prob` on the same tokens to
-get differentiable log-probabilities. Both go through one function, `DecodingRules.allowed`, so
-they apply exactly the same masks: coordinates where coordinates go (with x_max >= x_min and
+get differentiable log-probabilities. Both read one grammar, `DecodingRules` (`allowed` for whole
+sequences, `blocked_at` for one position while decoding; tested to be each other's negation), so they
+apply exactly the same masks: coordinates where coordinates go (with x_max >= x_min and
 y_max >= y_min), a class at every fifth position, EOS only between objects, PAD after EOS.
 
 The detection score of a box is the probability of its class token among the class-slot tokens
@@ -57,6 +58,21 @@ class DecodingRules:
         # x_max, y_max (slots 1 and 3) may not fall below the x_min, y_min just emitted
         mask = mask & (((slot != 1) & (slot != 3)) | (vocab >= prev.unsqueeze(-1)))
         return torch.where(finished.unsqueeze(-1), pad_only, mask)
+
+    def blocked_at(self, prev: torch.Tensor, position: int, finished: torch.Tensor,
+                   allow_noise: bool | None = None) -> torch.Tensor:
+        """`~allowed` for a batch at one position: prev, finished (B,) -> (B, V) bool, True where a token
+        may not come next. The same masks as `allowed` with fewer tensor operations (decoding calls it
+        once per token: the position is one Python int, so the slot rules are chosen here, not per row)."""
+        allow_noise = self.allow_noise if allow_noise is None else allow_noise
+        by_position, pad_only = self._tables(allow_noise, prev.device)
+        blocked = ~by_position[position]  # (V,)
+        if position % TOKENS_PER_OBJECT in (1, 3):  # x_max, y_max may not fall below the x_min, y_min just emitted
+            vocab = torch.arange(by_position.shape[1], device=prev.device)
+            blocked = blocked | (vocab < prev.unsqueeze(-1))
+        else:
+            blocked = blocked.expand(prev.shape[0], -1)
+        return torch.where(finished.unsqueeze(-1), ~pad_only, blocked)
 
     def _tables(self, allow_noise: bool, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
         """(L + 1, V) tokens allowed at each position by the slot grammar alone, and the PAD-only row.
@@ -126,6 +142,18 @@ class Detections:
     """(K,) int64 position of each box's first token in the sequence (its five tokens follow)."""
 
 
+def sample_categorical(probs: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    """One index per row of `probs` (B, V), drawn with probability proportional to the row.
+
+    `torch.multinomial(probs, 1, generator=generator)` without its argument checks (a max, a min, a row
+    sum and two host syncs per call, which cost a decoding step ~50 us): the same algorithm on the same
+    draws, so the same indices and the same generator state (argmax of probs / q, q ~ Exp(1) drawn with
+    `exponential_`; tests/safeperc/test_detector_policy.py compares both). The rows come from a masked
+    softmax, so they are finite, non-negative and sum to 1, which is what the checks test."""
+    q = torch.empty_like(probs).exponential_(1, generator=generator)
+    return (probs / q).argmax(dim=-1)
+
+
 def to_model_input(images: np.ndarray | torch.Tensor) -> torch.Tensor:
     """Camera images uint8 (B, H, W, 3) (numpy or torch) -> float (B, 3, H, W) in [0, 1]."""
     x = torch.as_tensor(np.ascontiguousarray(images) if isinstance(images, np.ndarray) else images)
@@ -146,20 +174,31 @@ class DetectorPolicy:
     def tokenizer(self) -> Tokenizer:
         return self.rules.tokenizer
 
-    def _class_scores(self, logits: torch.Tensor, prev: torch.Tensor, position: torch.Tensor,
+    def _class_scores(self, logits: torch.Tensor, prev: torch.Tensor, position: int,
                       finished: torch.Tensor, chosen: torch.Tensor) -> torch.Tensor:
-        class_slot = self.rules.allowed(prev, position, finished, allow_noise=True)
-        probs = F.softmax(logits.masked_fill(~class_slot, float("-inf")), dim=-1)
+        """(B,) detection scores at a class position: the chosen class token's probability among the
+        class-slot tokens, NOISE included, at temperature 1 (0 where the sequence ended or chose EOS)."""
+        class_slot = self.rules.blocked_at(prev, position, finished, allow_noise=True)
+        probs = F.softmax(logits.masked_fill(class_slot, float("-inf")), dim=-1)
         score = probs.gather(-1, chosen.unsqueeze(-1)).squeeze(-1)
-        is_class = (position % TOKENS_PER_OBJECT == CLASS_SLOT) & ~finished & (chosen != self.tokenizer.eos)
+        is_class = ~finished & (chosen != self.tokenizer.eos)
         return torch.where(is_class, score, torch.zeros_like(score))
 
-    @torch.no_grad()
     def sample(self, images: np.ndarray | torch.Tensor, temperature: float = 1.0,
                generator: torch.Generator | None = None) -> TokenSamples:
         """Decode a batch with a KV cache; temperature 0 means greedy (argmax, log-probs at T = 1)."""
         if temperature < 0:
             raise ValueError(f"temperature must be >= 0, got {temperature}")
+        # Inference mode, not only no_grad: no version counters or view tracking on the ~70 small tensor
+        # operations of every decoding step (sampling ~10 % faster, the same values). Its tensors may not
+        # enter autograd later (RL feeds the tokens to `log_prob`), so the results leave as copies.
+        with torch.inference_mode():
+            samples = self._decode(images, temperature, generator)
+        return TokenSamples(samples.tokens.clone(), samples.log_probs.clone(), samples.mask.clone(),
+                            samples.scores.clone())
+
+    def _decode(self, images: np.ndarray | torch.Tensor, temperature: float,
+                generator: torch.Generator | None) -> TokenSamples:
         x = to_model_input(images)
         B, L, tok = x.shape[0], self.rules.length, self.tokenizer
         state = self.model.start(x)
@@ -172,17 +211,17 @@ class DetectorPolicy:
                 break  # every sequence ended: the rest is PAD with log-prob 0
             logits, state = self.model.decode(prev.unsqueeze(1), state)
             logits = logits[:, 0]  # (B, V)
-            position = torch.full((B,), t, dtype=torch.long)
-            allowed = self.rules.allowed(prev, position, finished)
-            scaled = logits / temperature if temperature > 0 else logits
-            logp = F.log_softmax(scaled.masked_fill(~allowed, float("-inf")), dim=-1)  # (B, V)
+            blocked = self.rules.blocked_at(prev, t, finished)
+            # x / 1 is x in IEEE arithmetic: T = 1 (the rollouts' temperature) skips the division
+            scaled = logits / temperature if temperature not in (0.0, 1.0) else logits
+            logp = F.log_softmax(scaled.masked_fill(blocked, float("-inf")), dim=-1)  # (B, V)
             if temperature > 0:
-                chosen = torch.multinomial(logp.exp(), 1, generator=generator).squeeze(1)
+                chosen = sample_categorical(logp.exp(), generator)
             else:
                 chosen = logp.argmax(dim=-1)
             log_probs[:, t] = logp.gather(1, chosen.unsqueeze(1)).squeeze(1)
             if t % TOKENS_PER_OBJECT == CLASS_SLOT:  # scores are 0 elsewhere: skip the second softmax
-                scores[:, t] = self._class_scores(logits, prev, position, finished, chosen)
+                scores[:, t] = self._class_scores(logits, prev, t, finished, chosen)
             tokens[:, t] = chosen
             finished = finished | (chosen == tok.eos) | (chosen == tok.pad)
             prev = chosen

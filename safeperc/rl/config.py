@@ -83,7 +83,9 @@ class TrainConfig:
     threads: int = 1
     """torch.set_num_threads in the entry point. One: rendering is single-threaded and a second torch
     thread on 2 shared cores oversubscribes them (measured: a 500-step epoch took 431 s of rollouts with
-    2 threads beside another job, 13 s with 1)."""
+    2 threads beside another job, 13 s with 1), and the study runs two trainings at once. With the 2
+    cores to itself a run is faster with 2 (the image encoder's convolutions and the gradient pass:
+    `benchmarks/bench_train.py`, which uses 2, docs/results.md "Speed")."""
     families_weights: tuple[float, ...] = field(default=())
     """Optional weights of `families` (empty = uniform)."""
     kl_images: int = 64

@@ -108,3 +108,52 @@ def test_grammar_tables_are_the_instances_own_and_not_part_of_its_value():
     assert set(a._tables_by_key) == {(False, "cpu"), (True, "cpu")}
     c = dataclasses.replace(a, allow_noise=True)
     assert not c._tables_by_key and torch.equal(b.allowed(prev, pos, done), first)
+
+
+@settings(max_examples=examples(0.25), deadline=None)
+@given(st.integers(0, 10_000), st.booleans(), st.sampled_from([None, False, True]))
+def test_blocked_at_is_the_negation_of_allowed_at_every_position(seed, allow_noise, noise_override):
+    """Decoding reads `blocked_at` (one position, a Python int); log_prob reads `allowed` (any
+    positions): the two must be one grammar, at every position, after any token, finished or not."""
+    rules = DecodingRules(TOK, 4, allow_noise)
+    g = torch.Generator().manual_seed(seed)
+    B = 1 + seed % 6
+    for position in range(rules.length):
+        prev = torch.randint(0, TOK.vocab_size, (B,), generator=g)
+        finished = torch.rand(B, generator=g) < 0.3
+        expected = ~rules.allowed(prev, torch.full((B,), position), finished, allow_noise=noise_override)
+        assert torch.equal(rules.blocked_at(prev, position, finished, allow_noise=noise_override), expected)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_sample_categorical_draws_what_torch_multinomial_draws(seed):
+    """The sampler without multinomial's checks is multinomial's algorithm on the same draws: the same
+    indices and the same generator state afterwards (so a rollout's later draws do not shift)."""
+    from safeperc.detector.policy import sample_categorical
+
+    g = torch.Generator().manual_seed(seed)
+    B, V = 1 + seed % 7, 5 + 37 * seed % 200
+    allowed = torch.rand(B, V, generator=g) < 0.5
+    allowed[:, seed % V] = True
+    logits = torch.randn(B, V, generator=g) * (1 + seed % 4)
+    probs = torch.log_softmax(logits.masked_fill(~allowed, float("-inf")), dim=-1).exp()
+    g_torch, g_ours = torch.Generator().manual_seed(seed + 1), torch.Generator().manual_seed(seed + 1)
+    for _ in range(3):  # consecutive draws from one generator, as in decoding
+        expected = torch.multinomial(probs, 1, generator=g_torch).squeeze(1)
+        assert torch.equal(sample_categorical(probs, g_ours), expected)
+    assert torch.equal(g_ours.get_state(), g_torch.get_state())
+
+
+def test_samples_are_ordinary_tensors_that_autograd_and_callers_may_use():
+    """Sampling runs in inference mode; what it returns must not be inference tensors: RL feeds the
+    tokens to `log_prob` under autograd and callers may write into them."""
+    policy = make_policy(3)
+    imgs = images(5, 2)
+    out = policy.sample(imgs, 1.0, torch.Generator().manual_seed(0))
+    assert not any(t.is_inference() for t in (out.tokens, out.log_probs, out.mask, out.scores))
+    policy.model.train()
+    logp = policy.log_prob(imgs, out.tokens)
+    logp.sum().backward()
+    assert policy.model.head.weight.grad is not None and policy.model.head.weight.grad.abs().sum() > 0
+    assert torch.allclose(logp.detach(), out.log_probs, atol=1e-5)
+    out.tokens[0, 0] = TOK.eos  # writable
