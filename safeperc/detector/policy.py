@@ -16,6 +16,7 @@ lowers it even when decoding is not allowed to emit NOISE.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -24,6 +25,21 @@ import torch.nn.functional as F
 from safeperc.detector.augment import sequence_length
 from safeperc.detector.model import Pix2SeqDetector
 from safeperc.detector.tokenizer import CLASS_SLOT, TOKENS_PER_OBJECT, Tokenizer
+
+
+class GrammarTables(NamedTuple):
+    """The slot grammar of one (allow_noise, device), as tensors built once (`DecodingRules._tables`)."""
+
+    allowed: torch.Tensor
+    """(L + 1, V) tokens allowed at each position by the slot grammar alone."""
+    pad_only: torch.Tensor
+    """(V,) the row of a finished sequence: PAD only."""
+    blocked: torch.Tensor
+    """~allowed, for decoding's per-position masks (`blocked_at`)."""
+    not_pad: torch.Tensor
+    """~pad_only."""
+    vocab: torch.Tensor
+    """(V,) the token indices, for the x_max >= x_min and y_max >= y_min rule."""
 
 
 @dataclass(frozen=True)
@@ -35,7 +51,7 @@ class DecodingRules:
     """Most objects in one sequence; EOS is forced after this many."""
     allow_noise: bool = False
     """Whether the class slot may emit NOISE ("no object"); off for evaluation, as in Pix2Seq."""
-    _tables_by_key: dict[tuple[bool, str], tuple[torch.Tensor, torch.Tensor]] = field(
+    _tables_by_key: dict[tuple[bool, str], GrammarTables] = field(
         default_factory=dict, init=False, repr=False, compare=False)
     """The grammar tables this instance built, per (allow_noise, device) (`_tables`); not part of its value."""
 
@@ -51,13 +67,12 @@ class DecodingRules:
         finished: whether EOS (or PAD) already occurred before `position`.
         """
         allow_noise = self.allow_noise if allow_noise is None else allow_noise
-        by_position, pad_only = self._tables(allow_noise, prev.device)
-        mask = by_position[position]  # (*S, V): what each slot allows, before the x_max >= x_min rule
+        tables = self._tables(allow_noise, prev.device)
+        mask = tables.allowed[position]  # (*S, V): what each slot allows, before the x_max >= x_min rule
         slot = (position % TOKENS_PER_OBJECT).unsqueeze(-1)
-        vocab = torch.arange(by_position.shape[1], device=prev.device)
         # x_max, y_max (slots 1 and 3) may not fall below the x_min, y_min just emitted
-        mask = mask & (((slot != 1) & (slot != 3)) | (vocab >= prev.unsqueeze(-1)))
-        return torch.where(finished.unsqueeze(-1), pad_only, mask)
+        mask = mask & (((slot != 1) & (slot != 3)) | (tables.vocab >= prev.unsqueeze(-1)))
+        return torch.where(finished.unsqueeze(-1), tables.pad_only, mask)
 
     def blocked_at(self, prev: torch.Tensor, position: int, finished: torch.Tensor,
                    allow_noise: bool | None = None) -> torch.Tensor:
@@ -65,20 +80,19 @@ class DecodingRules:
         may not come next. The same masks as `allowed` with fewer tensor operations (decoding calls it
         once per token: the position is one Python int, so the slot rules are chosen here, not per row)."""
         allow_noise = self.allow_noise if allow_noise is None else allow_noise
-        by_position, pad_only = self._tables(allow_noise, prev.device)
-        blocked = ~by_position[position]  # (V,)
+        tables = self._tables(allow_noise, prev.device)
+        blocked = tables.blocked[position]  # (V,)
         if position % TOKENS_PER_OBJECT in (1, 3):  # x_max, y_max may not fall below the x_min, y_min just emitted
-            vocab = torch.arange(by_position.shape[1], device=prev.device)
-            blocked = blocked | (vocab < prev.unsqueeze(-1))
+            blocked = blocked | (tables.vocab < prev.unsqueeze(-1))
         else:
             blocked = blocked.expand(prev.shape[0], -1)
-        return torch.where(finished.unsqueeze(-1), ~pad_only, blocked)
+        return torch.where(finished.unsqueeze(-1), tables.not_pad, blocked)
 
-    def _tables(self, allow_noise: bool, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-        """(L + 1, V) tokens allowed at each position by the slot grammar alone, and the PAD-only row.
+    def _tables(self, allow_noise: bool, device: torch.device) -> GrammarTables:
+        """The slot grammar's tables (`GrammarTables`).
 
-        Built once per (allow_noise, device): decoding calls `allowed` once per token, and rebuilding
-        the grammar every time cost a seventh of the sampling time."""
+        Built once per (allow_noise, device): decoding reads them once per token, and rebuilding the
+        grammar every time cost a seventh of the sampling time."""
         key = (allow_noise, str(device))
         cache = self._tables_by_key
         if key not in cache:
@@ -95,7 +109,8 @@ class DecodingRules:
                     rows.append(is_class)
                 else:
                     rows.append((v < tok.n_bins) | ((position % TOKENS_PER_OBJECT == 0) & (v == tok.eos)))
-            cache[key] = (torch.stack(rows), v == tok.pad)
+            allowed, pad_only = torch.stack(rows), v == tok.pad
+            cache[key] = GrammarTables(allowed, pad_only, ~allowed, ~pad_only, v)
         return cache[key]
 
     def masks_for(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -116,20 +116,13 @@ def radar_speed(ego_v: float, r: np.ndarray, az: np.ndarray, rate: np.ndarray, r
 
 
 @functools.lru_cache(maxsize=8)
-def _pixel_rays(camera: Any) -> np.ndarray:
-    """(H, W, 3) ego-frame ray of every pixel centre, scaled to unit z-depth (cached per camera)."""
+def _pixel_ray_planes(camera: Any) -> np.ndarray:
+    """(3, H, W) ego-frame ray of every pixel centre, scaled to unit z-depth, one contiguous plane per
+    axis (x, y, z: the fusion reads one axis of a window at a time); cached per camera, read-only."""
     n = camera.resolution
     v, u = np.mgrid[0:n, 0:n].astype(np.float64) + 0.5
-    rays = camera.rays(u, v)
-    rays.flags.writeable = False  # shared by every caller with an equal camera: nobody may edit it
-    return rays
-
-
-@functools.lru_cache(maxsize=8)
-def _pixel_ray_planes(camera: Any) -> np.ndarray:
-    """(3, H, W): `_pixel_rays` one contiguous plane per axis (x, y, z), for one axis of a window."""
-    planes = np.ascontiguousarray(_pixel_rays(camera).transpose(2, 0, 1))
-    planes.flags.writeable = False
+    planes = np.ascontiguousarray(camera.rays(u, v).transpose(2, 0, 1))
+    planes.flags.writeable = False  # shared by every caller with an equal camera: nobody may edit it
     return planes
 
 
