@@ -19,6 +19,21 @@ share one loop, and one membership test per set); aggregates nested inside an ag
 as an inner loop. Equal subtrees are computed once per scope (the IR is hash-consed as for numpy).
 The serial kernel (one thread) is the same body in one `for i in range(n)`.
 
+That is the compacted kernel, for any number of object slots m. Worlds of 1 to MAX_UNROLLED_SLOTS slots
+whose program nests no aggregate in another's body get the unrolled kernel instead, generated for that m:
+
+    for i in range(n):                        # innermost: LLVM vectorizes it, 4 states per AVX2 op
+        <slot 0: member test, bodies, folds as selects>  ...  <slot m-1: the same>
+        <definitions>; out[i].s{k} = <rule k>
+
+Every slot's bodies are computed and folded where the slot is a member, in slot order, with the same
+operations per state as the compacted kernel: the same bits (tested), in ~0.5x its time on the paper's
+rules (docs/logs.md). Numeric object fields and `out` are passed as record views (one field per slot),
+whose constant offsets LLVM can vectorize where a 2-D index's run-time row length stops it; boolean
+fields as words of up to 8 slots' bytes (`bool_words`), one load per word; a piecewise of
+one unary call in every branch (`if o.vehicle then sqrt(a) else sqrt(b)`) is one call of the selected
+argument; the parallel kernel calls the serial one on chunks of states.
+
 Semantics are the reference interpreter's (backends/reference.py): IEEE division (x/0 = +-inf,
 0/0 = nan; numba's error model "numpy"), sqrt of a negative is 0, min/max of a NaN is NaN, empty
 aggregates are sum 0, min +inf, max -inf, all true, any false, count 0, `x ^ y` as IEEE pow (0 ^ negative
@@ -63,6 +78,7 @@ MISSING_NUMBA = ("backend `fused` needs numba, which is not installed: pip insta
 # negative-index wraparound from every array access (about 10% of the paper's kernel).
 NONNEGATIVE = "0x7FFFFFFFFFFFFFFF"
 CHUNK = 1024  # states per unit of work of the parallel kernel (and per allocation of its slot lists)
+MAX_UNROLLED_SLOTS = 16  # worlds with more object slots get the compacted kernel (see `unrollable`)
 
 # ---------------------------------------------------------------- op tables (one entry per IR op)
 # Each entry formats Python source from the source of its operands (temporaries or literals).
@@ -75,6 +91,7 @@ BINARY: dict[str, str] = {
 }
 CALL: dict[str, str] = {"sqrt": "_sqrt({0})", "abs": "abs({0})", "min": "_min2", "max": "_max2",
                         "clip": "_clip({0}, {1}, {2})"}
+ONE_CALL = {"sqrt", "abs"}  # unary functions a piecewise of calls is hoisted out of (unrolled kernels)
 # Aggregates: (initial value, the statement that folds one slot's value `b` into `acc` where `member`).
 # Selects, not branches: a non-member's `b` may be anything (NaN included) and is never used.
 # min/max keep the first of equal values (Python's min/max) and stick at NaN once one is seen.
@@ -161,10 +178,16 @@ class KernelSource:
 class KernelGenerator:
     """IR roots -> the Python source of one numba kernel. One method per node kind."""
 
-    def __init__(self, program: ir.Program, defs: Mapping[str, ir.Node], roots: Sequence[ir.Node]):
+    def __init__(self, program: ir.Program, defs: Mapping[str, ir.Node], roots: Sequence[ir.Node],
+                 slots: int | None = None):
         self.program = program
         self.defs = defs
         self.roots = list(roots)
+        # None: compacted loops over a run-time number of slots. An int m: the kernel is for worlds with
+        # exactly m object slots, every loop over the objects unrolled (see `unrolled_kernel`).
+        self.unrolled = slots
+        self.slot: dict[int, int] = {}  # unrolled: depth -> the slot whose copy of a body is emitted
+        self.booleans = {"obj.valid", *(k for k, ty in required_fields(program).items() if isinstance(ty, ir.BoolT))}
         self.lines: list[str] = []
         self.indent = 2  # inside `def` and `for i in prange`
         self.counter = 0
@@ -217,7 +240,9 @@ class KernelGenerator:
             value = self.expr(root)
             if isinstance(root.ty, ir.BoolT):
                 value = f"(1.0 if {value} else 0.0)"
-            self.emit(f"out[i, {k}] = {value}")
+            self.emit(f"out[i].s{k} = {value}" if self.unrolled is not None else f"out[i, {k}] = {value}")
+        if self.unrolled is not None:
+            return self.unrolled_kernel(body_start)
         body = [*self.finite_check(), *self.lines[body_start:]]
         args = [*self.fields.values(), *self.params.values(), "out", "nonfinite"]
         # The slot lists of the compacted loops (`m` integers each) are allocated once per call in the
@@ -239,6 +264,35 @@ class KernelGenerator:
             text += "\n\n" + "\n".join([lines[0].format(name=name), *lines[1:]]) + "\n"
         return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
 
+    def unrolled_kernel(self, body_start: int) -> KernelSource:
+        """The kernel for worlds of exactly `m` object slots, every loop over them unrolled (m copies of
+        each body, member tests as selects): the loop over states is then the innermost loop and has no
+        data-dependent branch, so LLVM vectorizes it, four states per AVX2 instruction, with the same
+        operations in the same order per state (the results are the compacted kernel's, bit for bit).
+
+        Numeric object fields are passed as (n,) record arrays with one field `s{j}` per slot (a zero-copy
+        view of the (n, m) array), boolean ones as words (`bool_words`), and `out` as an (n, roots) record
+        view: a record's fields are at constant offsets, where a 2-D index `[i, j]` multiplies by the
+        run-time row length, which LLVM can only vectorize by guessing that it is 1.
+        """
+        valid = self.field("obj.valid")
+        body = [*self.finite_check(), *self.lines[body_start:]]
+        args = [*self.fields.values(), *self.params.values(), "out", "nonfinite"]
+        # The serial kernel is compiled in the module (the parallel one calls it): numba's parfor
+        # lowering of the unrolled body itself took 26 s to compile (the paper's, 8 slots) and was not
+        # vectorized.
+        serial = ["@_kernel", f"def kernel_serial({', '.join(args)}):", f"    n = {valid}.shape[0]",
+                  "    bad = False", "    for i in range(n):", *body, "    nonfinite[0] = bad"]
+        chunk = [f"{a}[lo:hi]" for a in self.fields.values()] + list(self.params.values())
+        parallel = [f"def kernel_parallel({', '.join(args)}):", f"    n = {valid}.shape[0]",
+                    f"    for c in prange((n + {CHUNK - 1}) // {CHUNK}):",
+                    f"        lo = (c * {CHUNK}) & {NONNEGATIVE}", f"        hi = min(n, lo + {CHUNK})",
+                    f"        kernel_serial({', '.join(chunk)}, out[lo:hi], nonfinite[c:c + 1])"]
+        text = ('\n\n# numba\'s on-disk cache only for a module loaded from a file\n'
+                '_kernel = njit(error_model="numpy", nogil=True, cache="__file__" in globals())\n\n\n'
+                + "\n".join(serial) + "\n\n\n" + "\n".join(parallel) + "\n")
+        return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
+
     def finite_check(self) -> list[str]:
         """The lines (at the state loop's indent) setting `bad` when a numeric field the kernel reads holds
         NaN or +-inf: ego fields at every state, object fields in valid slots only (padded slots may hold
@@ -251,7 +305,12 @@ class KernelGenerator:
         if ego:  # x * 0.0 is NaN exactly when x is NaN or +-inf; the sum of such terms, when one is
             zero = " + ".join(f"{arg}[i] * 0.0" for arg in ego)
             lines += [f"{pad}z = {zero}", f"{pad}bad |= z != z"]
-        if obj:  # branch-free: a boolean OR per slot, no float accumulator (whose chain would serialize)
+        if obj and self.unrolled is not None:
+            valid = self.field("obj.valid")
+            for j in range(self.unrolled):
+                zero = " + ".join(f"{arg}[i].s{j} * 0.0" for arg in obj)
+                lines += [f"{pad}z = {zero}", f"{pad}bad |= ({self.slot_value('obj.valid', j)}) & (z != z)"]
+        elif obj:  # branch-free: a boolean OR per slot, no float accumulator (whose chain would serialize)
             valid = self.field("obj.valid")
             zero = " + ".join(f"{arg}[i, jf] * 0.0" for arg in obj)
             lines += [f"{pad}for jf in range(m):", f"{pad}    z = {zero}", f"{pad}    bad |= {valid}[i, jf] & (z != z)"]
@@ -365,6 +424,22 @@ class KernelGenerator:
             groups.setdefault(tuple(id(c) for c in agg.conds), []).append(k)
         j = f"j{depth}"
         valid = self.field("obj.valid")
+        if self.unrolled is not None:
+            # Unrolled: every slot's copy of the bodies, folded where the slot is a member (a select);
+            # slots in order, as the reference visits them.
+            for members in groups.values():
+                for slot in range(self.unrolled):
+                    self.slot[depth] = slot
+                    with self.scoped(indent=False):
+                        member = self.conjunction(self.slot_value("obj.valid", slot), aggregates[members[0]].conds)
+                        for k in members:
+                            b = self.expr(aggregates[k].body)
+                            self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b, member=member))
+                del self.slot[depth]
+            for agg, acc in zip(aggregates, accs):
+                self.memo[id(agg)] = acc
+                self.keep.append(agg)
+            return
         for members in groups.values():
             # Compacted: first the members' slots, listed without a branch (a membership test on random
             # data is a branch mispredicted about once per member), then a loop over the members only.
@@ -430,7 +505,20 @@ class KernelGenerator:
     def expr_ObjField(self, node: ir.ObjField) -> str:
         if node.name.startswith(ir.NEXT) or node.name in ir.STEP_QUANTITIES:
             raise BackendError(f"backend `fused` scores states, not steps: `{node.var}.{node.name}` is lemma-only")
-        return f"{self.field('obj.' + node.name)}[i, j{int(node.var[1:])}]"
+        depth = int(node.var[1:])
+        if self.unrolled is not None:
+            return self.slot_value("obj." + node.name, self.slot[depth])
+        return f"{self.field('obj.' + node.name)}[i, j{depth}]"
+
+    def slot_value(self, key: str, slot: int) -> str:
+        """Unrolled kernels: an object field's value at state i, slot `slot`. A numeric field is a record
+        array, one field per slot; a boolean one is read as little-endian words of up to 8 slots' bytes
+        (`bool_words`), one load per word instead of a byte inserted into a vector per slot."""
+        arg = self.field(key)
+        if key not in self.booleans:
+            return f"{arg}[i].s{slot}"
+        word, byte = bool_slot(self.unrolled or 0, slot)
+        return f"((np.uint64({arg}[i].w{word}) >> np.uint64({8 * byte})) & np.uint64(255)) != np.uint64(0)"
 
     def expr_DefRef(self, node: ir.DefRef) -> str:
         if node.name not in self.defs_done:
@@ -468,6 +556,17 @@ class KernelGenerator:
     def expr_Piecewise(self, node: ir.Piecewise) -> str:
         """The first true condition wins. Every branch is computed (all are pure and IEEE arithmetic
         never traps) and the result selected, so the loop has no data-dependent branch to mispredict."""
+        values = [value for _, value in node.cases] + [node.otherwise]
+        fns = {v.fn if isinstance(v, ir.Call) and len(v.args) == 1 else "" for v in values}
+        fn = next(iter(fns))
+        if self.unrolled is not None and len(fns) == 1 and fn in ONE_CALL:
+            # `if c then sqrt(x) else sqrt(y)` as `sqrt(if c then x else y)`: the same value, one call
+            # (a vectorized sqrt costs as much as several multiplies) where both would be computed.
+            args = [v.args[0] for v in values if isinstance(v, ir.Call)]
+            inner = ir.Piecewise(ty=args[-1].ty, cases=tuple((c, a) for (c, _), a in zip(node.cases, args)),
+                                 otherwise=args[-1])
+            self.keep.append(inner)
+            return CALL[fn].format(self.expr(inner))
         result = _typed(self.expr(node.otherwise), node.ty)
         for cond, value in reversed(node.cases):
             c, v = self.expr(cond), _typed(self.expr(value), node.ty)
@@ -498,6 +597,8 @@ class KernelGenerator:
         return self.memo[id(node)]
 
     def aggregate_loop_nested(self, node: ir.Aggregate, depth: int) -> None:
+        if self.unrolled is not None:
+            raise BackendError("backend `fused`: nested aggregates are compiled compacted only (internal)")
         if node.op not in AGGREGATE:
             raise BackendError(f"backend `fused` cannot compile the aggregate `{node.op}`")
         self.hoist([node], depth)
@@ -544,10 +645,65 @@ def _typed(source: str, ty: ir.Type) -> str:
     return f"float({source})"
 
 
-def generate(program: ir.Program, roots: Sequence[ir.Node], defs: Mapping[str, ir.Node] | None = None
-             ) -> KernelSource:
-    """The source of the kernel computing `roots` (nodes of `program`, or their interned copies)."""
-    return KernelGenerator(program, dict(program.defs) if defs is None else defs, roots).kernel()
+def generate(program: ir.Program, roots: Sequence[ir.Node], defs: Mapping[str, ir.Node] | None = None,
+             slots: int | None = None) -> KernelSource:
+    """The source of the kernel computing `roots` (nodes of `program`, or their interned copies);
+    `slots` an int: the unrolled kernel for worlds with exactly that many object slots."""
+    return KernelGenerator(program, dict(program.defs) if defs is None else defs, roots, slots).kernel()
+
+
+def unrollable(roots: Sequence[ir.Node], defs: Mapping[str, ir.Node], slots: int) -> bool:
+    """Whether the kernel for `roots` is compiled unrolled for worlds of `slots` object slots: from 1 to
+    MAX_UNROLLED_SLOTS slots (code grows with the count), no aggregate nested in another's body (it
+    would need m copies per copy), and a little-endian machine (boolean slots are read as words)."""
+    if not 1 <= slots <= MAX_UNROLLED_SLOTS or not roots or sys.byteorder != "little":  # see `bool_words`
+        return False
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        for n in ir.walk(todo.pop()):
+            if isinstance(n, ir.Aggregate) and int(n.var[1:]) > 1:
+                return False
+            if isinstance(n, ir.DefRef) and n.name not in seen:
+                seen.add(n.name)
+                todo.append(defs[n.name])
+    return True
+
+
+def _word_sizes(slots: int) -> list[int]:
+    """A row of `slots` one-byte booleans cut into words of 8, 4, 2, 1 bytes, largest first."""
+    sizes = []
+    while slots:
+        size = next(b for b in (8, 4, 2, 1) if b <= slots)
+        sizes.append(size)
+        slots -= size
+    return sizes
+
+
+def bool_slot(slots: int, slot: int) -> tuple[int, int]:
+    """(word, byte within the word) holding boolean slot `slot` of a row of `slots` (see `bool_words`)."""
+    start = 0
+    for word, size in enumerate(_word_sizes(slots)):
+        if slot < start + size:
+            return word, slot - start
+        start += size
+    raise IndexError(slot)
+
+
+def bool_words(x: np.ndarray) -> np.ndarray:
+    """An (n, m) C-contiguous boolean array as an (n,) record array of little-endian unsigned words
+    w0, w1, ... (8, 4, 2, 1 bytes, largest first): a view, no copy; slot j is byte `bool_slot(m, j)`."""
+    sizes = _word_sizes(x.shape[1])
+    offsets = [sum(sizes[:k]) for k in range(len(sizes))]
+    words = np.dtype({"names": [f"w{k}" for k in range(len(sizes))], "formats": [f"<u{b}" for b in sizes],
+                      "offsets": offsets, "itemsize": x.shape[1]})
+    return x.view(words).reshape(x.shape[0])
+
+
+def _records(x: np.ndarray) -> np.ndarray:
+    """An (n, m) C-contiguous array as an (n,) record array, fields s0..s{m-1}: a view, no copy."""
+    fields = np.dtype([(f"s{j}", x.dtype) for j in range(x.shape[1])])
+    return x.view(fields).reshape(x.shape[0])
 
 
 # ---------------------------------------------------------------- compiled programs
@@ -563,36 +719,41 @@ class FusedProgram:
     compilation in the next process (a CLI run, a Ray worker); an unwritable directory only costs time.
     """
 
-    def __init__(self, program: ir.Program, cache_dir: str | os.PathLike | None = None):
+    def __init__(self, program: ir.Program, cache_dir: str | os.PathLike | None = None, unroll: bool = True):
         self.program = program
+        self.unroll = unroll  # False: always the compacted kernel (tests compare the two)
         table: dict[ir.Node, ir.Node] = {}
         self.defs = {name: intern(body, table) for name, body in program.defs}
         self.rules = [intern(r.body, table) for r in program.rules]
         self.controllers = {c.name: intern(c.body, table) for c in program.controllers}
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.numeric = {k for k, ty in required_fields(program).items() if isinstance(ty, ir.FloatT)}
-        self._sources: dict[tuple[int, ...], KernelSource] = {}
-        self._kernels: dict[tuple[tuple[int, ...], bool], Any] = {}
+        self._sources: dict[tuple[tuple[int, ...], int | None], KernelSource] = {}
+        self._kernels: dict[tuple[tuple[int, ...], int | None, bool], Any] = {}
 
-    def source(self, roots: Sequence[ir.Node]) -> KernelSource:
-        key = tuple(id(r) for r in roots)  # roots are this object's own (interned) nodes: ids are stable
+    def source(self, roots: Sequence[ir.Node], slots: int | None = None) -> KernelSource:
+        """The kernel's source: compacted (`slots` None) or unrolled for `slots` object slots."""
+        key = (tuple(id(r) for r in roots), slots)  # roots are this object's own (interned) nodes: ids are stable
         if key not in self._sources:
             try:
-                self._sources[key] = generate(self.program, roots, self.defs)
+                self._sources[key] = generate(self.program, roots, self.defs, slots)
             except RecursionError:
                 raise BackendError("backend `fused` cannot compile expressions nested this deeply; use "
                                    "backend `numpy`") from None
         return self._sources[key]
 
-    def kernel(self, roots: Sequence[ir.Node], parallel: bool):
-        """The compiled kernel (numba dispatcher) for `roots`."""
-        key = (tuple(id(r) for r in roots), parallel)
+    def kernel(self, roots: Sequence[ir.Node], parallel: bool, slots: int | None = None):
+        """The compiled kernel (numba dispatcher) for `roots` (`slots` as in `source`)."""
+        key = (tuple(id(r) for r in roots), slots, parallel)
         if key not in self._kernels:
             numba = _numba()
-            module = _load_module(HELPERS_SOURCE + self.source(roots).text, self.cache_dir)
+            module = _load_module(HELPERS_SOURCE + self.source(roots, slots).text, self.cache_dir)
             fn = getattr(module, "kernel_parallel" if parallel else "kernel_serial")
             cache = getattr(module, "__file__", None) is not None
-            self._kernels[key] = numba.njit(parallel=parallel, error_model="numpy", nogil=True, cache=cache)(fn)
+            if isinstance(fn, numba.core.dispatcher.Dispatcher):  # compiled in its module (unrolled serial)
+                self._kernels[key] = fn
+            else:
+                self._kernels[key] = numba.njit(parallel=parallel, error_model="numpy", nogil=True, cache=cache)(fn)
         return self._kernels[key]
 
     def evaluate(self, roots: Sequence[ir.Node], world: Mapping[str, np.ndarray], params: Mapping[str, float],
@@ -607,21 +768,26 @@ class FusedProgram:
                                     or not 1 <= threads <= limit):
             raise RulebookError(f"threads must be an integer from 1 to {limit} (numba's thread pool), got {threads!r}")
         threads = numba.get_num_threads() if threads is None else threads
-        src = self.source(roots)
-        n = len(world["obj.valid"])
+        n, m = world["obj.valid"].shape
+        slots = m if self.unroll and unrollable(roots, self.defs, m) else None
+        src = self.source(roots, slots)
         out = np.empty((n, len(roots)), dtype=np.float64)
         args: list[Any] = [_contiguous(world[k]) for k in src.fields]  # the kernel's arrays, then its floats
+        if slots is not None:  # object fields and `out` as record views (same memory)
+            args = [a if not k.startswith("obj.") else bool_words(a) if a.dtype == np.bool_ else _records(a)
+                    for k, a in zip(src.fields, args)]
         args += [float(params[p]) for p in src.params]
+        result = out if slots is None else _records(out)
         if threads == 1:
             nonfinite = np.zeros(1, dtype=np.bool_)
-            self.kernel(roots, parallel=False)(*args, out, nonfinite)
+            self.kernel(roots, parallel=False, slots=slots)(*args, result, nonfinite)
         else:
             nonfinite = np.zeros(max(1, -(-n // CHUNK)), dtype=np.bool_)
-            fn = self.kernel(roots, parallel=True)
+            fn = self.kernel(roots, parallel=True, slots=slots)
             previous = numba.get_num_threads()
             numba.set_num_threads(threads)
             try:
-                fn(*args, out, nonfinite)
+                fn(*args, result, nonfinite)
             finally:
                 numba.set_num_threads(previous)
         if nonfinite.any():  # a NaN or inf among the values read: name the field and the index

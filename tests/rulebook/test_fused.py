@@ -18,6 +18,7 @@ from rulebook import ir
 from rulebook.api import Rulebook
 from rulebook.backends import fused
 from rulebook.errors import BackendError, EvaluationError, RulebookError, WorldError
+from rulebook.world import validate_world
 from tests.profiles import examples
 from tests.rulebook.worlds import params, worlds
 
@@ -58,14 +59,15 @@ def test_fused_equals_reference_on_shipped_files(path):
     check()
 
 
+@pytest.mark.parametrize("slots", [6, fused.MAX_UNROLLED_SLOTS + 1])  # the unrolled kernel, the compacted one
 @pytest.mark.parametrize("path", RULE_FILES)
-def test_parallel_kernel_equals_serial_bit_for_bit(path):
+def test_parallel_kernel_equals_serial_bit_for_bit(path, slots):
     """Splitting states over threads changes nothing: each state's loop is the same code."""
     import numba
 
     book = BOOKS[path]
     rng = np.random.default_rng(1)
-    world = _random_world(book.program, 5000, 6, rng)
+    world = _random_world(book.program, 5000, slots, rng)
     serial = book.score(world, backend="fused", threads=1)
     parallel = book.score(world, backend="fused", threads=min(2, numba.config.NUMBA_NUM_THREADS))
     assert serial.tobytes() == parallel.tobytes()
@@ -84,6 +86,107 @@ def _random_world(program: ir.Program, n: int, m: int, rng) -> dict:
                 world[f"{prefix}.{f.name}"] = rng.uniform(-5, 40, shape)
     world["obj.valid"] = rng.random((n, m)) < 0.7
     return world
+
+
+# ---------------------------------------------------------------- the unrolled kernel and the compacted one
+
+
+def _both_kernels(book: Rulebook, world, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(unrolled, compacted) scores of a validated world: the same program compiled both ways."""
+    unrolled = fused.FusedProgram(book.program)
+    compacted = fused.FusedProgram(book.program, unroll=False)
+    return tuple(ev.evaluate([*ev.rules, *ev.controllers.values()], world, book.params, threads=threads)
+                 for ev in (unrolled, compacted))  # type: ignore[return-value]
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> None:
+    """Equal values, NaN where NaN, and the same sign of every zero."""
+    np.testing.assert_array_equal(a, b)
+    assert np.array_equal(np.signbit(a), np.signbit(b))
+
+
+@pytest.mark.parametrize("path", RULE_FILES)
+def test_unrolled_kernel_equals_compacted_bit_for_bit_on_shipped_files(path):
+    """The unrolled kernel (every loop over the m slots written out, states vectorized) computes the same
+    operations in the same order per state as the compacted one: the same bits, NaN and -0.0 included."""
+    book = BOOKS[path]
+    world = validate_world(book.program, _random_world(book.program, 3000, 8, np.random.default_rng(4)))
+    _same_bits(*_both_kernels(book, world))
+
+
+def test_unrolled_kernel_equals_compacted_bit_for_bit_on_random_programs():
+    from tests.rulebook.programs import program_settings, rule_files
+
+    @program_settings(0.01)
+    @given(data=st.data())
+    def check(data):
+        program = rulebook.loads(data.draw(rule_files(), label="program"), verify=False, name="random.rb").program
+        book = Rulebook(program, data.draw(params(program), label="params"))
+        world = data.draw(worlds(program, max_states=5, max_objects=4), label="world")
+        try:
+            world = validate_world(program, world)
+        except RulebookError:
+            return  # a world the scorers refuse: no kernel runs
+        _same_bits(*_both_kernels(book, world))
+
+    check()
+
+
+def test_which_worlds_get_the_unrolled_kernel():
+    """1 to MAX_UNROLLED_SLOTS slots and no aggregate nested in another's body; otherwise compacted."""
+    ev = BOOKS["rules/paper.rb"]._fused
+    assert [fused.unrollable(ev.rules, ev.defs, m) for m in (0, 1, 8, fused.MAX_UNROLLED_SLOTS,
+                                                             fused.MAX_UNROLLED_SLOTS + 1)] == [
+        False, True, True, True, False]
+    nested = rulebook.loads("world { ego { x: float 1 } object { d: float 1 } }\n"
+                            "rule r = sum(count(p.d < o.d for p in objects) for o in objects)\n", verify=False)
+    nev = fused.FusedProgram(nested.program)
+    assert not fused.unrollable(nev.rules, nev.defs, 3)
+    world = _random_world(nested.program, 40, 3, np.random.default_rng(0))
+    np.testing.assert_allclose(nested.score(world, backend="fused"), nested.score(world, backend="reference"), **TOL)
+
+
+def test_the_unrolled_paper_kernel_is_vectorized_with_one_sqrt_per_slot(tmp_path):
+    """Why the unrolled kernel exists: LLVM vectorizes its loop over states (vector types in the optimized
+    IR of the serial kernel). `if o.vehicle then sqrt(a) else sqrt(b)` is compiled as one sqrt of the
+    selected argument, and O's membership is tested once per slot."""
+    book = BOOKS["rules/paper.rb"]
+    ev = fused.FusedProgram(book.program, cache_dir=tmp_path)  # compiled here: numba cannot inspect cached code
+    world = _random_world(book.program, 64, 8, np.random.default_rng(0))
+    ev.evaluate(ev.rules, validate_world(book.program, world), book.params, threads=1)
+    kernel = ev.kernel(ev.rules, parallel=False, slots=8)
+    assert "x double>" in kernel.inspect_llvm(kernel.signatures[0])
+    serial = ev.source(ev.rules, 8).text.split("def kernel_serial")[1].split("def kernel_parallel")[0]
+    assert serial.count("_sqrt(") == 8 and "range(m)" not in serial
+    assert all(serial.count(f"f_obj_in_path[i].w0) >> np.uint64({8 * j}))") == 1 for j in range(8))
+
+
+@pytest.mark.parametrize("m", range(1, fused.MAX_UNROLLED_SLOTS + 1))
+def test_boolean_slots_read_as_words_are_the_slots(m):
+    """The unrolled kernel reads a row of m booleans as words of 8/4/2/1 bytes: each slot's byte, decoded
+    as the kernel does, is that slot, and the view shares the array's memory."""
+    x = np.random.default_rng(m).random((50, m)) < 0.5
+    words = fused.bool_words(x)
+    assert words.shape == (50,) and np.shares_memory(words, x)
+    for j in range(m):
+        word, byte = fused.bool_slot(m, j)
+        assert np.array_equal((words[f"w{word}"].astype(np.uint64) >> np.uint64(8 * byte)) & np.uint64(255) != 0,
+                              x[:, j])
+
+
+def test_the_unrolled_kernel_allocates_nothing_per_object():
+    book = BOOKS["rules/paper.rb"]
+    n, m = 100_000, 16
+    world = _random_world(book.program, n, m, np.random.default_rng(0))
+    book.score({k: v[:10] for k, v in world.items()}, backend="fused", threads=1)  # compile first
+    tracemalloc.start()
+    out = book.score(world, backend="fused", threads=1)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert out.shape == (n, 4)
+    assert peak < out.nbytes + 0.05 * n * m * 8, f"peak {peak / 2**20:.1f} MiB"  # the output, not one N x M array
+    kernel = book._fused.source(book._fused.rules, m).text.split("def kernel_serial")[1]
+    assert not any(f"np.{alloc}" in kernel for alloc in ("empty", "zeros", "ones", "full", "array"))
 
 
 # ---------------------------------------------------------------- edge cases, as a table
