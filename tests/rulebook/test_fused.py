@@ -174,21 +174,6 @@ def test_boolean_slots_read_as_words_are_the_slots(m):
                               x[:, j])
 
 
-def test_the_unrolled_kernel_allocates_nothing_per_object():
-    book = BOOKS["rules/paper.rb"]
-    n, m = 100_000, 16
-    world = _random_world(book.program, n, m, np.random.default_rng(0))
-    book.score({k: v[:10] for k, v in world.items()}, backend="fused", threads=1)  # compile first
-    tracemalloc.start()
-    out = book.score(world, backend="fused", threads=1)
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    assert out.shape == (n, 4)
-    assert peak < out.nbytes + 0.05 * n * m * 8, f"peak {peak / 2**20:.1f} MiB"  # the output, not one N x M array
-    kernel = book._fused.source(book._fused.rules, m).text.split("def kernel_serial")[1]
-    assert not any(f"np.{alloc}" in kernel for alloc in ("empty", "zeros", "ones", "full", "array"))
-
-
 # ---------------------------------------------------------------- edge cases, as a table
 
 SCHEMA = """
@@ -322,11 +307,12 @@ def test_compiled_kernels_are_owned_by_the_book_and_shared_with_param_copies():
     assert rulebook.load("rules/paper.rb", verify=False)._fused is not book._fused
 
 
-def test_no_temporaries_of_size_n_by_m():
+@pytest.mark.parametrize("m", [fused.MAX_UNROLLED_SLOTS, 32])  # the unrolled kernel, the compacted one
+def test_no_temporaries_of_size_n_by_m(m):
     """The kernel allocates nothing per object: peak traced memory (the (N, K) output and its NaN check)
-    is far below one N x M array."""
+    is far below one N x M array; the compacted kernel's only allocations are its slot lists."""
     book = BOOKS["rules/paper.rb"]
-    n, m = 100_000, 32
+    n = 100_000
     world = _random_world(book.program, n, m, np.random.default_rng(0))
     book.score({k: v[:10] for k, v in world.items()}, backend="fused", threads=1)  # compile first
     tracemalloc.start()
@@ -334,9 +320,15 @@ def test_no_temporaries_of_size_n_by_m():
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert out.shape == (n, 4)
-    assert peak < 0.25 * n * m * 8, f"peak {peak / 2**20:.1f} MiB"
-    allocations = [line.strip() for line in book._fused.source(book._fused.rules).text.splitlines() if "np." in line]
-    assert allocations and all(a.endswith("= np.empty(m, np.int64)") for a in allocations), allocations  # slot lists
+    assert peak < out.nbytes + 0.05 * n * m * 8, f"peak {peak / 2**20:.1f} MiB"  # the output, not one N x M array
+    slots = m if fused.unrollable(book._fused.rules, book._fused.defs, m) else None
+    assert (slots is None) == (m > fused.MAX_UNROLLED_SLOTS)
+    kernel = book._fused.source(book._fused.rules, slots).text
+    allocations = [line.strip() for line in kernel.splitlines() if "np." in line and "np.uint64" not in line]
+    if slots is None:
+        assert allocations and all(a.endswith("= np.empty(m, np.int64)") for a in allocations), allocations
+    else:
+        assert not allocations, allocations
 
 
 def test_an_empty_world_and_no_objects():
