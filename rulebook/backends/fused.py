@@ -184,7 +184,7 @@ class KernelGenerator:
         self.defs = defs
         self.roots = list(roots)
         # None: compacted loops over a run-time number of slots. An int m: the kernel is for worlds with
-        # exactly m object slots, every loop over the objects unrolled (see `unrolled_kernel`).
+        # exactly m object slots, every loop over the objects unrolled (see `unrolled_text`).
         self.unrolled = slots
         self.slot: dict[int, int] = {}  # unrolled: depth -> the slot whose copy of a body is emitted
         self.booleans = {"obj.valid", *(k for k, ty in required_fields(program).items() if isinstance(ty, ir.BoolT))}
@@ -241,18 +241,21 @@ class KernelGenerator:
             if isinstance(root.ty, ir.BoolT):
                 value = f"(1.0 if {value} else 0.0)"
             self.emit(f"out[i].s{k} = {value}" if self.unrolled is not None else f"out[i, {k}] = {value}")
-        if self.unrolled is not None:
-            return self.unrolled_kernel(body_start)
+        # `nonfinite` gets, per chunk of states, whether a numeric value the kernel reads is NaN or +-inf
+        # (in a valid slot, or at the ego): the world's NaN/inf check rides on the kernel's own reads
+        # instead of a pass over the data of its own.
         body = [*self.finite_check(), *self.lines[body_start:]]
         args = [*self.fields.values(), *self.params.values(), "out", "nonfinite"]
+        text = (self.compacted_text if self.unrolled is None else self.unrolled_text)(valid, body, args)
+        return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
+
+    def compacted_text(self, valid: str, body: list[str], args: list[str]) -> str:
+        """The module text of the compacted kernels: `kernel_parallel` and `kernel_serial`, one body."""
         # The slot lists of the compacted loops (`m` integers each) are allocated once per call in the
         # serial kernel, once per chunk of states in the parallel one (each thread its own); the loop
         # body is the same code, so that threads change no result.
         alloc = [f"{slots} = np.empty(m, np.int64)" for slots in self.scratch]
         shape = [f"def {{name}}({', '.join(args)}):", f"    n = {valid}.shape[0]", f"    m = {valid}.shape[1]"]
-        # `nonfinite` gets, per chunk of states, whether a numeric value the kernel reads is NaN or +-inf
-        # (in a valid slot, or at the ego): the world's NaN/inf check rides on the kernel's own reads
-        # instead of a pass over the data of its own.
         serial = [*shape, *("    " + a for a in alloc), "    bad = False", "    for i in range(n):", *body,
                   "    nonfinite[0] = bad"]
         parallel = [*shape, f"    for c in prange((n + {CHUNK - 1}) // {CHUNK}):", *("        " + a for a in alloc),
@@ -262,22 +265,20 @@ class KernelGenerator:
         text = ""
         for name, lines in (("kernel_parallel", parallel), ("kernel_serial", serial)):
             text += "\n\n" + "\n".join([lines[0].format(name=name), *lines[1:]]) + "\n"
-        return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
+        return text
 
-    def unrolled_kernel(self, body_start: int) -> KernelSource:
-        """The kernel for worlds of exactly `m` object slots, every loop over them unrolled (m copies of
-        each body, member tests as selects): the loop over states is then the innermost loop and has no
-        data-dependent branch, so LLVM vectorizes it, four states per AVX2 instruction, with the same
-        operations in the same order per state (the results are the compacted kernel's, bit for bit).
+    def unrolled_text(self, valid: str, body: list[str], args: list[str]) -> str:
+        """The module text of the kernels for worlds of exactly `m` object slots, every loop over them
+        unrolled (m copies of each body, member tests as selects): the loop over states is then the
+        innermost loop and has no data-dependent branch, so LLVM vectorizes it, four states per AVX2
+        instruction, with the same operations in the same order per state (the results are the
+        compacted kernel's, bit for bit).
 
         Numeric object fields are passed as (n,) record arrays with one field `s{j}` per slot (a zero-copy
         view of the (n, m) array), boolean ones as words (`bool_words`), and `out` as an (n, roots) record
         view: a record's fields are at constant offsets, where a 2-D index `[i, j]` multiplies by the
         run-time row length, which LLVM can only vectorize by guessing that it is 1.
         """
-        valid = self.field("obj.valid")
-        body = [*self.finite_check(), *self.lines[body_start:]]
-        args = [*self.fields.values(), *self.params.values(), "out", "nonfinite"]
         # The serial kernel is compiled in the module (the parallel one calls it): numba's parfor
         # lowering of the unrolled body itself took 26 s to compile (the paper's, 8 slots) and was not
         # vectorized.
@@ -288,10 +289,9 @@ class KernelGenerator:
                     f"    for c in prange((n + {CHUNK - 1}) // {CHUNK}):",
                     f"        lo = (c * {CHUNK}) & {NONNEGATIVE}", f"        hi = min(n, lo + {CHUNK})",
                     f"        kernel_serial({', '.join(chunk)}, out[lo:hi], nonfinite[c:c + 1])"]
-        text = ('\n\n# numba\'s on-disk cache only for a module loaded from a file\n'
+        return ('\n\n# numba\'s on-disk cache only for a module loaded from a file\n'
                 '_kernel = njit(error_model="numpy", nogil=True, cache="__file__" in globals())\n\n\n'
                 + "\n".join(serial) + "\n\n\n" + "\n".join(parallel) + "\n")
-        return KernelSource(text, tuple(self.fields), tuple(self.params), len(self.roots))
 
     def finite_check(self) -> list[str]:
         """The lines (at the state loop's indent) setting `bad` when a numeric field the kernel reads holds
@@ -422,45 +422,42 @@ class KernelGenerator:
         groups: dict[tuple[int, ...], list[int]] = {}
         for k, agg in enumerate(aggregates):
             groups.setdefault(tuple(id(c) for c in agg.conds), []).append(k)
-        j = f"j{depth}"
-        valid = self.field("obj.valid")
-        if self.unrolled is not None:
-            # Unrolled: every slot's copy of the bodies, folded where the slot is a member (a select);
-            # slots in order, as the reference visits them.
-            for members in groups.values():
-                for slot in range(self.unrolled):
-                    self.slot[depth] = slot
-                    with self.scoped(indent=False):
-                        member = self.conjunction(self.slot_value("obj.valid", slot), aggregates[members[0]].conds)
-                        for k in members:
-                            b = self.expr(aggregates[k].body)
-                            self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b, member=member))
-                del self.slot[depth]
-            for agg, acc in zip(aggregates, accs):
-                self.memo[id(agg)] = acc
-                self.keep.append(agg)
-            return
+        fold = self.compacted_group if self.unrolled is None else self.unrolled_group
         for members in groups.values():
-            # Compacted: first the members' slots, listed without a branch (a membership test on random
-            # data is a branch mispredicted about once per member), then a loop over the members only.
-            # The members are visited in slot order, as the reference does.
-            slots, count, q = self.tmp("slots"), self.tmp("k"), self.tmp("q")
-            self.scratch.append(slots)
-            self.emit(f"{count} = 0")
-            self.emit(f"for {j} in range(m):")
-            with self.scoped():
-                member = self.conjunction(f"{valid}[i, {j}]", aggregates[members[0]].conds)
-                self.emit(f"{slots}[{count}] = {j}")
-                self.emit(f"{count} += {member}")
-            self.emit(f"for {q} in range({count}):")
-            with self.scoped():
-                self.emit(f"{j} = {slots}[{q}] & {NONNEGATIVE}")
-                for k in members:
-                    b = self.expr(aggregates[k].body)
-                    self.emit(AGGREGATE[aggregates[k].op][1].format(acc=accs[k], b=b, member="True"))
+            fold([aggregates[k] for k in members], [accs[k] for k in members], depth)
         for agg, acc in zip(aggregates, accs):
             self.memo[id(agg)] = acc
             self.keep.append(agg)
+
+    def compacted_group(self, aggregates: list[ir.Aggregate], accs: list[str], depth: int) -> None:
+        """Fold aggregates over one set into `accs`: first the members' slots, listed without a branch (a
+        membership test on random data is a branch mispredicted about once per member), then a loop over
+        the members only. The members are visited in slot order, as the reference does."""
+        j = f"j{depth}"
+        slots, count, q = self.tmp("slots"), self.tmp("k"), self.tmp("q")
+        self.scratch.append(slots)
+        self.emit(f"{count} = 0")
+        self.emit(f"for {j} in range(m):")
+        with self.scoped():
+            member = self.conjunction(f"{self.field('obj.valid')}[i, {j}]", aggregates[0].conds)
+            self.emit(f"{slots}[{count}] = {j}")
+            self.emit(f"{count} += {member}")
+        self.emit(f"for {q} in range({count}):")
+        with self.scoped():
+            self.emit(f"{j} = {slots}[{q}] & {NONNEGATIVE}")
+            for agg, acc in zip(aggregates, accs):
+                self.emit(AGGREGATE[agg.op][1].format(acc=acc, b=self.expr(agg.body), member="True"))
+
+    def unrolled_group(self, aggregates: list[ir.Aggregate], accs: list[str], depth: int) -> None:
+        """Fold aggregates over one set into `accs`: every slot's copy of the bodies, folded where the
+        slot is a member (a select); slots in order, as the reference visits them."""
+        for slot in range(self.unrolled or 0):
+            self.slot[depth] = slot
+            with self.scoped(indent=False):
+                member = self.conjunction(self.slot_value("obj.valid", slot), aggregates[0].conds)
+                for agg, acc in zip(aggregates, accs):
+                    self.emit(AGGREGATE[agg.op][1].format(acc=acc, b=self.expr(agg.body), member=member))
+        self.slot.pop(depth, None)
 
     def conjunction(self, valid: str, conds: Sequence[ir.Node]) -> str:
         """A boolean temporary: the slot is valid and every condition holds (all computed, no branch)."""
@@ -558,8 +555,8 @@ class KernelGenerator:
         never traps) and the result selected, so the loop has no data-dependent branch to mispredict."""
         values = [value for _, value in node.cases] + [node.otherwise]
         fns = {v.fn if isinstance(v, ir.Call) and len(v.args) == 1 else "" for v in values}
-        fn = next(iter(fns))
-        if self.unrolled is not None and len(fns) == 1 and fn in ONE_CALL:
+        fn = fns.pop() if len(fns) == 1 else ""
+        if self.unrolled is not None and fn in ONE_CALL:
             # `if c then sqrt(x) else sqrt(y)` as `sqrt(if c then x else y)`: the same value, one call
             # (a vectorized sqrt costs as much as several multiplies) where both would be computed.
             args = [v.args[0] for v in values if isinstance(v, ir.Call)]
@@ -730,6 +727,7 @@ class FusedProgram:
         self.numeric = {k for k, ty in required_fields(program).items() if isinstance(ty, ir.FloatT)}
         self._sources: dict[tuple[tuple[int, ...], int | None], KernelSource] = {}
         self._kernels: dict[tuple[tuple[int, ...], int | None, bool], Any] = {}
+        self._unrolled: dict[tuple[tuple[int, ...], int], bool] = {}  # (roots, m) -> `unrollable` (an IR walk)
 
     def source(self, roots: Sequence[ir.Node], slots: int | None = None) -> KernelSource:
         """The kernel's source: compacted (`slots` None) or unrolled for `slots` object slots."""
@@ -769,7 +767,10 @@ class FusedProgram:
             raise RulebookError(f"threads must be an integer from 1 to {limit} (numba's thread pool), got {threads!r}")
         threads = numba.get_num_threads() if threads is None else threads
         n, m = world["obj.valid"].shape
-        slots = m if self.unroll and unrollable(roots, self.defs, m) else None
+        key = (tuple(id(r) for r in roots), m)
+        if key not in self._unrolled:
+            self._unrolled[key] = self.unroll and unrollable(roots, self.defs, m)
+        slots = m if self._unrolled[key] else None
         src = self.source(roots, slots)
         out = np.empty((n, len(roots)), dtype=np.float64)
         args: list[Any] = [_contiguous(world[k]) for k in src.fields]  # the kernel's arrays, then its floats
